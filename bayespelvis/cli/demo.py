@@ -1,0 +1,65 @@
+"""``bayespelvis demo``: the main job on the embedded default model.
+
+Simulates a case on the 0.05 Hz grid with Eq. 8 noise, prints its modal table
+(fixed point and exact poles), and writes the data (UFF 58) and the drive-point
+figure (Fig. 4 analog) to an output folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from bayespelvis.cli.common import add_model_option, mode_records, model_from_args, parse_case
+from bayespelvis.cli.modes import format_table
+from bayespelvis.errors import ParameterError
+from bayespelvis.frf.data import simulate
+from bayespelvis.io.uff import write_uff
+from bayespelvis.modal.exact import exact_poles
+from bayespelvis.modal.fixed_point import fixed_point_modes
+from bayespelvis.model.cases import get_case
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
+    p = sub.add_parser("demo", help="main job: simulate a case, modal table, drive-point plot", description=__doc__)
+    p.add_argument("--case", type=parse_case, default=7, help="case of Table 2, 1-7 (default 7)")
+    p.add_argument("--seed", type=int, default=2007, help="noise seed (default 2007)")
+    p.add_argument("--out", default="out", help="output folder (created; default ./out)")
+    add_model_option(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bayespelvis.plots.frf import plot_drive_point
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    model = model_from_args(args)
+    case = get_case(args.case)
+    theta = case.theta(model)
+    modes = fixed_point_modes(model, theta)
+    exact = exact_poles(model, theta)
+    header = f"case {case.number} ({case.label}), model {model.spec.name}: fixed point Eqs. 9-15 vs exact poles"
+    print(format_table(mode_records(modes, exact), header))
+    meta = {"case": case.number, "f_k": case.f_k, "f_c": case.f_c, "seed": args.seed}
+    noisy = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(args.seed), meta=meta)
+    clean = simulate(model, theta, "modal", meta=meta)
+    uff = write_uff(out / f"case{case.number}_noisy.uff", noisy)
+    fig = plot_drive_point(
+        noisy,
+        reference=clean,
+        modes_hz=modes.frequency_hz,
+        title=f"Drive-point receptance, case {case.number} ({case.label})",
+    )
+    png = out / f"case{case.number}_drive_point.png"
+    fig.savefig(png, dpi=130)
+    print(f"\nEq. 8 noise g = {noisy.noise_g:.3e} m/N (5e-6 x max|alpha|), seed {args.seed}")
+    print(f"outputs: {uff} (28 receptances, 11001 lines, UFF 58b)")
+    print(f"         {png} (drive-point receptance, Fig. 4 analog)")
+    return 0

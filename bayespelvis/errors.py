@@ -1,0 +1,42 @@
+"""One exception family for bayespelvis.
+
+Every error a user can cause (a bad model file, bad data, a bad argument) is a
+subclass of :class:`BayespelvisError`, which is itself a :class:`ValueError`, so
+``except ValueError`` keeps working for callers that do not know the package.
+The message is one line and names the offending field or value; the CLI prints
+it and exits with status 2.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BayespelvisError",
+    "ConvergenceWarning",
+    "DataError",
+    "ModelError",
+    "ParameterError",
+]
+
+
+class BayespelvisError(ValueError):
+    """Base class of every user-facing error of the package."""
+
+
+class ModelError(BayespelvisError):
+    """A model file or model description is invalid.
+
+    The message starts with the dotted path of the first bad field in the file,
+    e.g. ``geometry.springs.iliolumbar.ilium``.
+    """
+
+
+class DataError(BayespelvisError):
+    """Measured or synthesized data (FRFs, frequency axes, files) are invalid."""
+
+
+class ParameterError(BayespelvisError):
+    """A parameter vector, a parameter name or a numerical option is invalid."""
+
+
+class ConvergenceWarning(RuntimeWarning):
+    """An iterative solver stopped before meeting its convergence test."""

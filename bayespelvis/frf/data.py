@@ -1,0 +1,232 @@
+"""FRF data sets: a frequency axis, a set of FRFs, and what each channel is.
+
+:class:`FRFData` is what simulation produces, what UFF files are read into,
+and what identification, updating and sampling take. :func:`simulate` makes
+one from the model (Eq. 1, optionally with Eq. 8 noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bayespelvis.errors import DataError
+from bayespelvis.frf.grids import FrequencyGrid, get_grid
+from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise
+from bayespelvis.frf.synthesis import frf
+from bayespelvis.model.assembly import PelvisModel
+
+__all__ = ["FRF_KINDS", "FRFData", "simulate"]
+
+#: FRF types (as UFF 58 declares them by the ordinate's data type).
+FRF_KINDS = ("receptance", "mobility", "accelerance", "unknown")
+_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
+
+
+@dataclass(frozen=True)
+class FRFData:
+    """A set of FRFs on one frequency axis.
+
+    Attributes
+    ----------
+    frequency_hz : (n_freq,) ndarray, Hz
+        Strictly increasing, >= 0.
+    H : (n_out, n_freq) complex ndarray
+        FRFs; m/N for receptance, m/s/N for mobility, m/s^2/N for accelerance.
+    kind : str
+        One of :data:`FRF_KINDS`.
+    labels : tuple of str
+        One label per FRF (e.g. ``"ilium_L.p1.x"``).
+    response_nodes, response_dirs : (n_out,) ndarray of int
+        Node and direction of each response (UFF convention: 1-3 = x, y, z of the
+        node's displacement coordinate system, negative for the opposite sense).
+    reference_node, reference_dir : int
+        Excitation node and direction.
+    node_coordinates : dict of int to (3,) ndarray, m
+        Where each node is (global frame), when known.
+    node_directions : dict of int to (3, 3) ndarray
+        Rows: the x, y, z unit vectors of each node's displacement coordinate
+        system (identity unless the node measures along an oblique direction).
+    noise_g : float or None
+        Eq. 8 noise amplitude (m/N), when the data are synthetic and noisy.
+    meta : dict
+        Free-form provenance (case, f_k, f_c, model, seed, grid).
+    """
+
+    frequency_hz: NDArray[np.float64]
+    H: NDArray[np.complex128]
+    kind: str = "receptance"
+    labels: tuple[str, ...] = ()
+    response_nodes: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
+    response_dirs: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
+    reference_node: int = 0
+    reference_dir: int = 0
+    node_coordinates: dict[int, NDArray[np.float64]] = field(default_factory=dict)
+    node_directions: dict[int, NDArray[np.float64]] = field(default_factory=dict)
+    noise_g: float | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        f = np.asarray(self.frequency_hz, dtype=float)
+        h = np.asarray(self.H)
+        if f.ndim != 1 or f.size == 0:
+            raise DataError(f"frequency axis must be a non-empty 1-d array, got shape {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise DataError(f"frequency axis has {int(np.sum(~np.isfinite(f)))} non-finite values")
+        if np.any(np.diff(f) <= 0):
+            i = int(np.argmax(np.diff(f) <= 0))
+            raise DataError(f"frequency axis is not strictly increasing: {f[i]} Hz then {f[i + 1]} Hz")
+        if f[0] < 0:
+            raise DataError(f"frequency axis starts below 0 Hz: {f[0]}")
+        if h.ndim == 1:
+            h = h[None, :]
+        if h.ndim != 2 or h.shape[1] != f.size:
+            raise DataError(f"FRFs have shape {h.shape}, expected (n_out, {f.size})")
+        if not np.all(np.isfinite(h)):
+            bad = np.argwhere(~np.isfinite(h))[0]
+            raise DataError(f"FRF {int(bad[0])} has a NaN or infinite value at {f[bad[1]]} Hz")
+        if self.kind not in FRF_KINDS:
+            raise DataError(f"FRF kind {self.kind!r} must be one of {FRF_KINDS}")
+        n = h.shape[0]
+        labels = tuple(self.labels) if self.labels else tuple(f"frf{i + 1}" for i in range(n))
+        if len(labels) != n:
+            raise DataError(f"{len(labels)} labels for {n} FRFs")
+        nodes = np.asarray(self.response_nodes, dtype=int) if len(self.response_nodes) else np.arange(1, n + 1)
+        dirs = np.asarray(self.response_dirs, dtype=int) if len(self.response_dirs) else np.ones(n, dtype=int)
+        if nodes.shape != (n,) or dirs.shape != (n,):
+            raise DataError(f"response nodes/dirs have shapes {nodes.shape}/{dirs.shape}, expected ({n},)")
+        object.__setattr__(self, "frequency_hz", f)
+        object.__setattr__(self, "H", h.astype(complex))
+        object.__setattr__(self, "labels", labels)
+        object.__setattr__(self, "response_nodes", nodes)
+        object.__setattr__(self, "response_dirs", dirs)
+
+    @property
+    def n_out(self) -> int:
+        """Number of FRFs."""
+        return int(self.H.shape[0])
+
+    @property
+    def omega(self) -> NDArray[np.float64]:
+        """Angular frequencies (n_freq,), rad/s."""
+        return 2.0 * np.pi * self.frequency_hz
+
+    def band(self, f_min: float, f_max: float) -> FRFData:
+        """The lines with ``f_min <= f <= f_max`` (Hz).
+
+        Raises
+        ------
+        DataError
+            If the band holds fewer than 2 lines of the data.
+        """
+        if not f_min < f_max:
+            raise DataError(f"band [{f_min}, {f_max}] Hz: lower edge must be below upper edge")
+        sel = (self.frequency_hz >= f_min) & (self.frequency_hz <= f_max)
+        if np.sum(sel) < 2:
+            raise DataError(
+                f"band [{f_min}, {f_max}] Hz is outside the data ({self.frequency_hz[0]}-{self.frequency_hz[-1]} Hz)"
+            )
+        return _replace(self, frequency_hz=self.frequency_hz[sel], H=self.H[:, sel])
+
+    def select(self, index: ArrayLike) -> FRFData:
+        """A subset of the FRFs (by index)."""
+        idx = np.atleast_1d(np.asarray(index, dtype=int))
+        if idx.size == 0 or idx.min() < -self.n_out or idx.max() >= self.n_out:
+            raise DataError(f"FRF index {idx.tolist()} out of range for {self.n_out} FRFs")
+        return _replace(
+            self,
+            H=self.H[idx],
+            labels=tuple(self.labels[i] for i in idx),
+            response_nodes=self.response_nodes[idx],
+            response_dirs=self.response_dirs[idx],
+        )
+
+    def as_kind(self, kind: str) -> FRFData:
+        """The same FRFs converted to another type (multiplication by ``(j omega)^p``).
+
+        Converting towards receptance divides by ``j omega``; a 0 Hz line is then dropped.
+        """
+        if kind not in _POWER or self.kind not in _POWER:
+            raise DataError(f"cannot convert {self.kind!r} FRFs to {kind!r}")
+        p = _POWER[kind] - _POWER[self.kind]
+        data = self if p >= 0 or self.frequency_hz[0] > 0 else self.band(self.frequency_hz[1], self.frequency_hz[-1])
+        factor = (1j * data.omega) ** p
+        return _replace(data, H=data.H * factor[None, :], kind=kind)
+
+
+def _replace(data: FRFData, **changes: Any) -> FRFData:
+    from dataclasses import replace
+
+    return replace(data, **changes)
+
+
+def simulate(
+    model: PelvisModel,
+    theta: ArrayLike,
+    grid: str | FrequencyGrid = "modal",
+    noise: bool = False,
+    rng: np.random.Generator | None = None,
+    noise_factor: float = PAPER_NOISE_FACTOR,
+    noise_g: float | None = None,
+    meta: dict[str, Any] | None = None,
+) -> FRFData:
+    """Synthesize the model's 28 receptances on a grid, optionally with Eq. 8 noise.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    theta : (n_param,) array_like
+        Full parameter vector, SI units.
+    grid : str or FrequencyGrid
+        ``"modal"`` (0.05 Hz), ``"screening"`` (12 points), ``"updating"`` (56 points) or a grid.
+    noise : bool
+        Add Eq. 8 noise.
+    rng : numpy.random.Generator, optional
+        Required when ``noise`` is True.
+    noise_factor : float
+        ``g = noise_factor * max|alpha|`` over all FRFs on this grid (paper: 5e-6).
+    noise_g : float, optional, m/N
+        Use this ``g`` instead (e.g. the one of another grid).
+    meta : dict, optional
+        Provenance stored with the data.
+    """
+    g = get_grid(grid)
+    h = frf(model, theta, g.omega)
+    g_used = None
+    if noise:
+        if rng is None:
+            raise DataError("noise=True needs an explicit rng (numpy.random.Generator)")
+        noisy = add_eq8_noise(h, rng, factor=noise_factor, g=noise_g)
+        h, g_used = noisy.H, noisy.g
+    nodes = {c.node: c.point for c in model.outputs}
+    directions = {c.node: np.eye(3) for c in model.outputs if c.label != "drive"}
+    directions[model.drive.node] = _frame(model.drive.direction)
+    dirs = np.array([1 if c.label == "drive" else "xyz".index(c.label[-1]) + 1 for c in model.outputs])
+    info = {"model": model.spec.name, "grid": g.name}
+    info.update(meta or {})
+    return FRFData(
+        frequency_hz=g.frequency_hz.copy(),
+        H=h,
+        kind="receptance",
+        labels=tuple(c.label for c in model.outputs),
+        response_nodes=np.array([c.node for c in model.outputs]),
+        response_dirs=dirs,
+        reference_node=model.drive.node,
+        reference_dir=1,
+        node_coordinates=nodes,
+        node_directions=directions,
+        noise_g=g_used,
+        meta=info,
+    )
+
+
+def _frame(x_axis: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Orthonormal frame (rows x, y, z) whose x axis is ``x_axis``."""
+    x = x_axis / np.linalg.norm(x_axis)
+    helper = np.eye(3)[int(np.argmin(np.abs(x)))]
+    y = np.cross(helper, x)
+    y /= np.linalg.norm(y)
+    return np.vstack([x, y, np.cross(x, y)])

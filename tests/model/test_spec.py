@@ -1,0 +1,209 @@
+"""Model files: the default file, its provenance, and the validation of broken files."""
+
+from __future__ import annotations
+
+import copy
+import filecmp
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from bayespelvis.errors import ModelError
+from bayespelvis.model.geometry import mirror
+from bayespelvis.model.parameters import PAPER_PARAMETERS_20
+from bayespelvis.model.spec import default_model_path, load_model, parse_model
+
+ROOT = Path(__file__).parents[2]
+
+
+def test_embedded_default_is_the_repository_model_file():
+    assert filecmp.cmp(default_model_path(), ROOT / "models" / "pelvis.toml", shallow=False)
+
+
+def test_default_model_holds_the_shared_geometry_unchanged(geometry_json):
+    spec = load_model()
+    g = spec.geometry
+    assert_allclose(g.cg_ilium, geometry_json["cg"]["ilium_L"], rtol=0, atol=0)
+    assert_allclose(g.cg_sacrum, geometry_json["cg"]["sacrum"], rtol=0, atol=0)
+    assert_allclose(g.gyration_ilium, geometry_json["radius_of_gyration"]["ilium"], rtol=0, atol=0)
+    for name, pts in geometry_json["springs"].items():
+        assert_allclose(g.springs[name][0], pts["ilium"], rtol=0, atol=0)
+        assert_allclose(g.springs[name][1], pts["sacrum"], rtol=0, atol=0)
+    for d, ref in zip(g.dashpots_sacroiliac, geometry_json["dashpots"]["sacroiliac_L"], strict=True):
+        assert_allclose(d.point, ref["point"], rtol=0, atol=0)
+        assert_allclose(d.direction, np.array(ref["direction"]) / np.linalg.norm(ref["direction"]), rtol=1e-15)
+    assert_allclose(g.measurement_ilium, geometry_json["measurement_points"]["ilium_L"], rtol=0, atol=0)
+    assert_allclose(g.drive_point, geometry_json["drive"]["point"], rtol=0, atol=0)
+    assert spec.reproduction["max_rel_freq_err_per_case"] == tuple(
+        geometry_json["reproduction"]["max_rel_freq_err_per_case"]
+    )
+
+
+def test_default_parameters_are_table_1(paper_tables):
+    spec = load_model()
+    t1 = paper_tables["table1_parameters"]
+    assert tuple(p.name for p in spec.parameters) == PAPER_PARAMETERS_20
+    expect = {
+        "m_ili": t1["m_ili_kg"],
+        "m_sac": t1["m_sac_kg"],
+        "k_il": t1["k_il_N_per_m"],
+        "k_as": t1["k_as_N_per_m"],
+        "k_ss": t1["k_ss_N_per_m"],
+        "k_st": t1["k_st_N_per_m"],
+        "k_ps": t1["k_ps_N_per_m"],
+        "k_ph": t1["k_ph_N_per_m"],
+        "k_pv": t1["k_pv_N_per_m"],
+        "c_s": t1["c_s_N_s_per_m"],
+        "c_p": t1["c_p_N_s_per_m"],
+    }
+    for p in spec.parameters:
+        base = p.name.removesuffix("_L").removesuffix("_R")
+        if base in expect:
+            assert p.value == expect[base], p.name
+        else:
+            assert p.value == 0.0
+        assert p.prior is not None
+
+
+def test_mirror_flips_x_only():
+    assert_allclose(mirror([1.0, 2.0, 3.0]), [-1.0, 2.0, 3.0])
+
+
+def test_json_model_file_loads_like_toml(tmp_path):
+    raw = tomllib.loads(default_model_path().read_text())
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(raw))
+    a, b = load_model(path), load_model()
+    assert [p.value for p in a.parameters] == [p.value for p in b.parameters]
+    assert_allclose(a.geometry.drive_direction, b.geometry.drive_direction, rtol=0, atol=0)
+
+
+def _raw() -> dict[str, Any]:
+    return tomllib.loads(default_model_path().read_text())
+
+
+def _set(raw: dict[str, Any], path: str, value: Any) -> dict[str, Any]:
+    out = copy.deepcopy(raw)
+    keys = path.split(".")
+    node = out
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node[k]
+    last = keys[-1]
+    if value is _DELETE:
+        del node[last]
+    elif isinstance(node, list):
+        node[int(last)] = value
+    else:
+        node[last] = value
+    return out
+
+
+_DELETE = object()
+
+BROKEN = [
+    ("model.f_max_hz", -550.0, r"model\.f_max_hz: must be positive, got -550"),
+    ("model.f_max_hz", "550", r"model\.f_max_hz: expected a number, got '550'"),
+    ("model.grounding_factor", 0.5, r"model\.grounding_factor: must be >= 1"),
+    ("geometry.units", "mm", r"geometry\.units: must be 'm' \(SI\), got 'mm'"),
+    ("geometry.cg.sacrum", [0.0, 1.0], r"geometry\.cg\.sacrum: expected 3 numbers \[x, y, z\], got \[0\.0, 1\.0\]"),
+    ("geometry.cg.ilium_L", _DELETE, r"geometry\.cg\.ilium_L: missing"),
+    (
+        "geometry.radius_of_gyration.sacrum",
+        [0.02, -0.03, 0.02],
+        r"geometry\.radius_of_gyration\.sacrum: radii must be positive",
+    ),
+    (
+        "geometry.springs.iliolumbar.sacrum",
+        [0.060142427223633416, -0.06013590241602921, 0.12698594016250372],
+        r"geometry\.springs\.iliolumbar: end points .* coincide, the spring has no direction",
+    ),
+    (
+        "geometry.springs.sacrospinus",
+        {"ilium": [0, 0, 0], "sacrum": [1, 1, 1]},
+        r"geometry\.springs\.sacrospinus: unknown ligament",
+    ),
+    ("geometry.springs.sacrotuberous", _DELETE, r"geometry\.springs\.sacrotuberous: missing"),
+    (
+        "geometry.dashpots.sacroiliac_L.1.direction",
+        [0.0, 0.0, 0.0],
+        r"geometry\.dashpots\.sacroiliac_L\[1\]\.direction: direction \[0\.0, 0\.0, 0\.0\] has zero length",
+    ),
+    (
+        "geometry.dashpots.symphysis.0.direction",
+        [1.0, float("nan"), 0.0],
+        r"geometry\.dashpots\.symphysis\[0\]\.direction\[1\]: must be finite",
+    ),
+    (
+        "geometry.measurement_points.sacrum",
+        [[0, 0, 0], [0, 0, 0], [1, 1, 1]],
+        r"geometry\.measurement_points\.sacrum\[1\]: coincides with geometry\.measurement_points\.sacrum\[0\]",
+    ),
+    ("geometry.drive.direction", "x", r"geometry\.drive\.direction: expected 3 numbers"),
+    ("parameters.m_sac.value", 0.0, r"parameters\.m_sac\.value: a mass must be positive, got 0\.0"),
+    ("parameters.k_ph.value", -1e5, r"parameters\.k_ph\.value: a stiffness must be positive"),
+    ("parameters.c_p.value", -0.8, r"parameters\.c_p\.value: a damping must be positive"),
+    ("parameters.k_il_L.unit", "kN/m", r"parameters\.k_il_L\.unit: a stiffness is given in 'N/m', got 'kN/m'"),
+    ("parameters.f_k.value", -1.0, r"parameters\.f_k\.value: frequency factor must be >= 0"),
+    ("parameters.c_s_R", _DELETE, r"parameters\.c_s_R: missing"),
+    ("parameters.k_xx", {"value": 1.0, "unit": "N/m"}, r"parameters\.k_xx: unknown parameter"),
+    (
+        "parameters.m_ili_L.prior",
+        {"distribution": "beta", "a": 1},
+        r"parameters\.m_ili_L\.prior\.distribution: 'beta' must be one of",
+    ),
+    (
+        "parameters.m_ili_L.prior",
+        {"distribution": "uniform", "lower": 0.8, "upper": 0.4},
+        r"parameters\.m_ili_L\.prior: lower 0\.8 must be below upper 0\.4",
+    ),
+    (
+        "parameters.m_ili_L.prior",
+        {"distribution": "uniform", "lower": -0.1, "upper": 0.8},
+        r"parameters\.m_ili_L\.prior\.lower: a mass must stay positive",
+    ),
+    (
+        "parameters.k_pv.prior",
+        {"distribution": "normal", "mean": 5e3, "sd": 1e3},
+        r"parameters\.k_pv\.prior\.distribution: a normal prior would allow a negative stiffness",
+    ),
+    ("parameters.k_pv.prior", {"distribution": "lognormal", "median": 5e3}, r"parameters\.k_pv\.prior\.sigma: missing"),
+    ("extra_section", {"a": 1}, r"extra_section: unknown section"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "message"), BROKEN, ids=[b[0] for b in BROKEN])
+def test_broken_model_file_names_the_first_bad_field(tmp_path, path, value, message):
+    raw = _set(_raw(), path, value)
+    with pytest.raises(ModelError, match=message):
+        parse_model(raw)
+    # and through a file: the message is prefixed by the file name, one line
+    f = tmp_path / "broken.json"
+    f.write_text(json.dumps(raw))
+    with pytest.raises(ModelError, match=r"^broken\.json: " + message) as info:
+        load_model(f)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("content", "suffix", "message"),
+    [
+        ("[model\nname=", ".toml", r"is not valid TOML"),
+        ("{", ".json", r"is not valid JSON"),
+        ("", ".yaml", r"extension '\.yaml' must be \.toml or \.json"),
+    ],
+)
+def test_unparseable_model_file(tmp_path, content, suffix, message):
+    f = tmp_path / f"m{suffix}"
+    f.write_text(content)
+    with pytest.raises(ModelError, match=message):
+        load_model(f)
+
+
+def test_missing_model_file():
+    with pytest.raises(ModelError, match=r"model file '/no/such\.toml' does not exist"):
+        load_model("/no/such.toml")
