@@ -15,6 +15,7 @@ __all__ = [
     "DataError",
     "ModelError",
     "ParameterError",
+    "first_line",
 ]
 
 
@@ -40,3 +41,9 @@ class ParameterError(BayespelvisError):
 
 class ConvergenceWarning(RuntimeWarning):
     """An iterative solver stopped before meeting its convergence test."""
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its type name when empty), for one-line errors."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -27,7 +27,9 @@ def reference() -> dict[str, Any]:
 
 @pytest.fixture(scope="session")
 def paper_tables() -> dict[str, Any]:
-    return json.loads((DATA / "paper-tables.json").read_text())
+    from bayespelvis.model.paper import paper_tables as tables
+
+    return tables()
 
 
 @pytest.fixture(scope="session")

@@ -1,8 +1,11 @@
 """``bayespelvis demo``: the main job on the embedded default model.
 
-Simulates a case on the 0.05 Hz grid with Eq. 8 noise, prints its modal table
-(fixed point and exact poles), and writes the data (UFF 58) and the drive-point
-figure (Fig. 4 analog) to an output folder.
+1. Simulates a case on the 0.05 Hz grid with Eq. 8 noise, prints its modal
+   table (fixed point and exact poles), and writes the data (UFF 58) and the
+   drive-point figure (Fig. 4 analog).
+2. Samples the posterior of version B on the 56-point updating grid (Eq. 8
+   noise) until the stated diagnostics are met, pushes 1000 draws through the
+   fixed-point solver, and writes the run (netCDF) and its report.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--case", type=parse_case, default=7, help="case of Table 2, 1-7 (default 7)")
     p.add_argument("--seed", type=int, default=2007, help="noise seed (default 2007)")
     p.add_argument("--out", default="out", help="output folder (created; default ./out)")
+    p.add_argument("--no-sample", action="store_true", help="skip the posterior sampling (forward model only)")
     add_model_option(p)
     p.set_defaults(run=run)
 
@@ -62,4 +66,39 @@ def run(args: argparse.Namespace) -> int:
     print(f"\nEq. 8 noise g = {noisy.noise_g:.3e} m/N (5e-6 x max|alpha|), seed {args.seed}")
     print(f"outputs: {uff} (28 receptances, 11001 lines, UFF 58b)")
     print(f"         {png} (drive-point receptance, Fig. 4 analog)")
+    if args.no_sample:
+        return 0
+    from bayespelvis.bayes.sampler import SamplerSettings
+    from bayespelvis.bayes.workflow import run_study
+    from bayespelvis.io.netcdf import load_run
+    from bayespelvis.model.paper import table4_percent
+    from bayespelvis.plots.report import write_report
+
+    data = simulate(model, theta, "updating", noise=True, rng=np.random.default_rng(args.seed), meta=meta)
+    print(f"\nsampling version B on the 56-line grid (g = {data.noise_g:.3e} m/N) ...", flush=True)
+    ckpt = out / f"case{case.number}_B.h5"
+    result = run_study(
+        model,
+        data,
+        "B",
+        start=theta,
+        settings=SamplerSettings(seed=args.seed),
+        checkpoint=ckpt,
+        netcdf=ckpt.with_suffix(".nc"),
+        truth=theta,
+        meta={**meta, "grid": "updating"},
+    )
+    s = result.sampling
+    d = s.diagnostics
+    print(
+        f"{'converged' if s.converged else 'NOT converged'}: {s.n_steps} steps x 2 ensembles x 64 walkers, "
+        f"tau {s.tau.max():.0f}, max R-hat {d.max_rhat_between:.4f}, "
+        f"min ESS bulk {d.min_ess_bulk:.0f} / tail {d.min_ess_tail:.0f}"
+    )
+    assert result.path is not None
+    index = write_report(
+        load_run(result.path), out / "report", modal=result.modal, table4_percent=table4_percent()[:, case.number - 1]
+    )
+    print(f"         {result.path} (posterior, netCDF)")
+    print(f"         {index} (report)")
     return 0

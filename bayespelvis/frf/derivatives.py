@@ -66,7 +66,6 @@ def frf_jacobian(
     tb = t[None, :]
     coef = {k: v[0] for k, v in term_coefficients(model, tb, w).items()}
     law = model.law_values(t)
-    n_out = model.n_out
 
     if use_modal:
         basis = modal_basis(model, tb)
@@ -77,7 +76,7 @@ def frf_jacobian(
         h = np.swapaxes(x @ basis.tq[0].T, 0, 1)
 
         def project(a: NDArray[np.float64]) -> NDArray[np.float64]:
-            return p.T @ a @ p
+            return p.T @ a @ p  # also batched: (k, n, n)
     else:
         z = dynamic_stiffness(model, t, w)
         rhs0 = np.concatenate([model.input_vector[:, None], model.output_map.T], axis=1).astype(complex)
@@ -88,20 +87,23 @@ def frf_jacobian(
         def project(a: NDArray[np.float64]) -> NDArray[np.float64]:
             return a
 
-    dh = np.empty((len(names), n_out, w.size), dtype=complex)
+    # V[p] = (dZ/dp) x for every parameter, (n_p, F, n); then dH[p] = -(Z^-1 T^T)^T V[p], one batched product
+    v = np.zeros((len(names), w.size, x.shape[-1]), dtype=complex)
+    xt = x.T
+    for spec in model.matrices:
+        rows = [i for i, name in enumerate(names) if name in spec.parameters]
+        if not rows or spec.name not in coef:
+            continue
+        dmat = spec.basis[[spec.parameters.index(names[i]) for i in rows]]
+        v[rows] += coef[spec.name][None, :, None] * np.swapaxes(project(dmat) @ xt, 1, 2)
     matrix_cache: dict[str, NDArray[np.float64]] = {}
-    for i, name in enumerate(names):
-        dzx = np.zeros_like(x)  # (dZ/dp) x, (F, n)
-        for spec in model.matrices:
-            if name in spec.parameters and spec.name in coef:
-                b = project(spec.basis[spec.parameters.index(name)])
-                dzx += coef[spec.name][:, None] * (x @ b.T)
-        for term in model.terms:
-            if name in term.parameters:
-                if term.matrix not in matrix_cache:
-                    matrix_cache[term.matrix] = project(model.matrix(term.matrix, t))
-                dc = term.coefficient_derivative(w, law, name)
-                dzx += dc[:, None] * (x @ matrix_cache[term.matrix].T)
-        # dH = -T Z^-1 dZ x = -(Z^-1 T^T)^T dZ x
-        dh[i] = -np.einsum("fno,fn->of", yt, dzx)
+    for term in model.terms:
+        for name in term.parameters:
+            if name not in names:
+                continue
+            if term.matrix not in matrix_cache:
+                matrix_cache[term.matrix] = project(model.matrix(term.matrix, t))
+            dc = term.coefficient_derivative(w, law, name)
+            v[names.index(name)] += dc[:, None] * (x @ matrix_cache[term.matrix].T)
+    dh = -np.transpose(np.swapaxes(v, 0, 1) @ yt, (1, 2, 0))  # (n_p, n_out, F)
     return h, dh

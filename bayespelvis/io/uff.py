@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pyuff
 
-from bayespelvis.errors import DataError
+from bayespelvis.errors import DataError, first_line
 from bayespelvis.frf.data import FRFData
 
 __all__ = ["read_uff", "write_uff"]
@@ -179,9 +179,7 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
         types = list(uff.get_set_types())
         sets = uff.read_sets() if types else []
     except Exception as exc:  # pyuff raises bare Exceptions on malformed files
-        raise DataError(
-            f"UFF file {str(p)!r} cannot be read: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-        ) from None
+        raise DataError(f"UFF file {str(p)!r} cannot be read: {first_line(exc)}") from None
     if isinstance(sets, dict):
         sets = [sets]
     frfs = [s for s in sets if s.get("type") == 58]

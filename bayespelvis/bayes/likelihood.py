@@ -1,0 +1,259 @@
+"""Likelihoods of measured FRFs under the model (Eq. 1) and a noise model (Eq. 8 and variants).
+
+The data are complex receptances ``D`` (n_out, n_freq); the residual of a
+parameter vector is ``r = H(theta) - D`` on the same lines and outputs. Noise models:
+
+``"gaussian"`` (option a)
+    Real and imaginary parts independent Gaussian with variance ``g^2/2`` each,
+    the first two moments of Eq. 8 noise; ``g`` known.
+``"jeffreys"`` (option b)
+    The same with ``g`` unknown under a Jeffreys prior ``p(g) ~ 1/g``,
+    marginalised analytically: ``log L = -(n/2) log S + const``, ``S = sum |r|^2``,
+    ``n = 2 n_out n_freq`` real components.
+``"eq6"`` (option c)
+    The noise model implied by the paper's cost (Eq. 6, a = 1, b = 10): Gaussian
+    with ``var_im = var_re / 10``, the scale marginalised as in ``"jeffreys"``:
+    ``log L = -(n/2) log(S_re + 10 S_im)``. Under the true isotropic Eq. 8 noise
+    it over-weights the imaginary parts tenfold relative to the real ones.
+``"eq8"`` (option d)
+    The exact density of Eq. 8 noise ``g n_n exp(j 2 pi n_u)``: modulus
+    half-normal, phase uniform, so ``p(r) = exp(-|r|^2 / 2 g^2) / (pi sqrt(2 pi) g |r|)``
+    per complex residual (integrably singular at ``r = 0``); ``g`` known.
+
+Everything is vectorised over a batch of parameter vectors, so that emcee can
+call it with ``vectorize=True``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import gammaln
+
+from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.synthesis import frf
+from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.model.parameters import ParameterSpace
+
+__all__ = ["EQ6_IMAG_WEIGHT", "NOISE_MODELS", "FRFLikelihood", "match_outputs"]
+
+#: Accepted ``noise`` options.
+NOISE_MODELS = ("gaussian", "jeffreys", "eq6", "eq8")
+#: The paper's Eq. 6 weight of the imaginary part (a = 1, b = 10).
+EQ6_IMAG_WEIGHT = 10.0
+
+
+def match_outputs(model: PelvisModel, data: FRFData, require_all: bool = True) -> NDArray[np.intp]:
+    """Row of the model's outputs for each FRF of the data, matched by label.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    data : FRFData
+    require_all : bool
+        Every model output must be in the data (default); otherwise a subset is used.
+
+    Raises
+    ------
+    DataError
+        If a data FRF is not an output of the model, an output appears twice,
+        or (``require_all``) outputs are missing.
+    """
+    labels = [c.label for c in model.outputs]
+    index = []
+    for lab in data.labels:
+        if lab not in labels:
+            raise DataError(
+                f"data FRF {lab!r} is not an output of model {model.spec.name!r} (outputs: {labels[0]} ... drive)"
+            )
+        index.append(labels.index(lab))
+    if len(set(index)) != len(index):
+        dup = sorted({data.labels[i] for i in range(len(index)) if index.count(index[i]) > 1})
+        raise DataError(f"data FRFs {dup} appear more than once")
+    if require_all and len(index) != len(labels):
+        missing = [lab for lab in labels if lab not in data.labels]
+        shown = ", ".join(missing[:6]) + (" ..." if len(missing) > 6 else "")
+        raise DataError(f"data lack {len(missing)} of the model's {len(labels)} outputs: {shown}")
+    return np.array(index, dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class FRFLikelihood:
+    """Log-likelihood of FRF data as a function of the free parameters.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    data : FRFData
+        Receptances (other kinds are converted), outputs matched by label (:func:`match_outputs`).
+    free : sequence of str
+        Parameters of the likelihood's argument, in order (e.g. the 18 of version A).
+    fixed : (n_param,) array_like, optional
+        Full parameter vector giving the values of the other parameters
+        (default: the model's nominal values; version A fixes ``f_k = f_c = 0``).
+    noise : {"gaussian", "jeffreys", "eq6", "eq8"}
+        See the module docstring.
+    g : float, optional, m/N
+        Eq. 8 noise amplitude (``"gaussian"``, ``"eq8"``); default ``data.noise_g``.
+    require_all_outputs : bool
+        Passed to :func:`match_outputs`.
+    """
+
+    model: PelvisModel
+    data: FRFData
+    free: tuple[str, ...]
+    fixed: NDArray[np.float64] | None = None
+    noise: str = "gaussian"
+    g: float | None = None
+    require_all_outputs: bool = True
+    space: ParameterSpace = field(init=False, repr=False)
+    rows: NDArray[np.intp] = field(init=False, repr=False)
+    observed: NDArray[np.complex128] = field(init=False, repr=False)
+    omega: NDArray[np.float64] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.noise not in NOISE_MODELS:
+            raise ParameterError(f"noise {self.noise!r} must be one of {NOISE_MODELS}")
+        data = self.data if self.data.kind == "receptance" else self.data.as_kind("receptance")
+        free = tuple(self.free)
+        if not free:
+            raise ParameterError("free: at least one parameter must be free")
+        space = self.model.parameters.subset(free)
+        fixed = self.model.parameters.nominal if self.fixed is None else self.model.parameters.check(self.fixed)
+        if fixed.ndim != 1:
+            raise ParameterError(f"fixed must be one full parameter vector, got shape {fixed.shape}")
+        g = self.g if self.g is not None else data.noise_g
+        if self.noise in ("gaussian", "eq8"):
+            if g is None:
+                raise DataError(
+                    f"noise {self.noise!r} needs the noise amplitude g (the data carry none); use noise='jeffreys'"
+                )
+            if not (np.isfinite(g) and g > 0):
+                raise ParameterError(f"noise amplitude g must be positive, got {g}")
+        object.__setattr__(self, "free", free)
+        object.__setattr__(self, "fixed", fixed.copy())
+        object.__setattr__(self, "g", None if g is None else float(g))
+        object.__setattr__(self, "space", space)
+        object.__setattr__(self, "rows", match_outputs(self.model, data, self.require_all_outputs))
+        object.__setattr__(self, "observed", data.H.copy())
+        object.__setattr__(self, "omega", data.omega.copy())
+        object.__setattr__(self, "data", data)
+
+    @property
+    def n_real(self) -> int:
+        """Number of real data components ``2 n_out n_freq``."""
+        return int(2 * self.observed.size)
+
+    @property
+    def n_lines(self) -> int:
+        """Number of frequency lines (the observation unit of :meth:`pointwise`)."""
+        return int(self.observed.shape[1])
+
+    def full(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Full parameter vector(s) from the free values (..., n_free)."""
+        return self.model.parameters.expand(self.space, theta, fixed=self.fixed)
+
+    def predict(self, theta: ArrayLike) -> NDArray[np.complex128]:
+        """Model FRFs at the data's lines and outputs, (n_out, n_freq) or (n_batch, n_out, n_freq)."""
+        h = frf(self.model, self.full(theta), self.omega)
+        return h[..., self.rows, :]
+
+    def residuals(self, theta: ArrayLike) -> NDArray[np.complex128]:
+        """``H(theta) - D``, same shape as :meth:`predict`."""
+        return self.predict(theta) - self.observed
+
+    def _line_terms(self, r: NDArray[np.complex128]) -> NDArray[np.float64]:
+        """Per-line sums of the noise model's squared (or log) terms, (..., n_freq)."""
+        if self.noise == "eq6":
+            return np.sum(r.real**2 + EQ6_IMAG_WEIGHT * r.imag**2, axis=-2)
+        return np.sum(r.real**2 + r.imag**2, axis=-2)
+
+    def _from_residuals(self, r: NDArray[np.complex128]) -> NDArray[np.float64]:
+        n = self.n_real
+        if self.noise == "gaussian":
+            var = 0.5 * self.g**2  # type: ignore[operator]
+            s = np.sum(r.real**2 + r.imag**2, axis=(-2, -1))
+            return -0.5 * s / var - 0.5 * n * np.log(2 * np.pi * var)
+        if self.noise in ("jeffreys", "eq6"):
+            s = np.sum(self._line_terms(r), axis=-1)
+            const = gammaln(0.5 * n) - 0.5 * n * np.log(np.pi) - np.log(2.0)
+            if self.noise == "eq6":
+                const += 0.5 * (r.shape[-2] * r.shape[-1]) * np.log(EQ6_IMAG_WEIGHT)
+            with np.errstate(divide="ignore"):
+                return const - 0.5 * n * np.log(s)
+        g = self.g
+        rho = np.abs(r)
+        with np.errstate(divide="ignore"):
+            terms = -np.log(np.pi * np.sqrt(2 * np.pi) * g * rho) - rho**2 / (2 * g**2)  # type: ignore[operator]
+        return np.sum(terms, axis=(-2, -1))
+
+    def __call__(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Log-likelihood, () for one vector (n_free,), (n_batch,) for a batch."""
+        ll = self._from_residuals(self.residuals(theta))
+        return np.asarray(ll)
+
+    def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Log-likelihood per frequency line (all outputs of a line together), (..., n_freq).
+
+        For the marginalised scales (``"jeffreys"``, ``"eq6"``) the plug-in
+        variance ``S / n`` of each draw is used, so that the lines add up to the
+        profile likelihood.
+        """
+        r = self.residuals(theta)
+        n_out = r.shape[-2]
+        if self.noise == "eq8":
+            rho = np.abs(r)
+            with np.errstate(divide="ignore"):
+                terms = -np.log(np.pi * np.sqrt(2 * np.pi) * self.g * rho) - rho**2 / (2 * self.g**2)  # type: ignore[operator]
+            return np.asarray(np.sum(terms, axis=-2))
+        line = self._line_terms(r)
+        if self.noise == "gaussian":
+            var = 0.5 * self.g**2  # type: ignore[operator]
+            return np.asarray(-0.5 * line / var - n_out * np.log(2 * np.pi * var))
+        var_hat = np.sum(line, axis=-1, keepdims=True) / self.n_real
+        out = -0.5 * line / var_hat - n_out * np.log(2 * np.pi * var_hat)
+        if self.noise == "eq6":
+            out += 0.5 * n_out * np.log(EQ6_IMAG_WEIGHT)
+        return np.asarray(out)
+
+    def whitened_residuals(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Real residual vector whose squared norm is ``-2 log L`` up to a constant (Gaussian models).
+
+        For ``"gaussian"`` the components are divided by ``g / sqrt(2)``; for
+        ``"eq6"`` the imaginary parts are weighted by ``sqrt(10)``; for
+        ``"jeffreys"`` they are left in m/N. Used by the MAP search (least squares).
+        """
+        r = self.residuals(theta)
+        if self.noise == "eq6":
+            parts = [r.real, np.sqrt(EQ6_IMAG_WEIGHT) * r.imag]
+        else:
+            parts = [r.real, r.imag]
+        out = np.concatenate([p.reshape(*p.shape[:-2], -1) for p in parts], axis=-1)
+        if self.noise in ("gaussian", "eq8"):
+            out = out / (self.g / np.sqrt(2.0))
+        return np.asarray(out)
+
+    def with_data(self, data: FRFData) -> FRFLikelihood:
+        """The same likelihood for other data (same outputs, e.g. a simulated replicate)."""
+        return FRFLikelihood(
+            self.model,
+            data,
+            self.free,
+            self.fixed,
+            self.noise,
+            None if self.g == self.data.noise_g else self.g,
+            self.require_all_outputs,
+        )
+
+
+def free_names(version: str, names: Sequence[str]) -> tuple[str, ...]:
+    """Free parameters of version ``"A"`` (18 constant) or ``"B"`` (all 20)."""
+    if version == "A":
+        return tuple(n for n in names if n not in ("f_k", "f_c"))
+    if version == "B":
+        return tuple(names)
+    raise ParameterError(f"version {version!r} must be 'A' or 'B'")

@@ -1,0 +1,461 @@
+"""emcee sampling of a :class:`~bayespelvis.bayes.posterior.Posterior` until it has converged.
+
+Several independent ensembles (default 2 of 64 walkers) start from small
+dispersed balls around the MAP (Laplace covariance) and run in rounds of
+``chunk`` steps until every one of these holds on the kept draws:
+
+* the largest integrated autocorrelation time ``tau`` over the parameters
+  (emcee, averaged over the ensembles, from the second half of the chains)
+  changed by less than ``tau_rtol`` (5 %) since the last round, and the chain
+  after burn-in is longer than ``tau_factor * tau`` (50, emcee's advice for a
+  reliable ``tau``);
+* the independent ensembles agree: R-hat <= ``rhat_max`` (1.01) for every
+  parameter, computed as the nested R-hat of Margossian et al. (ArviZ
+  ``rhat_nested``) with one superchain per ensemble and its walkers as the
+  chains. The classic rank-normalised split R-hat with every walker as its own
+  chain is reported too; it falls below 1.01 only once each walker's chain is
+  about 100 autocorrelation times long (8500 steps on case 7, against 1000 for
+  the nested one), because it treats the 64 walkers of an ensemble as 64
+  separately converging chains, which they are not;
+* bulk and tail ESS >= ``ess_min`` (400) for every parameter (ArviZ).
+
+Moves: differential evolution (80 %) and its snooker variant (20 %). DE
+proposes along the difference of two other walkers, so its steps follow the
+strong correlations and very different scales of the 20 parameters (posterior
+SDs from 6e-6 to 3e-4 of nominal); the snooker move makes large jumps along
+walker lines and can cross between separated modes. On case 7 this gives an
+autocorrelation time of about 55 steps against about 95 for emcee's default
+stretch move (measured). ``moves="stretch"`` selects emcee's default.
+
+Checkpoints: each ensemble writes every step to its group ``ensemble_<k>`` of
+an HDF5 file (emcee's ``HDFBackend``, which stores the random state with each
+step). A run whose file exists resumes where it stopped and, with the same
+seed and settings, continues exactly the chain an uninterrupted run would have
+made. SIGINT/SIGTERM stop the run between two steps, so the file is always
+consistent.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import emcee
+import numpy as np
+from numpy.typing import NDArray
+
+from bayespelvis.bayes.diagnostics import Diagnostics, diagnose
+from bayespelvis.bayes.posterior import MapResult, Posterior
+from bayespelvis.errors import ParameterError
+
+__all__ = ["MOVES", "SamplerSettings", "SamplingResult", "initial_walkers", "sample_posterior"]
+
+#: Move mixes by name.
+MOVES = ("de", "stretch")
+
+
+@dataclass(frozen=True)
+class SamplerSettings:
+    """Settings of :func:`sample_posterior` (stored with the run; a resume must use the same).
+
+    Attributes
+    ----------
+    n_walkers : int
+        Walkers per ensemble (>= 2 x number of parameters).
+    n_ensembles : int
+        Independent ensembles (>= 2, for R-hat between them).
+    chunk : int
+        Steps per round between convergence checks.
+    max_steps : int
+        Steps per ensemble at most; the run stops unconverged after them.
+    min_steps : int
+        Steps per ensemble at least.
+    tau_factor, tau_rtol, rhat_max, ess_min : float
+        Convergence criteria (see the module docstring).
+    burn_factor : float
+        Burn-in discarded: ``burn_factor * tau`` steps.
+    thin_factor : float
+        Kept draws are thinned by ``max(1, floor(tau / thin_factor))``.
+    moves : {"de", "stretch"}
+    seed : int
+    init_scale : float
+        Walkers start at ``MAP + init_scale * N(0, Sigma_Laplace)``.
+    """
+
+    n_walkers: int = 64
+    n_ensembles: int = 2
+    chunk: int = 500
+    max_steps: int = 20_000
+    min_steps: int = 1000
+    tau_factor: float = 50.0
+    tau_rtol: float = 0.05
+    rhat_max: float = 1.01
+    ess_min: float = 400.0
+    burn_factor: float = 3.0
+    thin_factor: float = 4.0
+    moves: str = "de"
+    seed: int = 0
+    init_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_walkers", "n_ensembles", "chunk", "max_steps", "min_steps", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ParameterError(f"{name} must be a non-negative integer, got {v!r}")
+        if self.n_ensembles < 2:
+            raise ParameterError(f"n_ensembles must be >= 2 (R-hat between ensembles), got {self.n_ensembles}")
+        if self.chunk < 10:
+            raise ParameterError(f"chunk must be >= 10 steps, got {self.chunk}")
+        if self.max_steps < self.min_steps:
+            raise ParameterError(f"max_steps {self.max_steps} is below min_steps {self.min_steps}")
+        if self.moves not in MOVES:
+            raise ParameterError(f"moves {self.moves!r} must be one of {MOVES}")
+        for name in ("tau_factor", "tau_rtol", "rhat_max", "ess_min", "burn_factor", "thin_factor", "init_scale"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class SamplingResult:
+    """Kept posterior draws and convergence diagnostics of a sampling run.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Free parameters.
+    draws : (n_chains, n_draws, n) ndarray
+        Kept draws in physical units (SI), chains = walkers of all ensembles
+        (ensemble-major), after burn-in and thinning.
+    log_prob : (n_chains, n_draws) ndarray
+    ensemble : (n_chains,) ndarray of int
+        Ensemble of each chain.
+    n_steps : int
+        Steps per ensemble.
+    burn, thin : int
+    tau : (n,) ndarray
+        Largest autocorrelation time over the ensembles, steps.
+    diagnostics : Diagnostics
+    converged : bool
+    interrupted : bool
+    acceptance : float
+        Mean acceptance fraction.
+    map : MapResult or None
+    settings : SamplerSettings
+    history : list of dict
+        One record per round (steps, tau, max R-hat, min ESS).
+    """
+
+    names: tuple[str, ...]
+    draws: NDArray[np.float64]
+    log_prob: NDArray[np.float64]
+    ensemble: NDArray[np.int_]
+    n_steps: int
+    burn: int
+    thin: int
+    tau: NDArray[np.float64]
+    diagnostics: Diagnostics
+    converged: bool
+    interrupted: bool
+    acceptance: float
+    map: MapResult | None
+    settings: SamplerSettings
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    def flat(self) -> NDArray[np.float64]:
+        """All kept draws (n_chains * n_draws, n)."""
+        return self.draws.reshape(-1, self.draws.shape[-1])
+
+
+def _moves(kind: str) -> list[tuple[emcee.moves.Move, float]] | None:
+    if kind == "stretch":
+        return None
+    return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+
+
+def initial_walkers(
+    posterior: Posterior,
+    x_center: NDArray[np.float64],
+    covariance: NDArray[np.float64],
+    n_walkers: int,
+    rng: np.random.Generator,
+    scale: float = 1.0,
+) -> NDArray[np.float64]:
+    """Walkers drawn from ``N(x_center, scale^2 covariance)``, kept inside the prior support.
+
+    Draws outside the support are reflected at the bounds (a parameter at a bound,
+    like ``f_k = 0`` in case 1, starts on its inside) and redrawn if still outside.
+
+    Raises
+    ------
+    ParameterError
+        If the center lies outside the prior, or the log posterior is not finite
+        at any of 100 redraws.
+    """
+    assert posterior.prior is not None
+    lo = posterior.to_x(posterior.prior.lower)
+    hi = posterior.to_x(posterior.prior.upper)
+    if not np.all((x_center >= lo) & (x_center <= hi)):
+        bad = [n for n, v, a, b in zip(posterior.names, x_center, lo, hi, strict=True) if not a <= v <= b]
+        raise ParameterError(f"start point lies outside the prior for {', '.join(bad)}")
+    cov = scale**2 * covariance + np.diag((1e-12 * np.maximum(np.abs(x_center), 1e-6)) ** 2)
+    chol = np.linalg.cholesky(0.5 * (cov + cov.T))
+    out = np.empty((n_walkers, x_center.size))
+    filled = 0
+    for _ in range(100):
+        need = n_walkers - filled
+        x = x_center + rng.standard_normal((need, x_center.size)) @ chol.T
+        x = np.where(x < lo, 2 * lo - x, x)
+        x = np.where(x > hi, 2 * hi - x, x)
+        ok = np.isfinite(posterior.log_prob(x))
+        k = int(np.sum(ok))
+        out[filled : filled + k] = x[ok]
+        filled += k
+        if filled == n_walkers:
+            return out
+    raise ParameterError("could not place the walkers: the log posterior is not finite around the start point")
+
+
+class _Stop:
+    """SIGINT/SIGTERM flag: the run stops between two steps."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.requested = True
+
+
+@contextmanager
+def _deferred_signals() -> Iterator[_Stop]:
+    stop = _Stop()
+    old: dict[signal.Signals, Any] = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, stop)
+    except ValueError:  # not in the main thread: signals cannot be handled here
+        old = {}
+    try:
+        yield stop
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _settings_json(settings: SamplerSettings, names: tuple[str, ...]) -> str:
+    return json.dumps({"settings": asdict(settings), "names": list(names)}, sort_keys=True)
+
+
+def _backend(path: Path | None, k: int) -> emcee.backends.Backend:
+    if path is None:
+        return emcee.backends.Backend()
+    return emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}")
+
+
+def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> bool:
+    import h5py
+
+    if not path.exists():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            stored = f.attrs.get("bayespelvis_settings")
+    except OSError as exc:
+        raise ParameterError(f"checkpoint file {str(path)!r} cannot be read: {exc}") from None
+    if stored is None:
+        raise ParameterError(f"checkpoint file {str(path)!r} was not written by bayespelvis sample")
+    if stored != _settings_json(settings, names):
+        raise ParameterError(
+            f"checkpoint file {str(path)!r} holds a run with other settings; use another --out or the same settings"
+        )
+    return True
+
+
+def _mark(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> None:
+    import h5py
+
+    with h5py.File(path, "a") as f:
+        f.attrs["bayespelvis_settings"] = _settings_json(settings, names)
+
+
+def sample_posterior(
+    posterior: Posterior,
+    start: MapResult,
+    settings: SamplerSettings | None = None,
+    path: str | Path | None = None,
+    progress: bool = False,
+    on_round: Callable[[dict[str, Any]], None] | None = None,
+) -> SamplingResult:
+    """Sample the posterior with emcee until converged (module docstring) or ``max_steps``.
+
+    Parameters
+    ----------
+    posterior : Posterior
+    start : MapResult
+        Center and Laplace covariance of the initial walkers (:func:`~bayespelvis.bayes.posterior.find_map`).
+    settings : SamplerSettings, optional
+    path : str or Path, optional
+        HDF5 checkpoint file; resumed when it exists.
+    progress : bool
+        tqdm progress bar per round.
+    on_round : callable, optional
+        Called with each round's record (steps, tau, rhat, ess).
+
+    Returns
+    -------
+    SamplingResult
+    """
+    settings = SamplerSettings() if settings is None else settings
+    if settings.n_walkers < 2 * posterior.ndim:
+        raise ParameterError(f"n_walkers {settings.n_walkers} must be at least twice the {posterior.ndim} parameters")
+    p = None if path is None else Path(path)
+    resume = p is not None and _check_resume(p, settings, posterior.names)
+    seeds = np.random.SeedSequence(settings.seed).spawn(settings.n_ensembles)
+    samplers: list[emcee.EnsembleSampler] = []
+    starts: list[NDArray[np.float64] | None] = []
+    for k, ss in enumerate(seeds):
+        backend = _backend(p, k)
+        fresh = not resume or backend.iteration == 0
+        if fresh:
+            backend.reset(settings.n_walkers, posterior.ndim)
+        sampler = emcee.EnsembleSampler(
+            settings.n_walkers,
+            posterior.ndim,
+            posterior.log_prob,
+            vectorize=True,
+            moves=_moves(settings.moves),
+            backend=backend,
+        )
+        init_rng, emcee_seed = (np.random.default_rng(s) for s in ss.spawn(2))
+        if fresh:
+            sampler.random_state = np.random.RandomState(emcee_seed.integers(2**32)).get_state()
+            starts.append(
+                initial_walkers(posterior, start.x, start.covariance, settings.n_walkers, init_rng, settings.init_scale)
+            )
+        else:
+            starts.append(None)  # continue from the stored last state and random state
+        samplers.append(sampler)
+    if p is not None:
+        _mark(p, settings, posterior.names)
+
+    history: list[dict[str, Any]] = []
+    tau_prev: NDArray[np.float64] | None = None
+    interrupted = False
+    converged = False
+    diag: Diagnostics | None = None
+    with _deferred_signals() as stop:
+        while True:
+            target = min(
+                settings.max_steps,
+                (min(s.iteration for s in samplers) // settings.chunk + 1) * settings.chunk,
+            )
+            for k, sampler in enumerate(samplers):
+                n = target - sampler.iteration
+                if n <= 0:
+                    continue
+                state = starts[k] if sampler.iteration == 0 else None
+                if state is None:
+                    state = sampler.get_last_sample()
+                for _ in sampler.sample(state, iterations=n, progress=progress, store=True):
+                    if stop.requested:
+                        break
+                starts[k] = None
+                if stop.requested:
+                    break
+            if stop.requested:
+                interrupted = True
+                break
+            n_steps = min(s.iteration for s in samplers)
+            diag, record = _round(samplers, settings, posterior.names, tau_prev)
+            tau_prev = diag.tau
+            history.append(record)
+            if on_round is not None:
+                on_round(record)
+            if n_steps >= settings.min_steps and record["converged"]:
+                converged = True
+                break
+            if n_steps >= settings.max_steps:
+                break
+    n_steps = min(s.iteration for s in samplers)
+    if diag is None or interrupted:
+        diag, _ = _round(samplers, settings, posterior.names, tau_prev)
+    draws, lp, ens = _kept(samplers, diag.burn, diag.thin, n_steps)
+    return SamplingResult(
+        names=posterior.names,
+        draws=posterior.to_theta(draws),
+        log_prob=lp,
+        ensemble=ens,
+        n_steps=n_steps,
+        burn=diag.burn,
+        thin=diag.thin,
+        tau=diag.tau,
+        diagnostics=diag,
+        converged=converged,
+        interrupted=interrupted,
+        acceptance=float(np.mean([np.mean(s.acceptance_fraction) for s in samplers])),
+        map=start,
+        settings=settings,
+        history=history,
+    )
+
+
+def _kept(
+    samplers: list[emcee.EnsembleSampler], burn: int, thin: int, n_steps: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int_]]:
+    chains, lps, ens = [], [], []
+    for k, s in enumerate(samplers):
+        c = s.get_chain()[burn:n_steps:thin]  # (draws, walkers, n)
+        lp = s.get_log_prob()[burn:n_steps:thin]
+        chains.append(np.swapaxes(c, 0, 1))
+        lps.append(lp.T)
+        ens.append(np.full(c.shape[1], k))
+    return np.concatenate(chains), np.concatenate(lps), np.concatenate(ens)
+
+
+def _round(
+    samplers: list[emcee.EnsembleSampler],
+    settings: SamplerSettings,
+    names: tuple[str, ...],
+    tau_prev: NDArray[np.float64] | None,
+) -> tuple[Diagnostics, dict[str, Any]]:
+    n_steps = min(s.iteration for s in samplers)
+    taus = []
+    for s in samplers:
+        chain = s.get_chain()[n_steps // 2 : n_steps]
+        taus.append(
+            emcee.autocorr.integrated_time(chain, tol=0, quiet=True) if len(chain) > 10 else np.full(len(names), np.inf)
+        )
+    tau = np.mean(taus, axis=0)  # ensemble average per parameter
+    tau_max = float(np.max(tau)) if np.all(np.isfinite(tau)) else float("inf")
+    burn = int(min(np.ceil(settings.burn_factor * tau_max), n_steps // 2)) if np.isfinite(tau_max) else n_steps // 2
+    thin = max(1, int(tau_max // settings.thin_factor)) if np.isfinite(tau_max) else 1
+    draws, _, ens = _kept(samplers, burn, thin, n_steps)
+    diag = diagnose(draws, ens, names, tau=tau, burn=burn, thin=thin)
+    # the largest tau (which sets burn-in, thinning and the length criterion) changed little since the last round
+    stable = tau_prev is not None and bool(abs(tau_max - float(np.max(tau_prev))) <= settings.tau_rtol * tau_max)
+    long_enough = (n_steps - burn) > settings.tau_factor * tau_max
+    ok = (
+        stable
+        and long_enough
+        and diag.max_rhat_between <= settings.rhat_max
+        and diag.min_ess_bulk >= settings.ess_min
+        and diag.min_ess_tail >= settings.ess_min
+    )
+    record = {
+        "steps": n_steps,
+        "tau_max": tau_max,
+        "tau_stable": stable,
+        "steps_over_tau": (n_steps - burn) / tau_max if tau_max > 0 else float("inf"),
+        "max_rhat": diag.max_rhat_between,
+        "max_rhat_walkers": diag.max_rhat,
+        "min_ess_bulk": diag.min_ess_bulk,
+        "min_ess_tail": diag.min_ess_tail,
+        "converged": bool(ok),
+    }
+    return diag, record

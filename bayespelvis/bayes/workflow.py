@@ -1,0 +1,162 @@
+"""One posterior study end to end: data -> MAP -> emcee -> DataTree (+ modal posterior) -> netCDF.
+
+Used by ``bayespelvis sample``, ``bayespelvis study`` and the tests; the
+numerical steps live in the modules it calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+from numpy.typing import ArrayLike, NDArray
+
+from bayespelvis.bayes.likelihood import FRFLikelihood, free_names
+from bayespelvis.bayes.modal_posterior import ModalPosterior, modal_posterior
+from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
+from bayespelvis.bayes.results import add_modal_posterior, to_datatree
+from bayespelvis.bayes.sampler import SamplerSettings, SamplingResult, sample_posterior
+from bayespelvis.errors import ParameterError
+from bayespelvis.frf.data import FRFData
+from bayespelvis.io.netcdf import save_datatree
+from bayespelvis.model.assembly import PelvisModel
+
+__all__ = ["StudyResult", "posterior_summary", "run_study"]
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """Everything one study produced.
+
+    Attributes
+    ----------
+    posterior : Posterior
+    map : MapResult
+    sampling : SamplingResult
+    modal : ModalPosterior or None
+    datatree : xarray.DataTree
+    path : Path or None
+        The netCDF file written.
+    """
+
+    posterior: Posterior
+    map: MapResult
+    sampling: SamplingResult
+    modal: ModalPosterior | None
+    datatree: xr.DataTree
+    path: Path | None
+
+
+def run_study(
+    model: PelvisModel,
+    data: FRFData,
+    version: str = "B",
+    start: ArrayLike | None = None,
+    settings: SamplerSettings | None = None,
+    noise: str = "gaussian",
+    checkpoint: str | Path | None = None,
+    netcdf: str | Path | None = None,
+    truth: ArrayLike | None = None,
+    modal_draws: int = 1000,
+    meta: dict[str, Any] | None = None,
+    progress: bool = False,
+    rng: np.random.Generator | None = None,
+) -> StudyResult:
+    """Sample the posterior of version A or B for FRF data and store the run.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    data : FRFData
+    version : {"A", "B"}
+        A: the 18 constant parameters (``f_k = f_c = 0``); B: all 20.
+    start : (n_param,) array_like, optional
+        Full parameter vector to start the MAP search from (an updating
+        optimum); default the model's nominal values.
+    settings : SamplerSettings, optional
+    noise : str
+        Noise model of the likelihood (:data:`~bayespelvis.bayes.likelihood.NOISE_MODELS`).
+    checkpoint, netcdf : path, optional
+        HDF5 checkpoint (resumed when it exists) and netCDF output.
+    truth : (n_param,) array_like, optional
+        Full true parameter vector (synthetic data): stored, used as mode reference.
+    modal_draws : int
+        Posterior draws pushed through the fixed-point solver (0: none).
+    meta : dict, optional
+        More provenance for the netCDF attributes.
+    rng : numpy.random.Generator, optional
+        For predictive draws and the modal subset (default: seeded from ``settings.seed``).
+    """
+    settings = SamplerSettings() if settings is None else settings
+    rng = (
+        np.random.default_rng(np.random.SeedSequence(settings.seed).spawn(settings.n_ensembles + 1)[-1])
+        if rng is None
+        else rng
+    )
+    names = free_names(version, model.parameters.names)
+    base = model.parameters.nominal.copy()
+    if start is not None:
+        base = model.parameters.check(start).copy()
+    if version == "A":
+        base[model.parameters.indices(["f_k", "f_c"])] = 0.0
+    lik = FRFLikelihood(model, data, names, fixed=base, noise=noise)
+    post = Posterior(lik)
+    theta0 = base[model.parameters.indices(names)]
+    mapres = find_map(post, theta0)
+    sampling = sample_posterior(post, mapres, settings, path=checkpoint, progress=progress)
+    info: dict[str, Any] = {"version": version, **(meta or {})}
+    truth_full: NDArray[np.float64] | None = None
+    if truth is not None:
+        truth_full = model.parameters.check(truth)
+        info["truth"] = truth_full[model.parameters.indices(names)]
+        info["truth_full"] = truth_full
+    dt = to_datatree(sampling, post, rng, meta=info)
+    modal = None
+    if modal_draws > 0:
+        reference = truth_full if truth_full is not None else lik.full(sampling.flat().mean(axis=0))
+        thetas = lik.full(sampling.flat())
+        modal = modal_posterior(model, thetas, reference, n_draws=min(modal_draws, thetas.shape[0]), rng=rng)
+        dt = add_modal_posterior(dt, modal)
+    path = None
+    if netcdf is not None:
+        path = save_datatree(dt, netcdf)
+    return StudyResult(post, mapres, sampling, modal, dt, path)
+
+
+def posterior_summary(result: StudyResult) -> dict[str, Any]:
+    """The ``sample --json`` object: parameters (mean, sd, 99.7 % quantiles, R-hat, ESS), modes, converged."""
+    s = result.sampling
+    flat = s.flat()
+    params = {}
+    for i, n in enumerate(s.names):
+        x = flat[:, i]
+        params[n] = {
+            "mean": float(x.mean()),
+            "sd": float(x.std(ddof=1)),
+            "q0.0015": float(np.quantile(x, 0.0015)),
+            "q0.9985": float(np.quantile(x, 0.9985)),
+            "r_hat": float(s.diagnostics.rhat_nested[i]),
+            "r_hat_walkers": float(s.diagnostics.rhat[i]),
+            "ess_bulk": float(s.diagnostics.ess_bulk[i]),
+            "ess_tail": float(s.diagnostics.ess_tail[i]),
+        }
+    out: dict[str, Any] = {
+        "parameters": params,
+        "modes": result.modal.summary() if result.modal is not None else [],
+        "converged": bool(s.converged),
+        "n_steps": int(s.n_steps),
+        "tau_max": float(np.max(s.tau)),
+    }
+    if result.path is not None:
+        out["netcdf"] = str(result.path)
+    return out
+
+
+def check_version(version: str) -> str:
+    """Validate ``A``/``B``."""
+    if version not in ("A", "B"):
+        raise ParameterError(f"--version {version!r} must be A or B")
+    return version
