@@ -284,6 +284,26 @@ def _mark(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> None
         f.attrs["bayespelvis_settings"] = _settings_json(settings, names)
 
 
+def _save_history(path: Path | None, history: list[dict[str, Any]]) -> None:
+    """The round records go with the checkpoint, so that a resumed run takes the same decisions."""
+    if path is None:
+        return
+    import h5py
+
+    with h5py.File(path, "a") as f:
+        f.attrs["bayespelvis_history"] = json.dumps(history)
+
+
+def _load_history(path: Path | None) -> list[dict[str, Any]]:
+    if path is None or not path.exists():
+        return []
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        text = f.attrs.get("bayespelvis_history")
+    return list(json.loads(text)) if text else []
+
+
 def sample_posterior(
     posterior: Posterior,
     start: MapResult,
@@ -344,8 +364,8 @@ def sample_posterior(
     if p is not None:
         _mark(p, settings, posterior.names)
 
-    history: list[dict[str, Any]] = []
-    tau_prev: NDArray[np.float64] | None = None
+    history = _load_history(p) if resume else []
+    tau_prev: NDArray[np.float64] | None = np.asarray(history[-1]["tau"]) if history else None
     interrupted = False
     converged = False
     diag: Diagnostics | None = None
@@ -375,6 +395,7 @@ def sample_posterior(
             diag, record = _round(samplers, settings, posterior.names, tau_prev)
             tau_prev = diag.tau
             history.append(record)
+            _save_history(p, history)
             if on_round is not None:
                 on_round(record)
             if n_steps >= settings.min_steps and record["converged"]:
@@ -448,10 +469,11 @@ def _round(
         and diag.min_ess_tail >= settings.ess_min
     )
     record = {
-        "steps": n_steps,
+        "steps": int(n_steps),
+        "tau": [float(t) for t in tau],
         "tau_max": tau_max,
         "tau_stable": stable,
-        "steps_over_tau": (n_steps - burn) / tau_max if tau_max > 0 else float("inf"),
+        "steps_over_tau": float((n_steps - burn) / tau_max) if tau_max > 0 else float("inf"),
         "max_rhat": diag.max_rhat_between,
         "max_rhat_walkers": diag.max_rhat,
         "min_ess_bulk": diag.min_ess_bulk,

@@ -1,0 +1,122 @@
+"""The run as a DataTree/netCDF, its report, and the sample/report commands."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from bayespelvis.bayes.modal_posterior import modal_posterior
+from bayespelvis.bayes.results import add_modal_posterior, to_datatree
+from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
+from bayespelvis.cli.main import main
+from bayespelvis.errors import DataError
+from bayespelvis.io.netcdf import load_run, save_datatree
+
+FAST = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=100, seed=5)
+
+
+@pytest.fixture(scope="module")
+def short_run(posterior7, map7):
+    return sample_posterior(posterior7, map7, FAST)
+
+
+def test_datatree_round_trip(tmp_path, short_run, posterior7, case7_screening):
+    _, theta = case7_screening
+    dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, meta={"case": 7, "truth": theta})
+    modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:10], theta, n_draws=None)
+    dt = add_modal_posterior(dt, modal)
+    for group in ("posterior", "sample_stats", "log_likelihood", "observed_data", "posterior_predictive", "modal_posterior"):
+        assert group in dt.children
+    path = save_datatree(dt, tmp_path / "run.nc")
+    run = load_run(path)
+    assert run.names == posterior7.names
+    assert_allclose(run.draws, short_run.draws, rtol=0, atol=0)  # few draws: stored without further thinning
+    assert_allclose(run.observed, posterior7.likelihood.observed)
+    assert run.predictive.shape == (20, 28, 12)
+    assert_allclose(run.truth, theta)
+    assert run.meta["case"] == 7 and run.attrs["noise_model"] == "gaussian"
+    assert run.modal is not None and run.modal.frequency_hz.shape == (10, 18)
+    assert_allclose(run.modal.reference.frequency_hz, modal.reference.frequency_hz)
+    # pointwise log-likelihood adds up to the log-likelihood of each draw
+    draw = run.draws[0, 0]
+    assert_allclose(run.log_likelihood[0, 0].sum(), posterior7.likelihood(draw), rtol=1e-9)
+
+
+def test_loo_runs_on_the_stored_run(tmp_path, short_run, posterior7):
+    import arviz_stats
+    import xarray as xr
+
+    path = save_datatree(to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=10), tmp_path / "r.nc")
+    with xr.open_datatree(path, engine="h5netcdf") as dt:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # Pareto k warnings on a 100-step run
+            res = arviz_stats.loo(dt)
+    assert np.isfinite(res.elpd) and 0 < res.p < 60
+
+
+def test_report_writes_every_figure(tmp_path, short_run, posterior7, case7_screening):
+    from bayespelvis.plots.report import write_report
+
+    _, theta = case7_screening
+    dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, meta={"truth": theta})
+    modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:8], theta, n_draws=None)
+    run = load_run(save_datatree(add_modal_posterior(dt, modal), tmp_path / "run.nc"))
+    index = write_report(run, tmp_path / "report", modal=run.modal, outputs=["drive", "sacrum.p1.y"])
+    for name in ("corner.png", "trace.png", "rank.png", "ppc.png", "modal.png", "diagnostics.md", "index.md"):
+        assert (tmp_path / "report" / name).stat().st_size > 0
+    text = index.read_text()
+    assert "NOT converged" in text and "truths lie outside" in text
+
+
+def test_load_run_rejects_other_files(tmp_path):
+    f = tmp_path / "x.nc"
+    f.write_text("not netcdf")
+    with pytest.raises(DataError, match=r"is not a netCDF DataTree"):
+        load_run(f)
+    with pytest.raises(DataError, match=r"does not exist"):
+        load_run(tmp_path / "none.nc")
+
+
+def test_sample_command_json(tmp_path, capsys):
+    out = tmp_path / "run.h5"
+    code = main(
+        ["sample", "--case", "7", "--grid", "screening", "--walkers", "40", "--chunk", "50", "--max-steps", "100",
+         "--modal-draws", "5", "--out", str(out), "--json"]
+    )
+    assert code == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert set(obj["parameters"]["m_sac"]) >= {"mean", "sd", "q0.0015", "q0.9985", "r_hat", "ess_bulk", "ess_tail"}
+    assert len(obj["modes"]) == 18 and set(obj["modes"][0]) == {"frequency_hz", "damping_ratio"}
+    assert obj["converged"] is False
+    assert (tmp_path / "run.nc").exists()
+    code = main(["report", str(tmp_path / "run.nc"), "--out", str(tmp_path / "rep")])
+    assert code == 0 and (tmp_path / "rep" / "index.html").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["sample"], r"give either a data file or --case N"),
+        (["sample", "x.uff", "--case", "7"], r"give either a data file or --case N"),
+        (["sample", "--case", "7", "--out", "run.nc"], r"the checkpoint must end in \.h5"),
+        (["sample", "/no/data.uff"], r"UFF file '/no/data\.uff' does not exist"),
+        (["sample", "--case", "7", "--walkers", "10"], r"n_walkers 10 must be at least twice the 20 parameters"),
+        (["sample", "--case", "7", "--ensembles", "1"], r"n_ensembles must be >= 2"),
+        (["report", "/no/run.nc", "--out", "r"], r"run file '/no/run\.nc' does not exist"),
+    ],
+)
+def test_sample_and_report_bad_arguments(tmp_path, capsys, monkeypatch, argv, message):
+    import re
+
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and re.search(message, err), err

@@ -1,0 +1,131 @@
+"""Posterior density, MAP, and the emcee sampler: checkpoints, resume, interruption, bad input."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import emcee
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from bayespelvis.bayes.likelihood import FRFLikelihood
+from bayespelvis.bayes.posterior import Posterior, find_map
+from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
+from bayespelvis.errors import ParameterError
+from bayespelvis.model.terms import Term
+
+FAST = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=150, seed=3)
+
+
+def test_log_prob_is_minus_inf_outside_the_prior(posterior7, case7_screening):
+    _, theta = case7_screening
+    x = posterior7.to_x(theta)
+    out = x.copy()
+    out[0] *= 1.5  # m_ili_L at +50 %, prior +-30 %
+    lp = posterior7.log_prob(np.stack([x, out]))
+    assert np.isfinite(lp[0]) and lp[1] == -np.inf
+
+
+def test_map_recovers_the_truth_within_its_laplace_sd(map7, case7_screening):
+    _, theta = case7_screening
+    z = (map7.theta - theta) / (map7.sd * np.abs(np.where(theta == 0, 1.0, theta)))
+    assert map7.success
+    assert np.max(np.abs(z)) < 5
+
+
+def test_map_from_a_perturbed_start_is_the_same_point(posterior7, map7, case7_screening):
+    _, theta = case7_screening
+    again = find_map(posterior7, theta * np.r_[np.full(18, 1.002), 1.0, 1.0])
+    assert_allclose(again.x, map7.x, rtol=0, atol=1e-3 * map7.sd.min())
+
+
+def test_start_outside_the_prior_is_a_clear_error(posterior7, case7_screening):
+    _, theta = case7_screening
+    bad = theta.copy()
+    bad[2] *= 2.0
+    with pytest.raises(ParameterError, match=r"start point lies outside the prior: m_sac=0\.72 not in \[0\.252, 0\.468\]"):
+        find_map(posterior7, bad)
+
+
+class _NaNStiffness(Term):
+    """A broken frequency law: NaN above 300 Hz (to test that NaN is never silently accepted)."""
+
+    name = "broken"
+    matrix = "K"
+    parameters = ()
+
+    def coefficient(self, omega, law):
+        return np.where(omega > 2 * np.pi * 300, np.nan, 0.0).astype(complex)
+
+    def coefficient_derivative(self, omega, law, name):
+        raise KeyError(name)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_a_likelihood_returning_nan_is_a_clear_error(model, case7_screening):
+    data, theta = case7_screening
+    broken = model.with_terms(_NaNStiffness())
+    post = Posterior(FRFLikelihood(broken, data, model.parameters.names))
+    with pytest.raises(ParameterError, match=r"log-likelihood is NaN at m_ili_L=0\.61, m_ili_R=0\.61"):
+        post.log_prob(post.to_x(theta))
+
+
+def _chains(path, n):
+    return [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).get_chain() for k in range(n)]
+
+
+def test_resume_after_interruption_gives_the_uninterrupted_chain(tmp_path, posterior7, map7):
+    whole = sample_posterior(posterior7, map7, FAST, path=tmp_path / "whole.h5")
+    assert whole.n_steps == 150 and not whole.interrupted
+
+    def interrupt(record):  # Ctrl-C right after the first round
+        if record["steps"] == 50:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    first = sample_posterior(posterior7, map7, FAST, path=tmp_path / "split.h5", on_round=interrupt)
+    assert first.interrupted and first.n_steps < 150
+    second = sample_posterior(posterior7, map7, FAST, path=tmp_path / "split.h5")
+    assert second.n_steps == 150
+    for a, b in zip(_chains(tmp_path / "whole.h5", 2), _chains(tmp_path / "split.h5", 2), strict=True):
+        assert_array_equal(a, b)
+    assert_array_equal(whole.draws, second.draws)
+    assert [r["steps"] for r in second.history] == [50, 100, 150]
+
+
+def test_resume_with_other_settings_is_refused(tmp_path, posterior7, map7):
+    from dataclasses import replace
+
+    sample_posterior(posterior7, map7, replace(FAST, max_steps=100), path=tmp_path / "r.h5")
+    with pytest.raises(ParameterError, match=r"holds a run with other settings"):
+        sample_posterior(posterior7, map7, replace(FAST, max_steps=100, seed=4), path=tmp_path / "r.h5")
+
+
+def test_in_memory_run_reports_diagnostics(posterior7, map7):
+    res = sample_posterior(posterior7, map7, FAST)
+    assert res.draws.shape[0] == 80 and res.draws.shape[2] == 20
+    assert res.diagnostics.rhat.shape == (20,) and np.all(res.diagnostics.ess_bulk > 0)
+    assert 0.1 < res.acceptance < 0.9
+    assert not res.converged  # 150 steps cannot be 50 autocorrelation times
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_ensembles": 1}, r"n_ensembles must be >= 2"),
+        ({"chunk": 5}, r"chunk must be >= 10 steps, got 5"),
+        ({"moves": "hmc"}, r"moves 'hmc' must be one of"),
+        ({"max_steps": 10, "min_steps": 100}, r"max_steps 10 is below min_steps 100"),
+        ({"rhat_max": -1.0}, r"rhat_max must be a positive number, got -1\.0"),
+        ({"n_walkers": 2.5}, r"n_walkers must be a non-negative integer, got 2\.5"),
+    ],
+)
+def test_bad_sampler_settings(kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        SamplerSettings(**kwargs)
+
+
+def test_too_few_walkers(posterior7, map7):
+    with pytest.raises(ParameterError, match=r"n_walkers 30 must be at least twice the 20 parameters"):
+        sample_posterior(posterior7, map7, SamplerSettings(n_walkers=30))
