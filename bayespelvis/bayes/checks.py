@@ -26,7 +26,7 @@ from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.noise import eq8_noise
 
-__all__ = ["Coverage", "coverage", "PredictiveCheck", "predictive_check"]
+__all__ = ["Coverage", "coverage", "outside_count_null", "PredictiveCheck", "predictive_check"]
 
 
 @dataclass(frozen=True)
@@ -39,9 +39,14 @@ class Coverage:
     z : (n,) ndarray
         ``(truth - mean) / sd``.
     quantile : (n,) ndarray
-        Fraction of draws below the truth (ties at a bound split evenly).
+        Fraction of draws below the truth.
     outside95 : (n,) ndarray of bool
-        Truth outside the central 95 % interval (quantile < 0.025 or > 0.975).
+        Truth outside its 95 % interval: the central one (quantile < 0.025 or
+        > 0.975), or, for a truth on a bound of the support (``f_k = f_c = 0``
+        in case 1), the one-sided interval from that bound (quantile > 0.95
+        for a lower bound).
+    at_bound : (n,) ndarray of bool
+        Truths on a bound of the support.
     mahalanobis2 : float
         ``(truth - mean)^T Sigma^-1 (truth - mean)`` with the posterior covariance.
     p_value : float
@@ -52,6 +57,7 @@ class Coverage:
     z: NDArray[np.float64]
     quantile: NDArray[np.float64]
     outside95: NDArray[np.bool_]
+    at_bound: NDArray[np.bool_]
     mahalanobis2: float
     p_value: float
 
@@ -60,8 +66,23 @@ class Coverage:
         return bool(self.mahalanobis2 <= stats.chi2.ppf(level, len(self.names)))
 
 
-def coverage(draws: ArrayLike, truth: ArrayLike, names: tuple[str, ...]) -> Coverage:
-    """Where the truth (n,) falls among posterior draws (n_draws, n)."""
+def coverage(
+    draws: ArrayLike,
+    truth: ArrayLike,
+    names: tuple[str, ...],
+    lower: ArrayLike | None = None,
+    upper: ArrayLike | None = None,
+) -> Coverage:
+    """Where the truth (n,) falls among posterior draws (n_draws, n).
+
+    Parameters
+    ----------
+    draws : (n_draws, n) array_like
+    truth : (n,) array_like
+    names : tuple of str
+    lower, upper : (n,) array_like, optional
+        Support of the prior; a truth on a bound is judged by the one-sided interval.
+    """
     x = np.asarray(draws, dtype=float)
     t = np.asarray(truth, dtype=float)
     if x.ndim != 2 or t.shape != (x.shape[1],) or len(names) != t.size:
@@ -69,17 +90,53 @@ def coverage(draws: ArrayLike, truth: ArrayLike, names: tuple[str, ...]) -> Cove
     mean = x.mean(axis=0)
     cov = np.cov(x, rowvar=False)
     sd = np.sqrt(np.diag(cov))
-    below = np.mean(x < t, axis=0) + 0.5 * np.mean(x == t, axis=0)
+    below = np.mean(x < t, axis=0)
+    lo = np.full(t.size, -np.inf) if lower is None else np.asarray(lower, dtype=float)
+    hi = np.full(t.size, np.inf) if upper is None else np.asarray(upper, dtype=float)
+    at_lo, at_hi = t <= lo, t >= hi
+    outside = np.where(at_lo, below > 0.95, np.where(at_hi, below < 0.05, (below < 0.025) | (below > 0.975)))
     d = t - mean
     m2 = float(d @ np.linalg.solve(cov, d))
     return Coverage(
         names=names,
         z=d / sd,
         quantile=below,
-        outside95=(below < 0.025) | (below > 0.975),
+        outside95=outside,
+        at_bound=at_lo | at_hi,
         mahalanobis2=m2,
         p_value=float(stats.chi2.sf(m2, t.size)),
     )
+
+
+def outside_count_null(draws: list[NDArray[np.float64]], rng: np.random.Generator, n_sim: int = 5000) -> NDArray[np.int_]:
+    """Null distribution of the number of truths outside their central 95 % intervals, over several posteriors.
+
+    The marginal errors of one posterior are correlated (one data set informs
+    all parameters), so the count over the parameters of a case is
+    over-dispersed relative to a binomial. If the posteriors are calibrated,
+    the truth is a draw from each posterior; drawing pseudo-truths from the
+    draws themselves and counting their marginal quantiles outside
+    ``[0.025, 0.975]`` gives the count's distribution with the correlations.
+
+    Parameters
+    ----------
+    draws : list of (n_draws, n) ndarray
+        One posterior per case.
+    rng : numpy.random.Generator
+    n_sim : int
+
+    Returns
+    -------
+    (n_sim,) ndarray of int
+        Simulated total counts.
+    """
+    total = np.zeros(n_sim, dtype=int)
+    for x in draws:
+        srt = np.sort(x, axis=0)
+        pseudo = x[rng.integers(0, x.shape[0], n_sim)]
+        q = np.stack([np.searchsorted(srt[:, j], pseudo[:, j]) for j in range(x.shape[1])], axis=1) / x.shape[0]
+        total += np.sum((q < 0.025) | (q > 0.975), axis=1)
+    return total
 
 
 @dataclass(frozen=True)

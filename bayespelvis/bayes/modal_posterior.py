@@ -6,7 +6,8 @@ of the constant complex quadratic. Modes are labelled by pairing each draw's
 modes with a reference mode set (the truth when known, else the MAP) by MAC
 plus pole distance (:func:`~bayespelvis.modal.tracking.pair_modes`), so that
 close modes (9/10, 15/16) keep their labels even where a draw swaps their
-frequency order.
+frequency order. The fixed point of each draw is warm-started from the
+reference modes.
 """
 
 from __future__ import annotations
@@ -118,7 +119,9 @@ def modal_posterior(
     macs = np.empty_like(f)
     swaps = np.zeros(t.shape[0], dtype=bool)
     for i, th in enumerate(t):
-        r = fixed_point_modes(model, th)
+        # warm start from the reference modes: same fixed point (within the 1e-6 tolerance, 1000 times below
+        # the posterior spread of the frequencies) in 2-3 instead of 4-6 iterations
+        r = fixed_point_modes(model, th, start=ref)
         p = pair_modes(ref.poles, ref.shapes, r.poles, r.shapes)
         f[i] = r.frequency_hz[p.index_b]
         z[i] = r.damping_ratio[p.index_b]

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import signal
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
@@ -365,6 +366,8 @@ def sample_posterior(
         _mark(p, settings, posterior.names)
 
     history = _load_history(p) if resume else []
+    clock = time.perf_counter()
+    elapsed0 = float(history[-1].get("elapsed_s", 0.0)) if history else 0.0
     tau_prev: NDArray[np.float64] | None = np.asarray(history[-1]["tau"]) if history else None
     interrupted = False
     converged = False
@@ -393,6 +396,7 @@ def sample_posterior(
                 break
             n_steps = min(s.iteration for s in samplers)
             diag, record = _round(samplers, settings, posterior.names, tau_prev)
+            record["elapsed_s"] = elapsed0 + time.perf_counter() - clock
             tau_prev = diag.tau
             history.append(record)
             _save_history(p, history)

@@ -189,6 +189,7 @@ def fixed_point_modes(
     max_iter: int = 100,
     mac_min: float = 0.9,
     newton: bool = True,
+    start: ModalResult | None = None,
 ) -> ModalResult:
     """Modal table by the fixed-point iteration of Eqs. 9-15.
 
@@ -208,6 +209,11 @@ def fixed_point_modes(
     newton : bool
         ``False`` solves the full frozen eigenproblem at every iteration
         (the paper's literal procedure; slower, same result).
+    start : ModalResult, optional
+        Warm start: iterate from these modes (e.g. the result of a nearby
+        parameter vector) instead of the constant-property modes. The fixed
+        point is the same to within the tolerance, in fewer iterations; the
+        iteration counts then no longer follow the paper's start.
 
     Returns
     -------
@@ -222,7 +228,12 @@ def fixed_point_modes(
     t = model.parameters.check(theta)
     if t.ndim != 1:
         raise ParameterError(f"fixed_point_modes takes one parameter vector, got shape {t.shape}")
-    lam, vec = constant_modes(model, t)
+    if start is None:
+        lam, vec = constant_modes(model, t)
+    else:
+        if start.shapes.shape[0] != model.n_dof:
+            raise ParameterError(f"start has shapes for {start.shapes.shape[0]} dofs, the model has {model.n_dof}")
+        lam, vec = start.poles.copy(), start.shapes / np.linalg.norm(start.shapes, axis=0)
     n = lam.size
     vec = vec.T.copy()  # (n_modes, n_dof)
     iterations = np.zeros(n, dtype=int)
@@ -231,7 +242,7 @@ def fixed_point_modes(
 
     dependent = [term for term in model.terms if term.parameters]
     law = model.law_scalars(t)
-    if any(np.any(term.frozen(np.ones(1), law) != 0.0) for term in dependent):
+    if start is not None or any(np.any(term.frozen(np.ones(1), law) != 0.0) for term in dependent):
         converged[:] = False
         active = np.arange(n)
         while active.size:

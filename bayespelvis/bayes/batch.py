@@ -1,0 +1,188 @@
+"""The whole study (cases x versions) in parallel with dask.distributed.
+
+Each task simulates one case's data (seed ``base_seed + case``: versions A and
+B see the same data), samples one version's posterior, writes its netCDF and
+report, and returns a summary row: convergence, coverage of the truth
+(version B), the posterior-predictive check, and Laplace and importance-sampling
+evidences. When both versions of a case are done, they are compared by
+PSIS-LOO (:mod:`bayespelvis.bayes.compare`). Runs on a ``LocalCluster`` (one
+single-threaded process per worker) or on an existing scheduler.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayespelvis.bayes.sampler import SamplerSettings
+
+__all__ = ["study_task", "run_batch", "format_summary"]
+
+
+def study_task(
+    case: int,
+    version: str,
+    out_dir: str,
+    settings: dict[str, Any],
+    base_seed: int = 1000,
+    grid: str = "updating",
+    model_path: str | None = None,
+    report: bool = True,
+    modal_draws: int = 1000,
+) -> dict[str, Any]:
+    """One (case, version) run; returns its summary row (plain types, for the scheduler)."""
+    import os
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from bayespelvis.bayes.checks import coverage, predictive_check
+    from bayespelvis.bayes.evidence import importance_log_evidence, laplace_log_evidence
+    from bayespelvis.bayes.workflow import run_study
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.io.netcdf import load_run
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.cases import get_case
+    from bayespelvis.model.paper import table4_percent
+    from bayespelvis.model.spec import load_model
+
+    model = build_model(load_model(model_path))
+    c = get_case(case)
+    truth = c.theta(model)
+    data = simulate(model, truth, grid, noise=True, rng=np.random.default_rng(base_seed + case), meta={"case": case})
+    s = SamplerSettings(**{**settings, "seed": base_seed + 10 * case + (0 if version == "A" else 1)})
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    nc = out / f"case{case}_{version}.nc"
+    res = run_study(
+        model, data, version, start=truth, settings=s, checkpoint=out / f"case{case}_{version}.h5", netcdf=nc,
+        truth=truth, modal_draws=modal_draws, meta={"case": case, "grid": grid},
+    )
+    rng = np.random.default_rng(base_seed + case)
+    post = res.posterior
+    flat = res.sampling.flat()
+    names = res.sampling.names
+    row: dict[str, Any] = {
+        "case": case,
+        "version": version,
+        "netcdf": str(nc),
+        "converged": bool(res.sampling.converged),
+        "n_steps": int(res.sampling.n_steps),
+        "tau_max": float(np.max(res.sampling.tau)),
+        "max_rhat": float(res.sampling.diagnostics.max_rhat_between),
+        "min_ess": float(min(res.sampling.diagnostics.min_ess_bulk, res.sampling.diagnostics.min_ess_tail)),
+        "elapsed_s": float(res.sampling.history[-1].get("elapsed_s", np.nan)) if res.sampling.history else float("nan"),
+    }
+    assert post.prior is not None
+    cov = coverage(flat, truth[model.parameters.indices(names)], names, post.prior.lower, post.prior.upper)
+    row.update({"mahalanobis2": cov.mahalanobis2, "coverage_p": cov.p_value, "n_outside95": int(cov.outside95.sum())})
+    row["z"] = dict(zip(names, cov.z.tolist(), strict=True))
+    ppc = predictive_check(post.likelihood, flat, rng)
+    row.update({"ppc_p": ppc.p_value, "ppc_chi2_per_dof": ppc.chi2_per_dof, "ppc_flagged": bool(ppc.flagged)})
+    lap = laplace_log_evidence(post, res.map)
+    imp = importance_log_evidence(post, flat[rng.choice(flat.shape[0], min(5000, flat.shape[0]), replace=False)], rng)
+    row.update({"log_z_laplace": lap.log_z, "log_z_importance": imp.log_z, "log_z_importance_err": imp.log_z_err, "importance_rel_ess": imp.diagnostic})
+    if res.modal is not None:
+        zr = res.modal.damping_ratio
+        row["damping_rel_sd"] = (zr.std(axis=0, ddof=1) / zr.mean(axis=0)).tolist()
+        row["damping_bias_rel"] = (zr.mean(axis=0) / res.modal.reference.damping_ratio - 1).tolist()
+        row["frequency_bias_rel"] = (res.modal.frequency_hz.mean(axis=0) / res.modal.reference.frequency_hz - 1).tolist()
+    if report:
+        from bayespelvis.plots.report import write_report
+
+        write_report(load_run(nc), out / f"report_case{case}_{version}", modal=res.modal, table4_percent=table4_percent()[:, case - 1])
+    return row
+
+
+def run_batch(
+    cases: Sequence[int],
+    versions: Sequence[str],
+    out_dir: str | Path,
+    settings: SamplerSettings | None = None,
+    scheduler: str | None = None,
+    n_workers: int = 2,
+    base_seed: int = 1000,
+    grid: str = "updating",
+    model_path: str | None = None,
+    report: bool = True,
+    modal_draws: int = 1000,
+) -> dict[str, Any]:
+    """Run every (case, version) on dask and compare the versions; writes ``summary.json`` and ``summary.md``."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    settings = SamplerSettings() if settings is None else settings
+    sdict = asdict(replace(settings))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    rows: list[dict[str, Any]] = []
+    try:
+        futures = [
+            client.submit(
+                study_task, c, v, str(out), sdict, base_seed, grid, model_path, report, modal_draws,
+                pure=False, key=f"case{c}-{v}",
+            )
+            for c in cases
+            for v in versions
+        ]
+        for fut in as_completed(futures):
+            rows.append(fut.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    rows.sort(key=lambda r: (r["case"], r["version"]))
+    comparisons = _compare(rows)
+    summary = {"runs": rows, "comparisons": comparisons}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "summary.md").write_text(format_summary(summary) + "\n")
+    return summary
+
+
+def _compare(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    import xarray as xr
+
+    from bayespelvis.bayes.compare import compare_versions
+
+    out = []
+    by_case: dict[int, dict[str, dict[str, Any]]] = {}
+    for r in rows:
+        by_case.setdefault(r["case"], {})[r["version"]] = r
+    for case, runs in sorted(by_case.items()):
+        if "A" not in runs or "B" not in runs:
+            continue
+        with xr.open_datatree(runs["A"]["netcdf"], engine="h5netcdf") as da, xr.open_datatree(runs["B"]["netcdf"], engine="h5netcdf") as db:
+            comp = compare_versions(
+                da, db, runs["A"]["log_z_importance"], runs["B"]["log_z_importance"],
+                runs["A"]["ppc_flagged"], runs["B"]["ppc_flagged"],
+            )
+        out.append({"case": case, **asdict(comp), "sentence": comp.sentence()})
+    return out
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """Markdown tables of the runs and of the A/B comparisons."""
+    lines = [
+        "| case | version | converged | steps | tau | max R-hat | min ESS | mahal^2 | outside 95 % | PPC p | chi2/dof | log Z (IS) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary["runs"]:
+        lines.append(
+            f"| {r['case']} | {r['version']} | {'yes' if r['converged'] else 'NO'} | {r['n_steps']} | {r['tau_max']:.0f} | "
+            f"{r['max_rhat']:.4f} | {r['min_ess']:.0f} | {r['mahalanobis2']:.3g} | {r['n_outside95']} | {r['ppc_p']:.3f} | "
+            f"{r['ppc_chi2_per_dof']:.3g} | {r['log_z_importance']:.1f} |"
+        )
+    if summary["comparisons"]:
+        lines += ["", "| case | elpd_loo B - A | SE | log BF B:A | verdict |", "|---|---|---|---|---|"]
+        for c in summary["comparisons"]:
+            bf = c["log_bayes_factor"]
+            lines.append(f"| {c['case']} | {c['elpd_diff']:.1f} | {c['diff_se']:.1f} | {bf if bf is None else format(bf, '.1f')} | {c['sentence']} |")
+    return "\n".join(lines)

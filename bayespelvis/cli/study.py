@@ -1,0 +1,66 @@
+"""``bayespelvis study``: every case x version posterior in parallel (dask.distributed), reports and a summary."""
+
+from __future__ import annotations
+
+import argparse
+
+from bayespelvis.bayes.sampler import SamplerSettings
+from bayespelvis.errors import ParameterError
+
+__all__ = ["add_parser", "run", "parse_cases"]
+
+
+def parse_cases(text: str) -> list[int]:
+    """``"1-7"``, ``"1,3,5"`` or ``"2"`` -> case numbers (each in 1..7)."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        a, sep, b = part.partition("-")
+        try:
+            lo, hi = (int(a), int(b)) if sep else (int(a), int(a))
+        except ValueError:
+            raise ParameterError(f"--cases {text!r}: expected e.g. 1-7 or 1,3,5") from None
+        if not 1 <= lo <= hi <= 7:
+            raise ParameterError(f"--cases {text!r}: cases run from 1 to 7")
+        out += list(range(lo, hi + 1))
+    return sorted(set(out))
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
+    p = sub.add_parser("study", help="all cases x versions in parallel (dask), with reports and a summary", description=__doc__)
+    p.add_argument("--cases", default="1-7", help="cases, e.g. 1-7 or 1,3 (default 1-7)")
+    p.add_argument("--versions", default="A,B", help="versions, e.g. A,B (default)")
+    p.add_argument("--out", default="study", help="output folder")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask scheduler (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=2, help="LocalCluster workers (default 2)")
+    p.add_argument("--walkers", type=int, default=64)
+    p.add_argument("--ensembles", type=int, default=2)
+    p.add_argument("--max-steps", type=int, default=20000)
+    p.add_argument("--grid", choices=["updating", "screening", "modal"], default="updating")
+    p.add_argument("--seed", type=int, default=1000, help="data seed of case c: seed + c")
+    p.add_argument("--no-report", action="store_true")
+    p.add_argument("--modal-draws", type=int, default=1000, help="posterior draws through the fixed-point solver per run")
+    p.add_argument("--model", metavar="FILE", help="model file (default: the embedded one)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bayespelvis.bayes.batch import format_summary, run_batch
+
+    cases = parse_cases(args.cases)
+    versions = [v.strip() for v in args.versions.split(",") if v.strip()]
+    bad = [v for v in versions if v not in ("A", "B")]
+    if bad or not versions:
+        raise ParameterError(f"--versions {args.versions!r}: each must be A or B")
+    if args.workers < 1:
+        raise ParameterError(f"--workers {args.workers}: must be >= 1")
+    settings = SamplerSettings(
+        n_walkers=args.walkers, n_ensembles=args.ensembles, max_steps=args.max_steps, min_steps=min(1000, args.max_steps), chunk=min(500, args.max_steps)
+    )
+    summary = run_batch(
+        cases, versions, args.out, settings=settings, scheduler=args.scheduler, n_workers=args.workers,
+        base_seed=args.seed, grid=args.grid, model_path=args.model, report=not args.no_report, modal_draws=args.modal_draws,
+    )
+    print(format_summary(summary))
+    print(f"\nsummary: {args.out}/summary.md, runs and reports in {args.out}/")
+    return 0
