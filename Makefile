@@ -8,7 +8,7 @@ OUT ?= out
 export OPENBLAS_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 
-.PHONY: setup run test test-slow bench lint format clean
+.PHONY: setup run test test-slow sbc bench lint format clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || { p=$$(.ci/find-python) && echo "creating $(VENV) with $$p" && $$p -m venv $(VENV); }
@@ -26,6 +26,9 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
+
+sbc: $(STAMP)
+	$(PY) analysis/bayes_sbc.py --replications 100 --workers 2 --out $(OUT)/sbc
 
 bench: $(STAMP)
 	$(PY) -m pytest -q tests/benchmarks --benchmark-enable --benchmark-columns=min,median,max,rounds

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from bayespelvis.bayes.coverage import coverage_study, format_coverage
+from bayespelvis.bayes.coverage import coverage_from_runs, coverage_study, format_coverage
 from bayespelvis.model.assembly import default_model
 
 
@@ -19,11 +19,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="out/coverage")
     parser.add_argument("--cases", default="1-7")
+    parser.add_argument("--from-runs", action="store_true", help="recompute the tests from the netCDF runs in --out")
     args = parser.parse_args()
     a, _, b = args.cases.partition("-")
     cases = list(range(int(a), int(b or a) + 1))
     t0 = time.perf_counter()
-    study = coverage_study(default_model(), cases, out_dir=args.out)
+    if args.from_runs:
+        paths = [Path(args.out) / f"case{c}_B.nc" for c in cases]
+        study = coverage_from_runs(default_model(), paths)
+    else:
+        study = coverage_study(default_model(), cases, out_dir=args.out)
     text = format_coverage(study)
     print(text)
     print(f"wall time {time.perf_counter() - t0:.0f} s")
@@ -33,9 +38,17 @@ def main() -> None:
         "n_outside": study.n_outside,
         "n_pairs": study.n_pairs,
         "binomial_p": study.binomial_p,
+        "correlated_p": study.correlated_p,
         "cases": [
-            {"case": r.case, "mahalanobis2": r.coverage.mahalanobis2, "p": r.coverage.p_value, "converged": r.converged,
-             "n_steps": r.n_steps, "z": r.coverage.z.tolist(), "quantile": r.coverage.quantile.tolist()}
+            {
+                "case": r.case,
+                "mahalanobis2": r.coverage.mahalanobis2,
+                "p": r.coverage.p_value,
+                "converged": r.converged,
+                "n_steps": r.n_steps,
+                "z": r.coverage.z.tolist(),
+                "quantile": r.coverage.quantile.tolist(),
+            }
             for r in study.cases
         ],
     }

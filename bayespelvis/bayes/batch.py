@@ -21,7 +21,7 @@ import numpy as np
 
 from bayespelvis.bayes.sampler import SamplerSettings
 
-__all__ = ["study_task", "run_batch", "format_summary"]
+__all__ = ["format_summary", "run_batch", "study_task"]
 
 
 def study_task(
@@ -58,8 +58,16 @@ def study_task(
     out.mkdir(parents=True, exist_ok=True)
     nc = out / f"case{case}_{version}.nc"
     res = run_study(
-        model, data, version, start=truth, settings=s, checkpoint=out / f"case{case}_{version}.h5", netcdf=nc,
-        truth=truth, modal_draws=modal_draws, meta={"case": case, "grid": grid},
+        model,
+        data,
+        version,
+        start=truth,
+        settings=s,
+        checkpoint=out / f"case{case}_{version}.h5",
+        netcdf=nc,
+        truth=truth,
+        modal_draws=modal_draws,
+        meta={"case": case, "grid": grid},
     )
     rng = np.random.default_rng(base_seed + case)
     post = res.posterior
@@ -84,16 +92,30 @@ def study_task(
     row.update({"ppc_p": ppc.p_value, "ppc_chi2_per_dof": ppc.chi2_per_dof, "ppc_flagged": bool(ppc.flagged)})
     lap = laplace_log_evidence(post, res.map)
     imp = importance_log_evidence(post, flat[rng.choice(flat.shape[0], min(5000, flat.shape[0]), replace=False)], rng)
-    row.update({"log_z_laplace": lap.log_z, "log_z_importance": imp.log_z, "log_z_importance_err": imp.log_z_err, "importance_rel_ess": imp.diagnostic})
+    row.update(
+        {
+            "log_z_laplace": lap.log_z,
+            "log_z_importance": imp.log_z,
+            "log_z_importance_err": imp.log_z_err,
+            "importance_rel_ess": imp.diagnostic,
+        }
+    )
     if res.modal is not None:
         zr = res.modal.damping_ratio
         row["damping_rel_sd"] = (zr.std(axis=0, ddof=1) / zr.mean(axis=0)).tolist()
         row["damping_bias_rel"] = (zr.mean(axis=0) / res.modal.reference.damping_ratio - 1).tolist()
-        row["frequency_bias_rel"] = (res.modal.frequency_hz.mean(axis=0) / res.modal.reference.frequency_hz - 1).tolist()
+        row["frequency_bias_rel"] = (
+            res.modal.frequency_hz.mean(axis=0) / res.modal.reference.frequency_hz - 1
+        ).tolist()
     if report:
         from bayespelvis.plots.report import write_report
 
-        write_report(load_run(nc), out / f"report_case{case}_{version}", modal=res.modal, table4_percent=table4_percent()[:, case - 1])
+        write_report(
+            load_run(nc),
+            out / f"report_case{case}_{version}",
+            modal=res.modal,
+            table4_percent=table4_percent()[:, case - 1],
+        )
     return row
 
 
@@ -127,8 +149,18 @@ def run_batch(
     try:
         futures = [
             client.submit(
-                study_task, c, v, str(out), sdict, base_seed, grid, model_path, report, modal_draws,
-                pure=False, key=f"case{c}-{v}",
+                study_task,
+                c,
+                v,
+                str(out),
+                sdict,
+                base_seed,
+                grid,
+                model_path,
+                report,
+                modal_draws,
+                pure=False,
+                key=f"case{c}-{v}",
             )
             for c in cases
             for v in versions
@@ -159,30 +191,65 @@ def _compare(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for case, runs in sorted(by_case.items()):
         if "A" not in runs or "B" not in runs:
             continue
-        with xr.open_datatree(runs["A"]["netcdf"], engine="h5netcdf") as da, xr.open_datatree(runs["B"]["netcdf"], engine="h5netcdf") as db:
+        with (
+            xr.open_datatree(runs["A"]["netcdf"], engine="h5netcdf") as da,
+            xr.open_datatree(runs["B"]["netcdf"], engine="h5netcdf") as db,
+        ):
             comp = compare_versions(
-                da, db, runs["A"]["log_z_importance"], runs["B"]["log_z_importance"],
-                runs["A"]["ppc_flagged"], runs["B"]["ppc_flagged"],
+                da,
+                db,
+                runs["A"]["log_z_importance"],
+                runs["B"]["log_z_importance"],
+                runs["A"]["ppc_flagged"],
+                runs["B"]["ppc_flagged"],
             )
         out.append({"case": case, **asdict(comp), "sentence": comp.sentence()})
     return out
 
 
+_RUN_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("case", "case", "d"),
+    ("version", "version", "s"),
+    ("converged", "converged", "yn"),
+    ("steps", "n_steps", "d"),
+    ("tau", "tau_max", ".0f"),
+    ("max R-hat", "max_rhat", ".4f"),
+    ("min ESS", "min_ess", ".0f"),
+    ("mahal^2", "mahalanobis2", ".3g"),
+    ("outside 95 %", "n_outside95", "d"),
+    ("PPC p", "ppc_p", ".3f"),
+    ("chi2/dof", "ppc_chi2_per_dof", ".3g"),
+    ("log Z (IS)", "log_z_importance", ".1f"),
+)
+
+
+def _cell(value: Any, fmt: str) -> str:
+    if fmt == "yn":
+        return "yes" if value else "NO"
+    if value is None:
+        return "-"
+    return format(value, fmt)
+
+
+def _table(header: Sequence[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return out + ["| " + " | ".join(r) + " |" for r in rows]
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """Markdown tables of the runs and of the A/B comparisons."""
-    lines = [
-        "| case | version | converged | steps | tau | max R-hat | min ESS | mahal^2 | outside 95 % | PPC p | chi2/dof | log Z (IS) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in summary["runs"]:
-        lines.append(
-            f"| {r['case']} | {r['version']} | {'yes' if r['converged'] else 'NO'} | {r['n_steps']} | {r['tau_max']:.0f} | "
-            f"{r['max_rhat']:.4f} | {r['min_ess']:.0f} | {r['mahalanobis2']:.3g} | {r['n_outside95']} | {r['ppc_p']:.3f} | "
-            f"{r['ppc_chi2_per_dof']:.3g} | {r['log_z_importance']:.1f} |"
-        )
+    runs = [[_cell(r[key], fmt) for _, key, fmt in _RUN_COLUMNS] for r in summary["runs"]]
+    lines = _table([h for h, _, _ in _RUN_COLUMNS], runs)
     if summary["comparisons"]:
-        lines += ["", "| case | elpd_loo B - A | SE | log BF B:A | verdict |", "|---|---|---|---|---|"]
-        for c in summary["comparisons"]:
-            bf = c["log_bayes_factor"]
-            lines.append(f"| {c['case']} | {c['elpd_diff']:.1f} | {c['diff_se']:.1f} | {bf if bf is None else format(bf, '.1f')} | {c['sentence']} |")
+        comp = [
+            [
+                str(c["case"]),
+                _cell(c["elpd_diff"], ".1f"),
+                _cell(c["diff_se"], ".1f"),
+                _cell(c["log_bayes_factor"], ".1f"),
+                c["sentence"],
+            ]
+            for c in summary["comparisons"]
+        ]
+        lines += ["", *_table(["case", "elpd_loo B - A", "SE", "log BF B:A", "verdict"], comp)]
     return "\n".join(lines)

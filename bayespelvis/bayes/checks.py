@@ -26,7 +26,7 @@ from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.noise import eq8_noise
 
-__all__ = ["Coverage", "coverage", "outside_count_null", "PredictiveCheck", "predictive_check"]
+__all__ = ["Coverage", "PredictiveCheck", "coverage", "outside_count_null", "predictive_check"]
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,9 @@ def coverage(
     )
 
 
-def outside_count_null(draws: list[NDArray[np.float64]], rng: np.random.Generator, n_sim: int = 5000) -> NDArray[np.int_]:
+def outside_count_null(
+    draws: list[NDArray[np.float64]], rng: np.random.Generator, n_sim: int = 5000
+) -> NDArray[np.int_]:
     """Null distribution of the number of truths outside their central 95 % intervals, over several posteriors.
 
     The marginal errors of one posterior are correlated (one data set informs

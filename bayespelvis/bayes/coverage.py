@@ -35,11 +35,12 @@ from scipy import stats
 from bayespelvis.bayes.checks import Coverage, coverage, outside_count_null
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.bayes.workflow import run_study
+from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.cases import get_case
 
-__all__ = ["CaseCoverage", "CoverageStudy", "coverage_study", "correlated_p_value", "format_coverage"]
+__all__ = ["CaseCoverage", "CoverageStudy", "correlated_p_value", "coverage_study", "format_coverage"]
 
 
 @dataclass(frozen=True)
@@ -103,14 +104,63 @@ def coverage_study(
         nc = None if out_dir is None else Path(out_dir) / f"case{c}_B.nc"
         if nc is not None:
             nc.parent.mkdir(parents=True, exist_ok=True)
-        res = run_study(model, data, "B", start=truth, settings=s, netcdf=nc, truth=truth, modal_draws=modal_draws, meta={"case": c, "grid": grid})
+        res = run_study(
+            model,
+            data,
+            "B",
+            start=truth,
+            settings=s,
+            netcdf=nc,
+            truth=truth,
+            modal_draws=modal_draws,
+            meta={"case": c, "grid": grid},
+        )
         prior = res.posterior.prior
         assert prior is not None
         flat = res.sampling.flat()
         cov = coverage(flat, truth, res.sampling.names, prior.lower, prior.upper)
         flats.append(flat)
         d = res.sampling.diagnostics
-        rows.append(CaseCoverage(c, cov, res.sampling.converged, res.sampling.n_steps, d.max_rhat_between, min(d.min_ess_bulk, d.min_ess_tail), str(nc or "")))
+        rows.append(
+            CaseCoverage(
+                c,
+                cov,
+                res.sampling.converged,
+                res.sampling.n_steps,
+                d.max_rhat_between,
+                min(d.min_ess_bulk, d.min_ess_tail),
+                str(nc or ""),
+            )
+        )
+    n_out = int(sum(int(np.sum(r.coverage.outside95)) for r in rows))
+    n_pairs = int(sum(r.coverage.z.size for r in rows))
+    p = float(stats.binomtest(n_out, n_pairs, 0.05).pvalue)
+    return CoverageStudy(
+        tuple(rows), n_out, n_pairs, p, correlated_p_value(n_out, flats, np.random.default_rng(base_seed))
+    )
+
+
+def coverage_from_runs(model: PelvisModel, paths: Sequence[str | Path], base_seed: int = 1000) -> CoverageStudy:
+    """The coverage study's tests recomputed from saved version-B runs (netCDF with the truth in ``meta``)."""
+    from bayespelvis.bayes.priors import model_prior
+    from bayespelvis.io.netcdf import load_run
+
+    rows, flats = [], []
+    for path in paths:
+        run = load_run(path)
+        if run.truth is None:
+            raise ParameterError(f"run {str(path)!r} carries no truth (not a synthetic case)")
+        prior = model_prior(model, run.names)
+        flat = run.flat()
+        cov = coverage(flat, run.truth, run.names, prior.lower, prior.upper)
+        diag = run.attrs.get("diagnostics", [])
+        rows.append(
+            CaseCoverage(
+                int(run.meta.get("case", 0)), cov, bool(run.attrs.get("converged", 0)), int(run.attrs.get("n_steps", 0)),
+                max(float(d["r_hat_nested"]) for d in diag), min(min(float(d["ess_bulk"]), float(d["ess_tail"])) for d in diag), str(path),
+            )
+        )
+        flats.append(flat)
     n_out = int(sum(int(np.sum(r.coverage.outside95)) for r in rows))
     n_pairs = int(sum(r.coverage.z.size for r in rows))
     p = float(stats.binomtest(n_out, n_pairs, 0.05).pvalue)
@@ -137,7 +187,11 @@ def format_coverage(study: CoverageStudy) -> str:
             cells.append(f"{z:8.2f}{mark}" if np.isfinite(z) else f"{'q=' + format(q, '.2f'):>8}{mark}")
         lines.append(f"{n:>10}" + "".join(cells))
     q999 = stats.chi2.ppf(0.999, len(names))
-    lines.append(f"{'mahal^2':>10}" + "".join(f"{r.coverage.mahalanobis2:9.1f}" for r in study.cases) + f"   (99.9 % of chi2_{len(names)}: {q999:.1f})")
+    lines.append(
+        f"{'mahal^2':>10}"
+        + "".join(f"{r.coverage.mahalanobis2:9.1f}" for r in study.cases)
+        + f"   (99.9 % of chi2_{len(names)}: {q999:.1f})"
+    )
     lines.append(f"{'p':>10}" + "".join(f"{r.coverage.p_value:9.3f}" for r in study.cases))
     lines.append(f"{'converged':>10}" + "".join(f"{'yes' if r.converged else 'NO':>9}" for r in study.cases))
     lines.append(
@@ -146,4 +200,3 @@ def format_coverage(study: CoverageStudy) -> str:
         f"{study.binomial_p:.3g}); * = outside"
     )
     return "\n".join(lines)
-

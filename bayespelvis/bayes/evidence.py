@@ -26,7 +26,7 @@ from scipy import special, stats
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.errors import ParameterError
 
-__all__ = ["Evidence", "laplace_log_evidence", "importance_log_evidence", "nested_log_evidence"]
+__all__ = ["Evidence", "importance_log_evidence", "laplace_log_evidence", "nested_log_evidence"]
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,11 @@ def nested_log_evidence(
     def transform(u: NDArray[np.float64]) -> NDArray[np.float64]:
         return prior.ppf(u)
 
-    sampler = dynesty.NestedSampler(loglike, transform, posterior.ndim, nlive=nlive, sample="rslice", bound="multi", rstate=rng)
+    sampler = dynesty.NestedSampler(
+        loglike, transform, posterior.ndim, nlive=nlive, sample="rslice", bound="multi", rstate=rng
+    )
     sampler.run_nested(dlogz=dlogz, maxcall=maxcall, print_progress=False)
     res = sampler.results
-    return Evidence(float(res.logz[-1]), float(res.logzerr[-1]), "nested", float(res.information[-1]), int(np.sum(res.ncall)))
+    return Evidence(
+        float(res.logz[-1]), float(res.logzerr[-1]), "nested", float(res.information[-1]), int(np.sum(res.ncall))
+    )

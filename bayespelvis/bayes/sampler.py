@@ -370,14 +370,21 @@ def sample_posterior(
     elapsed0 = float(history[-1].get("elapsed_s", 0.0)) if history else 0.0
     tau_prev: NDArray[np.float64] | None = np.asarray(history[-1]["tau"]) if history else None
     interrupted = False
-    converged = False
     diag: Diagnostics | None = None
+    done = bool(
+        history
+        and history[-1]["steps"] == min(s.iteration for s in samplers)
+        and (history[-1]["converged"] or history[-1]["steps"] >= settings.max_steps)
+    )
+    converged = done and bool(history[-1]["converged"])
     with _deferred_signals() as stop:
-        while True:
-            target = min(
-                settings.max_steps,
-                (min(s.iteration for s in samplers) // settings.chunk + 1) * settings.chunk,
-            )
+        while not done:
+            it = min(s.iteration for s in samplers)
+            recorded = history[-1]["steps"] if history else 0
+            # the next round boundary; a boundary already reached but not yet checked (interrupted between
+            # the last step and the check) is checked first, so that a resumed run decides as an uninterrupted one
+            boundary = it if (it % settings.chunk == 0 and it > recorded) else (it // settings.chunk + 1) * settings.chunk
+            target = min(settings.max_steps, boundary)
             for k, sampler in enumerate(samplers):
                 n = target - sampler.iteration
                 if n <= 0:

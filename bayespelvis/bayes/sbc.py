@@ -29,9 +29,9 @@ from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.noise import eq8_noise, noise_scale
-from bayespelvis.model.assembly import PelvisModel, default_model
+from bayespelvis.model.assembly import default_model
 
-__all__ = ["SBCResult", "sbc", "rank_uniformity"]
+__all__ = ["SBCResult", "rank_uniformity", "sbc"]
 
 #: Sampler settings of one replication: fixed length, no convergence stop (ranks need a fixed budget).
 SBC_SETTINGS = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=400, min_steps=800, max_steps=800)
@@ -76,7 +76,9 @@ def rank_uniformity(ranks: NDArray[np.int_], n_ranks: int, bins: int) -> NDArray
     return np.asarray(stats.chisquare(counts, axis=1).pvalue)
 
 
-def _replication(args: tuple[int, int, str, str, int, str | None]) -> tuple[NDArray[np.int_], NDArray[np.float64], float, float]:
+def _replication(
+    args: tuple[int, int, str, str, int, str | None],
+) -> tuple[NDArray[np.int_], NDArray[np.float64], float, float]:
     seed, n_ranks, grid, noise, steps, model_path = args
     from bayespelvis.model.assembly import build_model
     from bayespelvis.model.spec import load_model

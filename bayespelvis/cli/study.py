@@ -7,7 +7,7 @@ import argparse
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.errors import ParameterError
 
-__all__ = ["add_parser", "run", "parse_cases"]
+__all__ = ["add_parser", "parse_cases", "run"]
 
 
 def parse_cases(text: str) -> list[int]:
@@ -27,7 +27,9 @@ def parse_cases(text: str) -> list[int]:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
-    p = sub.add_parser("study", help="all cases x versions in parallel (dask), with reports and a summary", description=__doc__)
+    p = sub.add_parser(
+        "study", help="all cases x versions in parallel (dask), with reports and a summary", description=__doc__
+    )
     p.add_argument("--cases", default="1-7", help="cases, e.g. 1-7 or 1,3 (default 1-7)")
     p.add_argument("--versions", default="A,B", help="versions, e.g. A,B (default)")
     p.add_argument("--out", default="study", help="output folder")
@@ -39,7 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--grid", choices=["updating", "screening", "modal"], default="updating")
     p.add_argument("--seed", type=int, default=1000, help="data seed of case c: seed + c")
     p.add_argument("--no-report", action="store_true")
-    p.add_argument("--modal-draws", type=int, default=1000, help="posterior draws through the fixed-point solver per run")
+    p.add_argument(
+        "--modal-draws", type=int, default=1000, help="posterior draws through the fixed-point solver per run"
+    )
     p.add_argument("--model", metavar="FILE", help="model file (default: the embedded one)")
     p.set_defaults(run=run)
 
@@ -55,11 +59,24 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ParameterError(f"--workers {args.workers}: must be >= 1")
     settings = SamplerSettings(
-        n_walkers=args.walkers, n_ensembles=args.ensembles, max_steps=args.max_steps, min_steps=min(1000, args.max_steps), chunk=min(500, args.max_steps)
+        n_walkers=args.walkers,
+        n_ensembles=args.ensembles,
+        max_steps=args.max_steps,
+        min_steps=min(1000, args.max_steps),
+        chunk=min(500, args.max_steps),
     )
     summary = run_batch(
-        cases, versions, args.out, settings=settings, scheduler=args.scheduler, n_workers=args.workers,
-        base_seed=args.seed, grid=args.grid, model_path=args.model, report=not args.no_report, modal_draws=args.modal_draws,
+        cases,
+        versions,
+        args.out,
+        settings=settings,
+        scheduler=args.scheduler,
+        n_workers=args.workers,
+        base_seed=args.seed,
+        grid=args.grid,
+        model_path=args.model,
+        report=not args.no_report,
+        modal_draws=args.modal_draws,
     )
     print(format_summary(summary))
     print(f"\nsummary: {args.out}/summary.md, runs and reports in {args.out}/")

@@ -21,7 +21,7 @@ def case7_screening(model):
 
 @pytest.fixture(scope="session")
 def posterior7(model, case7_screening):
-    data, theta = case7_screening
+    data, _ = case7_screening
     return Posterior(FRFLikelihood(model, data, model.parameters.names))
 
 

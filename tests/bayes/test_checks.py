@@ -47,12 +47,15 @@ def test_laplace_posterior_covers_the_truth_in_all_seven_cases(model, capsys):
         assert cov.within(0.999), (c, cov.mahalanobis2)
         n_out += int(cov.outside95.sum())
         n_pairs += cov.z.size
-        lines.append(f"case {c}: mahal^2 {cov.mahalanobis2:5.1f} (p {cov.p_value:.3f}), outside 95 %: {int(cov.outside95.sum())}")
+        lines.append(
+            f"case {c}: mahal^2 {cov.mahalanobis2:5.1f} (p {cov.p_value:.3f}), outside 95 %: {int(cov.outside95.sum())}"
+        )
     p_binom = stats.binomtest(n_out, n_pairs, 0.05).pvalue
     p = correlated_p_value(n_out, flats, rng)
     with capsys.disabled():
         print(
-            "\nLaplace coverage, version B:\n" + "\n".join(lines)
+            "\nLaplace coverage, version B:\n"
+            + "\n".join(lines)
             + f"\n{n_out}/{n_pairs} outside; p = {p:.4f} with correlations (binomial as if independent: {p_binom:.2g})"
         )
     assert p > 0.001

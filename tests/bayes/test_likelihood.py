@@ -73,7 +73,9 @@ def test_eq6_weights_the_imaginary_part_tenfold(model, case7_screening):
     jef = FRFLikelihood(model, data, model.parameters.names, noise="jeffreys")
     s_jef = np.sum(np.abs(r) ** 2)
     n = 2 * r.size
-    assert_allclose(eq6(theta * 1.0001) - jef(theta * 1.0001), -0.5 * n * np.log(s / s_jef) + 0.5 * r.size * np.log(10), rtol=1e-10)
+    assert_allclose(
+        eq6(theta * 1.0001) - jef(theta * 1.0001), -0.5 * n * np.log(s / s_jef) + 0.5 * r.size * np.log(10), rtol=1e-10
+    )
 
 
 def test_eq8_exact_density_integrates_to_one_and_matches_samples(rng):

@@ -28,7 +28,14 @@ def test_datatree_round_trip(tmp_path, short_run, posterior7, case7_screening):
     dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, meta={"case": 7, "truth": theta})
     modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:10], theta, n_draws=None)
     dt = add_modal_posterior(dt, modal)
-    for group in ("posterior", "sample_stats", "log_likelihood", "observed_data", "posterior_predictive", "modal_posterior"):
+    for group in (
+        "posterior",
+        "sample_stats",
+        "log_likelihood",
+        "observed_data",
+        "posterior_predictive",
+        "modal_posterior",
+    ):
         assert group in dt.children
     path = save_datatree(dt, tmp_path / "run.nc")
     run = load_run(path)
@@ -49,7 +56,9 @@ def test_loo_runs_on_the_stored_run(tmp_path, short_run, posterior7):
     import arviz_stats
     import xarray as xr
 
-    path = save_datatree(to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=10), tmp_path / "r.nc")
+    path = save_datatree(
+        to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=10), tmp_path / "r.nc"
+    )
     with xr.open_datatree(path, engine="h5netcdf") as dt:
         import warnings
 
@@ -85,8 +94,24 @@ def test_load_run_rejects_other_files(tmp_path):
 def test_sample_command_json(tmp_path, capsys):
     out = tmp_path / "run.h5"
     code = main(
-        ["sample", "--case", "7", "--grid", "screening", "--walkers", "40", "--chunk", "50", "--max-steps", "100",
-         "--modal-draws", "5", "--out", str(out), "--json"]
+        [
+            "sample",
+            "--case",
+            "7",
+            "--grid",
+            "screening",
+            "--walkers",
+            "40",
+            "--chunk",
+            "50",
+            "--max-steps",
+            "100",
+            "--modal-draws",
+            "5",
+            "--out",
+            str(out),
+            "--json",
+        ]
     )
     assert code == 0
     obj = json.loads(capsys.readouterr().out)

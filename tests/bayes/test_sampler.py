@@ -45,7 +45,9 @@ def test_start_outside_the_prior_is_a_clear_error(posterior7, case7_screening):
     _, theta = case7_screening
     bad = theta.copy()
     bad[2] *= 2.0
-    with pytest.raises(ParameterError, match=r"start point lies outside the prior: m_sac=0\.72 not in \[0\.252, 0\.468\]"):
+    with pytest.raises(
+        ParameterError, match=r"start point lies outside the prior: m_sac=0\.72 not in \[0\.252, 0\.468\]"
+    ):
         find_map(posterior7, bad)
 
 

@@ -1,0 +1,35 @@
+"""The dask study command on a tiny configuration."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bayespelvis.cli.main import main
+from bayespelvis.cli.study import parse_cases
+from bayespelvis.errors import ParameterError
+
+
+def test_parse_cases():
+    assert parse_cases("1-7") == [1, 2, 3, 4, 5, 6, 7]
+    assert parse_cases("3,1,2-2") == [1, 2, 3]
+    with pytest.raises(ParameterError, match=r"cases run from 1 to 7"):
+        parse_cases("0-3")
+    with pytest.raises(ParameterError, match=r"expected e\.g\. 1-7"):
+        parse_cases("one")
+
+
+def test_study_runs_both_versions_on_a_local_cluster(tmp_path, capsys):
+    code = main(
+        ["study", "--cases", "7", "--versions", "A,B", "--grid", "screening", "--walkers", "40", "--max-steps", "100",
+         "--modal-draws", "5", "--no-report", "--workers", "2", "--out", str(tmp_path)]
+    )
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    runs = {r["version"]: r for r in summary["runs"]}
+    assert set(runs) == {"A", "B"}
+    assert runs["A"]["ppc_flagged"] and not runs["B"]["ppc_flagged"]
+    (comp,) = summary["comparisons"]
+    assert comp["verdict"] == "B" and comp["ppc_decided"]
+    assert (tmp_path / "case7_A.nc").exists() and (tmp_path / "summary.md").exists()
