@@ -7,6 +7,7 @@ shapes, residual terms) -> linearized standard deviations.
 
 from __future__ import annotations
 
+import itertools
 import time
 from typing import Any
 
@@ -22,11 +23,15 @@ from bayespelvis.identify.results import IdentifiedModes, StabilizationDiagram, 
 from bayespelvis.identify.stabilization import SelectionCriteria, StabilityCriteria, build_diagram, select_poles
 from bayespelvis.identify.uncertainty import pole_covariance
 
-__all__ = ["WEIGHTINGS", "identify_rational", "missing_peaks", "output_weights", "split_band"]
+__all__ = ["LSFD_PARTNERS", "WEIGHTINGS", "identify_rational", "missing_peaks", "output_weights", "split_band"]
 
 #: Named weightings of the outputs: ``uniform`` (w = 1, right for equal noise on every FRF, as Eq. 8)
 #: and ``rms`` (w_o = 1 / rms|H_o|, every FRF counts alike whatever its level).
 WEIGHTINGS = ("uniform", "rms")
+#: Partner residues of the LSFD step: ``conjugate`` (a real system, ``R^*`` at ``lambda^*``) or
+#: ``independent`` (a free complex residue at ``lambda^*``, for systems without conjugate symmetry
+#: such as hysteretic damping).
+LSFD_PARTNERS = ("conjugate", "independent")
 
 
 def output_weights(band: BandData, weighting: str | ArrayLike) -> NDArray[np.float64]:
@@ -104,7 +109,7 @@ def _boundaries(bands: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """Part of the frequency axis each sub-band answers for (geometric middle of the overlaps)."""
     order = sorted(range(len(bands)), key=lambda i: -bands[i][1])
     cuts = {order[0]: [np.inf, -np.inf]}
-    for a, b in zip(order[:-1], order[1:], strict=True):
+    for a, b in itertools.pairwise(order):
         lo_a, hi_b = bands[a][0], bands[b][1]
         cut = float(np.sqrt(max(lo_a, 1e-12) * max(hi_b, 1e-12))) if hi_b > lo_a else 0.5 * (lo_a + hi_b)
         cuts[a][1] = cut
@@ -133,8 +138,11 @@ def identify_rational(
     subbands: str | list[tuple[float, float]] | None = "auto",
     subband_ratio: float = 4.0,
     noise_compensation: bool | float = True,
+    lsfd_partner: str = "conjugate",
 ) -> IdentifiedModes:
     """Run the common path; see :func:`~bayespelvis.identify.polymax.polymax`."""
+    if lsfd_partner not in LSFD_PARTNERS:
+        raise ParameterError(f"lsfd_partner {lsfd_partner!r} must be one of {LSFD_PARTNERS}")
     from dataclasses import replace
 
     t0 = time.perf_counter()
@@ -161,7 +169,7 @@ def identify_rational(
     parts = []
     chosen: list[NDArray[np.intp]] = []
     offset = 0
-    for k, ((lo, hi), (c_lo, c_hi)) in enumerate(zip(bands, cores, strict=True)):
+    for (lo, hi), (c_lo, c_hi) in zip(bands, cores, strict=True):
         sb = _sub(band, lo, hi)
         n_ok = orders[orders <= sb.frequency_hz.size - 2]
         if n_ok.size < min(3, orders.size):
@@ -172,7 +180,8 @@ def identify_rational(
             continue
         if n_ok.size < orders.size:
             warnings.append(
-                f"{method}: sub-band {lo:g}-{hi:g} Hz holds {sb.frequency_hz.size} lines: orders above {n_ok.max()} skipped"
+                f"{method}: sub-band {lo:g}-{hi:g} Hz holds {sb.frequency_hz.size} lines: "
+                f"orders above {n_ok.max()} skipped"
             )
         w = output_weights(sb, weighting)
         rls = RationalLS(sb.omega, sb.H, w, int(n_ok.max()), basis)
@@ -236,14 +245,18 @@ def identify_rational(
             labels=band.labels,
             info=info,
         )
-    fit = lsfd(band, poles, residuals=residuals)
+    sym = lsfd_partner == "conjugate"
+    n_m = poles.size
+    fit = lsfd(band, poles if sym else np.r_[poles, poles.conj()], residuals=residuals, symmetric=sym)
     if not fit.rank_ok:
         warnings.append(f"{method}: LSFD basis is rank deficient (coincident poles) in band, {span}")
     std_f = np.full(poles.size, np.nan)
     std_z = np.full(poles.size, np.nan)
     if uncertainty:
-        cov = pole_covariance(band, poles, residuals=residuals, sigma=sigma)
-        std_f, std_z = cov.std_frequency_hz, cov.std_damping_ratio
+        cov = pole_covariance(
+            band, poles if sym else np.r_[poles, poles.conj()], residuals=residuals, symmetric=sym, sigma=sigma
+        )
+        std_f, std_z = cov.std_frequency_hz[:n_m], cov.std_damping_ratio[:n_m]
         info["sigma"] = cov.sigma
         info["sigma_source"] = cov.sigma_source
     info["lsfd_rms_error"] = fit.rms_error
@@ -252,9 +265,9 @@ def identify_rational(
     return IdentifiedModes(
         method=method,
         poles=poles,
-        shapes=fit.shapes,
-        participation=fit.participation,
-        residues=fit.residues,
+        shapes=fit.shapes[:, :n_m],
+        participation=fit.participation[:, :n_m],
+        residues=fit.residues[:, :, :n_m],
         lower_residual=fit.lower_residual,
         upper_residual=fit.upper_residual,
         kind=band.kind,
@@ -269,9 +282,7 @@ def identify_rational(
     )
 
 
-def _poles_shapes(
-    rls: RationalLS, n: int, noise_power: float
-) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+def _poles_shapes(rls: RationalLS, n: int, noise_power: float) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     fit = rls.fit(n, noise_power)
     return fit.poles, fit.shapes
 

@@ -151,13 +151,16 @@ class RationalLS:
         beta = -X @ alpha  # (n_out, n+1, n_in)
         blocks = alpha.reshape(n + 1, ni, ni)
         roots, vecs = self._roots(blocks)
+        roots = roots.astype(complex)
+        poles: NDArray[np.complex128]
+        phi: NDArray[np.complex128]
         if self.basis == "z":
             with np.errstate(divide="ignore", invalid="ignore"):
-                poles = np.log(roots) / self.dt
+                poles = np.asarray(np.log(roots) / self.dt, dtype=complex)
             phi = roots[None, :] ** np.arange(n + 1)[:, None]  # (n+1, n_poles)
         else:
             poles = 1j * self.omega_top * roots
-            phi = np.cos(np.arange(n + 1)[:, None] * np.arccos(roots.astype(complex))[None, :])
+            phi = np.cos(np.arange(n + 1)[:, None] * np.arccos(roots)[None, :])
             phi = phi * (1j ** (np.arange(n + 1) % 4))[:, None]
         # B_o(root) v: (n_out, n_poles)
         b_at = np.einsum("rp,ori->oip", phi, beta)

@@ -39,7 +39,8 @@ class VarPro:
         if "lower" in residuals and band.power < 2:
             keep &= band.frequency_hz > 0
         self.keep = keep
-        self.basis = PoleResidueBasis(band.omega[keep], band.power, symmetric, "lower" in residuals, "upper" in residuals)
+        lower, upper = "lower" in residuals, "upper" in residuals
+        self.basis = PoleResidueBasis(band.omega[keep], band.power, symmetric, lower, upper)
         h = band.H[:, :, keep].reshape(band.n_out * band.n_in, -1)
         self.y = stack(h)  # (2N, n_rhs)
         self.n_rhs = self.y.shape[1]

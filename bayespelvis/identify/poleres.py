@@ -22,6 +22,7 @@ rational function with 36 poles that are not conjugate pairs.
 
 from __future__ import annotations
 
+import itertools
 import time
 from typing import Any
 
@@ -120,6 +121,13 @@ def poleres(
     opt, full = _optimize(vp, lam0, symmetric, max_nfev)
     design, coef, resid = vp.solve(full)
     s_known = sigma if sigma is not None else (float(b.noise_g) / np.sqrt(2.0) if b.noise_g else None)
+    if s_known is None:
+        # the noise level of the mode-addition test, estimated from the fit error; never below 1e-5 of
+        # the largest FRF value (what a modal model of a measured structure can be asked for)
+        _f, _x, s_est = residual_peaks(
+            b.frequency_hz[vp.keep], (resid[: int(vp.keep.sum())] + 1j * resid[int(vp.keep.sum()) :]).T
+        )
+        s_known = max(s_est, 1e-5 * float(np.max(np.abs(b.H))))
     added: list[float] = []
     for _ in range(int(add_modes)):
         f_res = b.frequency_hz[vp.keep]
@@ -137,7 +145,7 @@ def poleres(
         partners = None if symmetric else full[n_now:]
         opt_c, full_c = _insert_mode(vp, lam_now, partners, new, symmetric, max_nfev)
         cand = full_c[: n_now + 1]
-        _d, coef_c, resid_c = vp.solve(full_c)
+        _d, _coef_c, resid_c = vp.solve(full_c)
         gain = (np.sum(resid**2) - np.sum(resid_c**2)) / s_used**2
         dof = (2 + 2 * vp.n_rhs) * (1 if symmetric else 2)
         lam_c = full_c[: cand.size]
@@ -159,12 +167,12 @@ def poleres(
     bad = (lam.real >= 0) | (lam.imag < 2 * np.pi * b.band_hz[0]) | (lam.imag > 2 * np.pi * b.band_hz[1])
     for k in np.flatnonzero(bad):
         warnings.append(
-            f"poleres: mode {k + 1} moved to {frequency_of(lam[k : k + 1])[0]:.4g} Hz, zeta {damping_of(lam[k : k + 1])[0]:.3g}"
-            f" (unstable or outside {band_txt}), {n} modes"
+            f"poleres: mode {k + 1} moved to {frequency_of(lam[k : k + 1])[0]:.4g} Hz, "
+            f"zeta {damping_of(lam[k : k + 1])[0]:.3g} (unstable or outside {band_txt}), {n} modes"
         )
     half = np.abs(lam) * np.maximum(damping_of(lam), 2e-3)
     order = np.argsort(lam.imag)
-    for a, c in zip(order[:-1], order[1:], strict=True):
+    for a, c in itertools.pairwise(order):
         if abs(lam[c] - lam[a]) < 0.2 * max(half[a], half[c]):
             warnings.append(
                 f"poleres: modes at {frequency_of(lam[[a]])[0]:.5g} and {frequency_of(lam[[c]])[0]:.5g} Hz "

@@ -44,6 +44,7 @@ def polymax(
     subbands: str | list[tuple[float, float]] | None = "auto",
     subband_ratio: float = 4.0,
     noise_compensation: bool | float = True,
+    lsfd_partner: str = "conjugate",
 ) -> IdentifiedModes:
     """Identify modes with PolyMAX + LSFD.
 
@@ -82,6 +83,10 @@ def polymax(
         (bias-compensated least squares, see :meth:`~bayespelvis.identify._rational.RationalLS.fit`):
         True uses the data's declared Eq. 8 ``g`` (nothing when none is declared),
         a float is the noise ``g`` (``E|e|^2 = g^2``), False turns it off.
+    lsfd_partner : {"conjugate", "independent"}
+        Residue at the partner pole ``lambda^*`` in the LSFD step: the conjugate
+        of ``R`` (a real system, default) or an independent complex residue (a
+        system without conjugate symmetry, e.g. hysteretic damping, Eq. 1 with ``f_c > 0``).
 
     Returns
     -------
@@ -104,4 +109,5 @@ def polymax(
         subbands,
         subband_ratio,
         noise_compensation,
+        lsfd_partner,
     )

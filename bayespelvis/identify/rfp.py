@@ -41,6 +41,7 @@ def rfp(
     subbands: str | list[tuple[float, float]] | None = "auto",
     subband_ratio: float = 4.0,
     noise_compensation: bool | float = True,
+    lsfd_partner: str = "conjugate",
 ) -> IdentifiedModes:
     """Identify modes with the two-step global RFP.
 
@@ -65,4 +66,5 @@ def rfp(
         subbands,
         subband_ratio,
         noise_compensation,
+        lsfd_partner,
     )

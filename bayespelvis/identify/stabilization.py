@@ -190,7 +190,7 @@ def select_poles(
     else:
         d = _distance(diagram.poles[stable], diagram.shapes[:, stable], selection)
         labels = fcluster(linkage(squareform(d, checks=False), method="complete"), t=1.0, criterion="distance")
-    chosen = []
+    chosen: list[int] = []
     for c in np.unique(labels):
         members = stable[labels == c]
         n_orders = np.unique(diagram.order[members]).size
@@ -212,7 +212,11 @@ def select_poles(
         if counts.max() > 1:
             o = int(np.argmax(counts))
             warnings.append(
-                (f_med, f"{method}: {counts.max()} poles near {f_med:.4g} Hz at order {o} in {band}: duplicated pole, one kept")
+                (
+                    f_med,
+                    f"{method}: {counts.max()} poles near {f_med:.4g} Hz at order {o} in {band}: duplicated pole, "
+                    "one kept",
+                )
             )
         med = np.median(diagram.poles[members].real) + 1j * np.median(diagram.poles[members].imag)
         chosen.append(int(at_top[np.argmin(np.abs(diagram.poles[at_top] - med))]))
