@@ -111,6 +111,15 @@ def poleres(
     else:
         lam0 = np.atleast_1d(np.asarray(start, dtype=complex))
     lam0 = lam0[np.argsort(lam0.imag)]
+    if lam0.size > 1:
+        hb = np.abs(lam0) * np.maximum(damping_of(lam0), 2e-3)
+        dup = np.r_[False, np.abs(np.diff(lam0)) < 0.2 * np.maximum(hb[1:], hb[:-1])]
+        for k in np.flatnonzero(dup):
+            warnings.append(
+                f"poleres: starting poles at {frequency_of(lam0[k - 1 : k + 1])[0]:.5g} and "
+                f"{frequency_of(lam0[k : k + 1])[0]:.5g} Hz coincide: duplicated pole, one kept"
+            )
+        lam0 = lam0[~dup]
     if lam0.size == 0:
         raise DataError(f"no starting poles in band {b.band_hz[0]:g}-{b.band_hz[1]:g} Hz")
     if np.any(lam0.imag <= 0) or np.any(lam0.real >= 0):

@@ -221,6 +221,7 @@ def select_poles(
         med = np.median(diagram.poles[members].real) + 1j * np.median(diagram.poles[members].imag)
         chosen.append(int(at_top[np.argmin(np.abs(diagram.poles[at_top] - med))]))
     idx = np.array(sorted(chosen, key=lambda i: diagram.poles[i].imag), dtype=np.intp)
+    idx = _merge_duplicates(diagram, idx, cluster, selection, method, band, warnings)
     selected[idx] = True
     p = diagram.poles[idx]
     half = np.abs(p) * np.maximum(damping_of(p), selection.zeta_floor)
@@ -236,3 +237,41 @@ def select_poles(
                 )
             )
     return replace(diagram, cluster=cluster, selected=selected), idx, warnings
+
+
+def _merge_duplicates(
+    diagram: StabilizationDiagram,
+    idx: NDArray[np.intp],
+    cluster: NDArray[np.int_],
+    selection: SelectionCriteria,
+    method: str,
+    band: str,
+    warnings: list[tuple[float, str]],
+) -> NDArray[np.intp]:
+    """Keep one of two selected poles closer than ``cluster_width`` half bandwidths (the larger cluster's).
+
+    Such a pair passed the clustering only because its shape estimates differ (MAC below
+    ``cluster_mac``), which for one physical mode happens when its shape is noisy.
+    """
+    keep = list(idx)
+    changed = True
+    while changed and len(keep) > 1:
+        changed = False
+        p = diagram.poles[keep]
+        half = np.abs(p) * np.maximum(damping_of(p), selection.zeta_floor) * selection.cluster_width
+        for a in range(len(keep) - 1):
+            if abs(p[a + 1] - p[a]) < max(half[a], half[a + 1]):
+                size = [int(np.sum(cluster == cluster[keep[a + i]])) for i in (0, 1)]
+                drop = a if size[0] < size[1] else a + 1
+                f_pair = frequency_of(p[a : a + 2])
+                warnings.append(
+                    (
+                        float(f_pair[0]),
+                        f"{method}: two selected poles at {f_pair[0]:.5g} and {f_pair[1]:.5g} Hz in {band} are closer "
+                        f"than {selection.cluster_width} half bandwidths: duplicated pole, one kept",
+                    )
+                )
+                keep.pop(drop)
+                changed = True
+                break
+    return np.array(keep, dtype=np.intp)
