@@ -114,10 +114,11 @@ def prepare(
             raise DataError(f"frequency axis is not strictly increasing: {f[i]} Hz then {f[i + 1]} Hz")
         if f[0] < 0:
             raise DataError(f"frequency axis starts below 0 Hz: {f[0]}")
+        shape = h.shape
         if h.ndim == 2:
             h = h[:, None, :]
         if h.ndim != 3 or h.shape[-1] != f.size:
-            raise DataError(f"FRFs have shape {h.shape}, expected (n_out, {f.size}) or (n_out, n_in, {f.size})")
+            raise DataError(f"FRFs have shape {shape}, expected (n_out, {f.size}) or (n_out, n_in, {f.size})")
         if not np.all(np.isfinite(h)):
             bad = np.argwhere(~np.isfinite(h))[0]
             raise DataError(f"FRF {int(bad[0])} has a NaN or infinite value at {f[bad[-1]]} Hz")

@@ -11,15 +11,21 @@ the conjugates of its 18 lower ones (the coefficients are complex; some lower
 poles even have a positive real part, the non-causality of hysteretic damping at
 negative frequencies). Any estimator that fits a rational function or a
 pole-residue model to the FRFs converges, on noise-free data, to the exact poles,
-not to the fixed point: the fixed point replaces ``omega`` by the damped
-``omega_r = Im lambda`` in ``D / omega`` and ``K' omega``, while the exact pole
-satisfies ``Q(lambda) = 0`` at the complex ``lambda`` itself, i.e. with
-``j omega -> lambda`` including its real part. The two agree when ``f_c = 0``
-(no hysteretic term: ``K'`` alone is a real frequency-proportional stiffness, and
-``K' omega`` with ``omega = lambda / j`` differs from ``K' omega_r`` only by
-``-j K' sigma``, a damping-like term second order in ``sigma``) and move apart
-with ``f_c`` and with the damping: case 7 mode 8 (zeta 7.5 %) lies at 27.999 Hz
-(fixed point) vs 28.132 Hz (exact).
+not to the fixed point. The fixed point freezes ``K' omega`` and ``D / omega`` at the
+damped frequency ``omega_r = Im lambda``; the exact pole solves ``Q(lambda) = 0`` with the
+complex ``lambda`` itself, i.e. ``omega -> lambda / j = omega_r + j sigma``. Written at
+the pole, ``-j K' lambda = K' omega_r + j K' sigma``: the frequency-dependent stiffness
+adds a damping-like term ``j K' sigma`` that the fixed point drops, first order in
+``K' omega / K = f_k omega / (4 omega_max)``. So with ``f_c = 0`` the frequencies agree
+(the difference is second order in ``sigma``) but the damping ratios do not: up to
+4.5 % (``f_k = 0.5``) and 8.9 % (``f_k = 1``) relative, growing with the mode's
+frequency (mode 18). The hysteretic term ``j D`` (``f_c > 0``) moves the frequencies
+too: up to 0.14 % (``f_c = 0.5``) and 0.48 % (``f_c = 1``, mode 8 at 7.5 % damping,
+27.999 vs 28.132 Hz). These are the patterns of the paper's SDT errors (Fig. 8:
+damping errors driven by ``f_k``, growing from mode 8 to mode 18 and reaching 9 %
+at ``f_k = 1``; frequency errors of modes 6-10 growing with ``f_c``, largest for
+mode 8): an output-error fit converges to the exact poles, and measured against
+the fixed point it shows the difference of the two truths.
 
 :func:`compare` pairs identified modes with a truth (Hungarian algorithm on
 ``(1 - MAC) + |Delta lambda| / |lambda|``, a pair counts only within

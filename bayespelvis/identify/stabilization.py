@@ -37,7 +37,10 @@ from bayespelvis.errors import ParameterError
 from bayespelvis.identify.results import StabilizationDiagram, damping_of, frequency_of
 from bayespelvis.modal.tracking import mac_matrix
 
-__all__ = ["SelectionCriteria", "StabilityCriteria", "build_diagram", "select_poles"]
+#: Poles within this fraction of the band's upper edge are dropped (edge roots, not modes).
+EDGE_MARGIN = 2e-3
+
+__all__ = ["EDGE_MARGIN", "SelectionCriteria", "StabilityCriteria", "build_diagram", "select_poles"]
 
 
 @dataclass(frozen=True)
@@ -107,7 +110,8 @@ def build_diagram(
     prev_p: NDArray[np.complex128] | None = None
     prev_v: NDArray[np.complex128] | None = None
     for n, p, v in fits:
-        keep = (p.imag > 0) & (p.imag >= lo) & (p.imag <= hi) & np.isfinite(p)
+        # a pole at the top edge is the z = -1 (Nyquist) root that absorbs the growth of s^p terms
+        keep = (p.imag > 0) & (p.imag >= lo) & (p.imag < hi * (1 - EDGE_MARGIN)) & np.isfinite(p)
         p, v = p[keep], _unit(v[:, keep])
         st = np.full(p.size, "o", dtype="<U1")
         if prev_p is not None and prev_p.size and p.size and prev_v is not None:

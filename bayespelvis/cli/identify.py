@@ -1,0 +1,136 @@
+"""``bayespelvis identify``: modal parameters from FRFs in a UFF 58 file (PolyMAX, RFP or pole/residue fit)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+import numpy as np
+
+from bayespelvis.cli.common import output_path, print_json
+from bayespelvis.errors import ParameterError
+from bayespelvis.identify.results import IdentifiedModes
+
+__all__ = ["METHODS", "add_parser", "format_table", "mode_table", "run"]
+
+METHODS = ("polymax", "rfp", "poleres")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
+    p = sub.add_parser("identify", help="identify modes from FRFs in a UFF 58 file", description=__doc__)
+    p.add_argument("data", metavar="DATA.uff", help="UFF file with datasets 58 (FRFs of one reference)")
+    p.add_argument("--method", choices=METHODS, default="polymax", help="estimator (default polymax)")
+    p.add_argument("--band", type=float, nargs=2, metavar=("F_MIN", "F_MAX"), help="band in Hz (default: all lines)")
+    p.add_argument("--order-max", type=int, default=60, help="highest model order (default 60)")
+    p.add_argument("--order-min", type=int, default=2, help="lowest model order of the diagram (default 2)")
+    p.add_argument(
+        "--subbands",
+        choices=("auto", "none"),
+        default="auto",
+        help="split the band into overlapping sub-bands of frequency ratio 4 (auto, default) or not",
+    )
+    p.add_argument(
+        "--partner",
+        choices=("conjugate", "free"),
+        default="conjugate",
+        help="partner poles: conjugate (a real system, default) or free (e.g. hysteretic damping); "
+        "for polymax/rfp 'free' gives the LSFD step independent partner residues",
+    )
+    p.add_argument("--add-modes", type=int, default=0, help="poleres: modes that may be added from the fit error")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE.png", help="write the stabilization diagram (with the CMIF)")
+    p.set_defaults(run=run)
+
+
+def mode_table(result: IdentifiedModes) -> list[dict[str, Any]]:
+    """``modes`` list: SI units, damping ratios as fractions, shapes as real and imaginary parts."""
+    out = []
+    for k in range(result.n_modes):
+        out.append(
+            {
+                "mode": k + 1,
+                "frequency_hz": float(result.frequency_hz[k]),
+                "damping_ratio": float(result.damping_ratio[k]),
+                "std_frequency_hz": float(result.std_frequency_hz[k]),
+                "std_damping_ratio": float(result.std_damping_ratio[k]),
+                "pole_real": float(result.poles[k].real),
+                "pole_imag": float(result.poles[k].imag),
+                "mode_shape_re": result.shapes[:, k].real.tolist(),
+                "mode_shape_im": result.shapes[:, k].imag.tolist(),
+            }
+        )
+    return out
+
+
+def format_table(result: IdentifiedModes, source: str) -> str:
+    """Plain-text modal table (frequency Hz, damping %, standard deviations)."""
+    lines = [
+        f"{result.method}: {result.n_modes} modes from {source} ({result.kind}, {len(result.labels)} FRFs), "
+        f"band {result.band_hz[0]:g}-{result.band_hz[1]:g} Hz",
+        f"{'mode':>4} {'freq (Hz)':>12} {'sd (Hz)':>10} {'damping (%)':>12} {'sd (%)':>9}",
+    ]
+    for k in range(result.n_modes):
+        lines.append(
+            f"{k + 1:>4} {result.frequency_hz[k]:12.4f} {result.std_frequency_hz[k]:10.2e} "
+            f"{100 * result.damping_ratio[k]:12.4f} {100 * result.std_damping_ratio[k]:9.2e}"
+        )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bayespelvis.identify import polymax, rfp
+    from bayespelvis.identify.poleres import poleres
+    from bayespelvis.io.uff import read_uff
+
+    if args.order_max < 2:
+        raise ParameterError(f"--order-max {args.order_max}: must be >= 2")
+    if not 1 <= args.order_min <= args.order_max:
+        raise ParameterError(f"--order-min {args.order_min}: must lie in 1..--order-max ({args.order_max})")
+    if args.add_modes < 0:
+        raise ParameterError(f"--add-modes {args.add_modes}: must be >= 0")
+    if args.band is not None and not args.band[0] < args.band[1]:
+        raise ParameterError(f"--band {args.band[0]:g} {args.band[1]:g}: lower edge must be below upper edge")
+    plot = output_path(args.plot) if args.plot else None
+    data = read_uff(args.data)
+    band = tuple(args.band) if args.band is not None else None
+    opts: dict[str, Any] = {
+        "band": band,
+        "order_max": args.order_max,
+        "order_min": args.order_min,
+        "subbands": "auto" if args.subbands == "auto" else None,
+        "lsfd_partner": "independent" if args.partner == "free" else "conjugate",
+    }
+    if args.method == "polymax":
+        result = polymax(data, **opts)
+    elif args.method == "rfp":
+        result = rfp(data, **opts)
+    else:
+        start = polymax(data, **{**opts, "uncertainty": False})
+        result = poleres(data, start=start, band=band, partner=args.partner, add_modes=args.add_modes)
+    if plot is not None:
+        from bayespelvis.identify._input import prepare
+        from bayespelvis.identify.indicators import cmif
+        from bayespelvis.plots.identify import plot_stabilization
+
+        b = prepare(data, band)
+        fig = plot_stabilization(result, indicator=(b.frequency_hz, cmif(b)[0]), title=f"{args.method}: {args.data}")
+        fig.savefig(plot, dpi=120)
+    if args.json:
+        print_json(
+            {
+                "method": result.method,
+                "source": str(args.data),
+                "kind": result.kind,
+                "band_hz": [float(x) for x in result.band_hz],
+                "order_max": args.order_max,
+                "labels": list(result.labels),
+                "modes": mode_table(result),
+                "warnings": list(result.warnings),
+            }
+        )
+    else:
+        print(format_table(result, str(args.data)))
+        for w in result.warnings:
+            print(f"warning: {w}", file=sys.stderr)
+    return 0 if np.all(np.isfinite(result.frequency_hz)) else 1

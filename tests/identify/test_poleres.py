@@ -1,0 +1,101 @@
+"""Pole/residue output-error fit (Eq. 5): convergence, calibrated standard deviations, free partners, added modes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.identify import polymax
+from bayespelvis.identify.lsfd import modal_synthesis
+from bayespelvis.identify.poleres import poleres
+from tests.identify.conftest import modal_system
+
+F = np.linspace(20.0, 200.0, 361)
+MODES = [50.0, 90.0, 150.0]
+ZETAS = [0.02, 0.01, 0.015]
+
+
+def test_poleres_converges_from_a_perturbed_start_on_noise_free_data():
+    data, poles, _ = modal_system(F, MODES, ZETAS, n_out=4, seed=1)
+    start = poles * (1 + 0.003) + 0.3
+    r = poleres(data, start=start)
+    assert_allclose(r.poles, poles, rtol=1e-9)
+    assert r.info["status"] > 0
+
+
+def test_standard_deviations_match_the_scatter_of_the_estimates():
+    """Monte Carlo: 60 noise draws; the linearized SDs predict the spread within 25 %, no bias beyond 4 SE."""
+    from dataclasses import replace
+
+    clean, poles, _ = modal_system(F, MODES, ZETAS, n_out=4, seed=1)
+    g = 1e-3 * float(np.max(np.abs(clean.H)))
+    est, sds = [], []
+    for seed in range(60):
+        rng = np.random.default_rng(1000 + seed)
+        e = g / np.sqrt(2) * (rng.normal(size=clean.H.shape) + 1j * rng.normal(size=clean.H.shape))
+        r = poleres(replace(clean, H=clean.H + e, noise_g=g), start=poles)
+        est.append(np.r_[r.frequency_hz, r.damping_ratio])
+        sds.append(np.r_[r.std_frequency_hz, r.std_damping_ratio])
+    est, sds = np.array(est), np.array(sds)
+    ratio = est.std(axis=0, ddof=1) / sds.mean(axis=0)
+    assert np.all(np.abs(ratio - 1) < 0.25), ratio
+    truth = np.r_[np.imag(poles) / (2 * np.pi), -np.real(poles) / np.abs(poles)]
+    z = (est.mean(axis=0) - truth) / (sds.mean(axis=0) / np.sqrt(len(est)))
+    assert np.all(np.abs(z) < 4), z
+
+
+def test_free_partners_fit_a_system_without_conjugate_symmetry():
+    rng = np.random.default_rng(8)
+    w = 2 * np.pi * F
+    up = np.array([-3.0 + 2j * np.pi * 60, -4.0 + 2j * np.pi * 130])
+    lo = np.array([1.0 - 2j * np.pi * 59, 2.0 - 2j * np.pi * 128])
+    res = rng.normal(size=(4, 4)) + 1j * rng.normal(size=(4, 4))
+    h = modal_synthesis(w, np.r_[up, lo], res, symmetric=False)
+    free = poleres((F, h), start=up * 1.001, partner="free")
+    assert_allclose(free.poles, up, rtol=1e-8)
+    # the partner poles lie off the data's (positive) frequencies; their effect is smooth and partly taken
+    # up by the residual terms, so they are determined only roughly
+    assert_allclose(free.info["partner_poles"], lo, rtol=0.05)
+    conj = poleres((F, h), start=up * 1.001, partner="conjugate")
+    assert np.max(np.abs(conj.poles - up) / np.abs(up)) > 100 * np.max(np.abs(free.poles - up) / np.abs(up))
+
+
+def test_a_mode_missing_from_the_start_is_added_and_reported():
+    data, poles, _ = modal_system(F, MODES, ZETAS, n_out=4, seed=1, noise_rel=1e-4)
+    r = poleres(data, start=poles[[0, 2]], add_modes=2)
+    assert r.n_modes == 3
+    assert_allclose(r.poles, poles, rtol=1e-4)
+    assert r.info["added_modes_hz"] and any("mode added near" in w for w in r.warnings)
+
+
+def test_poleres_default_start_is_polymax():
+    data, poles, _ = modal_system(F, MODES, ZETAS, n_out=4, seed=1, noise_rel=1e-5)
+    r = poleres(data)
+    assert_allclose(r.poles, poles, rtol=1e-5)
+    assert r.diagram is not None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "match"),
+    [
+        ({"partner": "both"}, ParameterError, r"partner 'both' must be one of"),
+        ({"max_nfev": 0}, ParameterError, r"max_nfev 0: must be >= 1"),
+        ({"start": [1.0 + 100j]}, DataError, r"starting poles must be stable"),
+        ({"start": np.zeros(0, complex)}, DataError, r"no starting poles in band"),
+    ],
+)
+def test_poleres_rejects_bad_options(kwargs, exc, match):
+    data, _, _ = modal_system(F, MODES, ZETAS, n_out=2)
+    with pytest.raises(exc, match=match):
+        poleres(data, **kwargs)
+
+
+def test_poleres_from_an_identified_start_keeps_its_warnings():
+    data, _, _ = modal_system(F, MODES, ZETAS, n_out=3, seed=4, noise_rel=1e-5)
+    from dataclasses import replace
+
+    start = replace(polymax(data, order_max=20, subbands=None), warnings=("polymax: a warning of the start",))
+    r = poleres(data, start=start)
+    assert set(start.warnings) <= set(r.warnings)
