@@ -79,15 +79,25 @@ def missing_peaks(band: BandData, poles: NDArray[np.complex128], method: str, sp
 
 def split_band(
     band: BandData, ratio: float = 4.0, overlap: float = 1.5, min_lines: int = 64
-) -> list[tuple[float, float]]:
-    """Overlapping sub-bands ``[hi / ratio, hi]`` from the top of the band down, highest first.
+) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """Overlapping sub-bands from the top of the band down, and the part of the axis each answers for.
 
     The z-domain (and any linearized rational) fit weights the fit error by
     ``|A(omega)|^2``, which is tiny over a cluster of lightly damped poles near
-    ``z = 1``: on a 0-550 Hz band the modes below ~50 Hz are lost. Each sub-band
-    spans a frequency ratio ``ratio``; the next one reaches ``overlap`` times above
-    its lower edge; the last one runs down to the band's lower edge (and is
-    widened to hold ``min_lines`` lines).
+    ``z = 1``: on a 0-550 Hz band the modes below ~50 Hz are lost. So the band is
+    analysed whole for its top part ``[f_max / ratio, f_max]`` (the whole band, so
+    that the modes below are inside it rather than out-of-band residues), then in
+    sub-bands ``[hi / ratio, hi]`` going down, each reaching ``overlap`` times above
+    the previous one's lower edge; the last runs down to the band's lower edge
+    (widened to hold ``min_lines`` lines). Each answers for the axis between the
+    geometric middles of its overlaps with its neighbours.
+
+    Returns
+    -------
+    bands : list of (f_min, f_max), Hz
+        Analysed, highest first.
+    cores : list of (f_min, f_max), Hz
+        Part of the axis each answers for.
     """
     if not ratio > 1:
         raise ParameterError(f"subband ratio {ratio}: must be > 1")
@@ -95,14 +105,17 @@ def split_band(
         raise ParameterError(f"subband overlap {overlap}: must lie in (1, ratio)")
     f = band.frequency_hz
     lo_band, hi = float(band.band_hz[0]), float(min(band.band_hz[1], f[-1]))
-    out: list[tuple[float, float]] = []
+    nominal: list[tuple[float, float]] = []
     while True:
         lo = hi / ratio
         if lo <= max(lo_band, f[0]) or np.sum((f >= lo_band) & (f <= lo * overlap)) < min_lines:
-            out.append((lo_band, hi))
-            return out
-        out.append((lo, hi))
+            nominal.append((lo_band, hi))
+            break
+        nominal.append((lo, hi))
         hi = lo * overlap
+    cores = _boundaries(nominal)
+    bands = [(lo_band, nominal[0][1]), *nominal[1:]]
+    return bands, cores
 
 
 def _boundaries(bands: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -151,13 +164,13 @@ def identify_rational(
     elif isinstance(subbands, str):
         if subbands != "auto":
             raise ParameterError(f"subbands {subbands!r} must be 'auto', None or a list of (f_min, f_max)")
-        bands = split_band(band, ratio=subband_ratio)
+        bands, auto_cores = split_band(band, ratio=subband_ratio)
     else:
         bands = [(float(a), float(b)) for a, b in subbands]
         for a, b in bands:
             if not (band.band_hz[0] <= a < b <= band.band_hz[1]):
                 raise ParameterError(f"sub-band [{a}, {b}] Hz must lie inside the band {band.band_hz.tolist()} Hz")
-    cores = _boundaries(bands)
+    cores = auto_cores if isinstance(subbands, str) else _boundaries(bands)
     if isinstance(noise_compensation, bool):
         noise_power = float(band.noise_g) ** 2 if (noise_compensation and band.noise_g) else 0.0
     else:
