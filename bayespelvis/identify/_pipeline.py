@@ -78,7 +78,7 @@ def missing_peaks(band: BandData, poles: NDArray[np.complex128], method: str, sp
 
 
 def split_band(
-    band: BandData, ratio: float = 4.0, overlap: float = 1.5, min_lines: int = 64
+    band: BandData, ratio: float = 4.0, overlap: float = 1.5, min_lines: int = 64, whole_top: bool = True
 ) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
     """Overlapping sub-bands from the top of the band down, and the part of the axis each answers for.
 
@@ -90,7 +90,10 @@ def split_band(
     sub-bands ``[hi / ratio, hi]`` going down, each reaching ``overlap`` times above
     the previous one's lower edge; the last runs down to the band's lower edge
     (widened to hold ``min_lines`` lines). Each answers for the axis between the
-    geometric middles of its overlaps with its neighbours.
+    geometric middles of its overlaps with its neighbours. ``whole_top=False``
+    analyses the top part in its own sub-band too (better for the s-domain
+    Chebyshev basis of RFP, whose equation error over a whole band starting at 0 Hz
+    is dominated by the low-frequency modes).
 
     Returns
     -------
@@ -114,7 +117,7 @@ def split_band(
         nominal.append((lo, hi))
         hi = lo * overlap
     cores = _boundaries(nominal)
-    bands = [(lo_band, nominal[0][1]), *nominal[1:]]
+    bands = [(lo_band, nominal[0][1]), *nominal[1:]] if whole_top else nominal
     return bands, cores
 
 
@@ -164,7 +167,7 @@ def identify_rational(
     elif isinstance(subbands, str):
         if subbands != "auto":
             raise ParameterError(f"subbands {subbands!r} must be 'auto', None or a list of (f_min, f_max)")
-        bands, auto_cores = split_band(band, ratio=subband_ratio)
+        bands, auto_cores = split_band(band, ratio=subband_ratio, whole_top=basis == "z")
     else:
         bands = [(float(a), float(b)) for a, b in subbands]
         for a, b in bands:

@@ -51,7 +51,11 @@ def test_prepare_keeps_the_band_and_kind():
 
 @pytest.mark.parametrize(
     ("args", "match"),
-    [((0, 10), r"order_min 0: must be >= 1"), ((5, 4), r"order_max 4: must be >= order_min 5"), ((2, 10, 0), r"step 0")],
+    [
+        ((0, 10), r"order_min 0: must be >= 1"),
+        ((5, 4), r"order_max 4: must be >= order_min 5"),
+        ((2, 10, 0), r"step 0"),
+    ],
 )
 def test_check_orders(args, match):
     with pytest.raises(ParameterError, match=match):

@@ -10,8 +10,8 @@ from bayespelvis.frf.data import simulate
 from bayespelvis.identify import polymax
 from bayespelvis.identify.evaluation import compare, pelvis_truths
 from bayespelvis.identify.lsfd import modal_synthesis
-from bayespelvis.model.cases import CASES
 from bayespelvis.modal.tracking import mac_matrix
+from bayespelvis.model.cases import CASES
 from tests.identify.conftest import modal_system
 
 FREQUENCY_RTOL_CLEAN = 1e-6
