@@ -27,7 +27,7 @@ from bayespelvis.errors import ParameterError
 from bayespelvis.identify._input import BandData
 from bayespelvis.identify._varpro import VarPro
 
-__all__ = ["PoleCovariance", "delta_method", "pole_covariance"]
+__all__ = ["PoleCovariance", "delta_method", "expected_mac_loss", "pole_covariance"]
 
 
 @dataclass(frozen=True)
@@ -108,3 +108,34 @@ def pole_covariance(
     return PoleCovariance(
         poles=lam, covariance=cov, std_frequency_hz=std_f, std_damping_ratio=std_z, sigma=s, sigma_source=source
     )
+
+
+def expected_mac_loss(
+    band: BandData,
+    poles: NDArray[np.complex128],
+    residuals: tuple[str, ...] = ("lower", "upper"),
+    symmetric: bool = True,
+    sigma: float | None = None,
+) -> NDArray[np.float64]:
+    """Expected ``1 - MAC`` between the LSFD shape of each pole and the true one, from noise alone.
+
+    With the poles fixed, each FRF's coefficients ``(u, v)`` of pole ``k`` have the covariance
+    ``C_k = sigma^2 [(A^T A)^-1]_kk`` (2 x 2, the same for every FRF); the part of the error
+    orthogonal to the shape lowers the MAC by ``E[1 - MAC] ~ (n_rhs - 1) tr C_k / |psi_k|^2``.
+    Use it to read a MAC below 1 in units of what the noise allows.
+
+    Returns
+    -------
+    (n_poles,) ndarray
+    """
+    lam = np.atleast_1d(np.asarray(poles, dtype=complex))
+    vp = VarPro(band, residuals, symmetric)
+    design, coef, resid = vp.solve(lam)
+    if sigma is None:
+        sigma = float(band.noise_g) / np.sqrt(2.0) if band.noise_g else float(np.sqrt(np.mean(resid**2)))
+    r_inv = np.linalg.inv(design.r) / design.scale[:, None]
+    cov = sigma**2 * (r_inv @ r_inv.T)
+    n = lam.size
+    tr = np.array([cov[2 * k, 2 * k] + cov[2 * k + 1, 2 * k + 1] for k in range(n)])
+    psi2 = np.array([np.sum(coef[2 * k] ** 2 + coef[2 * k + 1] ** 2) for k in range(n)])
+    return np.asarray((vp.n_rhs - 1) * tr / psi2, dtype=float)
