@@ -114,7 +114,10 @@ def run(args: argparse.Namespace) -> int:
         from bayespelvis.plots.identify import plot_stabilization
 
         b = prepare(data, band)
-        fig = plot_stabilization(result, indicator=(b.frequency_hz, cmif(b)[0]), title=f"{args.method}: {args.data}")
+        split = result.diagram is not None and result.diagram.subbands_hz.shape[0] > 1
+        fig = plot_stabilization(
+            result, indicator=(b.frequency_hz, cmif(b)[0]), title=f"{args.method}: {args.data}", log_frequency=split
+        )
         fig.savefig(plot, dpi=120)
     if args.json:
         print_json(

@@ -66,7 +66,8 @@ def plot_stabilization(
     if d.subbands_hz.shape[0] > 1:
         for lo, hi in d.subbands_hz:
             ax.axvspan(lo, hi, color="0.5", alpha=0.04, lw=0)
-    ax.set_xlim(max(d.band_hz[0], 1e-3) if log_frequency else d.band_hz[0], d.band_hz[1])
+    lowest = 0.5 * float(np.min(result.frequency_hz)) if result.n_modes else d.band_hz[1] / 1e3
+    ax.set_xlim(max(d.band_hz[0], lowest) if log_frequency else d.band_hz[0], d.band_hz[1])
     if log_frequency:
         ax.set_xscale("log")
     ax.set_xlabel("frequency (Hz)")

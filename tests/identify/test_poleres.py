@@ -99,3 +99,26 @@ def test_poleres_from_an_identified_start_keeps_its_warnings():
     start = replace(polymax(data, order_max=20, subbands=None), warnings=("polymax: a warning of the start",))
     r = poleres(data, start=start)
     assert set(start.warnings) <= set(r.warnings)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", range(1, 8))
+def test_poleres_noisy_pelvis_meets_the_issue_checks(model, case):
+    """All 18 modes, |df| <= 0.05 %, |dz| <= 2 % or 3 SD; MAC >= 0.99 or within 0.01 of what noise allows."""
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.identify._input import prepare
+    from bayespelvis.identify.evaluation import compare, pelvis_truths
+    from bayespelvis.identify.uncertainty import expected_mac_loss
+    from bayespelvis.model.cases import CASES
+
+    theta = CASES[case].theta(model)
+    data = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(2007 + case))
+    start = polymax(data, lsfd_partner="independent", uncertainty=False)
+    r = poleres(data, start=start, partner="free", add_modes=2)
+    truth = pelvis_truths(model, theta)["exact"]
+    c = compare(r, truth)
+    assert c.n_found == 18, r.warnings
+    assert np.max(np.abs(c.frequency_error_pct)) <= 0.05
+    assert np.all((np.abs(c.damping_error_pct) <= 2.0) | (np.abs(c.damping_error_sd) <= 3.0))
+    allowed = 1 - expected_mac_loss(prepare(data), np.r_[truth.poles, truth.poles.conj()], symmetric=False)[:18]
+    assert np.all((c.mac >= 0.99) | (c.mac >= allowed - 0.01)), (c.mac, allowed)

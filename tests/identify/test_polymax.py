@@ -125,3 +125,17 @@ def _numbers(text):
     import re
 
     return [float(x) for x in re.findall(r"\d+\.\d+|\d+", text)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", range(1, 8))
+def test_polymax_noisy_all_cases_never_silently_miss_a_mode(model, case):
+    theta = CASES[case].theta(model)
+    data = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(2007 + case))
+    r = polymax(data, lsfd_partner="independent")
+    truth = pelvis_truths(model, theta)["exact"]
+    c = compare(r, truth)
+    text = " ".join(r.warnings)
+    for k in np.flatnonzero(~c.found):
+        f = truth.frequency_hz[k]
+        assert any(abs(float(tok) - f) < 0.02 * f for tok in _numbers(text)), (f, r.warnings)
