@@ -9,6 +9,7 @@ could not vouch for.
 
 from bayespelvis.identify.indicators import cmif, cmif_peaks, mmif
 from bayespelvis.identify.lsfd import lsfd, modal_synthesis
+from bayespelvis.identify.poleres import poleres
 from bayespelvis.identify.polymax import polymax
 from bayespelvis.identify.results import IdentifiedModes, StabilizationDiagram
 from bayespelvis.identify.rfp import rfp
@@ -24,6 +25,7 @@ __all__ = [
     "lsfd",
     "mmif",
     "modal_synthesis",
+    "poleres",
     "polymax",
     "rfp",
 ]

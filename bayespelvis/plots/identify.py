@@ -143,8 +143,11 @@ def plot_mac_matrices(comparisons: Sequence[ModeComparison], titles: Sequence[st
                 mat[:, j] = comp.mac_matrix[:, k]
         im = ax.imshow(mat, vmin=0, vmax=1, cmap="viridis", origin="upper")
         ax.set_title(f"{t}\nmin diag {np.nanmin(comp.mac):.3f}" if comp.n_found else t, fontsize="small")
-        ax.set_xlabel("identified")
-        ax.set_ylabel("true")
+        ticks = np.arange(0, idx.size, 5)
+        ax.set_xticks(ticks, [str(k + 1) for k in ticks])
+        ax.set_yticks(ticks, [str(k + 1) for k in ticks])
+        ax.set_xlabel("identified (paired with true mode)")
+        ax.set_ylabel("true mode")
     for ax in axes[n:]:
         ax.axis("off")
     if im is not None:
