@@ -156,15 +156,22 @@ def coverage_from_runs(model: PelvisModel, paths: Sequence[str | Path], base_see
         diag = run.attrs.get("diagnostics", [])
         rows.append(
             CaseCoverage(
-                int(run.meta.get("case", 0)), cov, bool(run.attrs.get("converged", 0)), int(run.attrs.get("n_steps", 0)),
-                max(float(d["r_hat_nested"]) for d in diag), min(min(float(d["ess_bulk"]), float(d["ess_tail"])) for d in diag), str(path),
+                int(run.meta.get("case", 0)),
+                cov,
+                bool(run.attrs.get("converged", 0)),
+                int(run.attrs.get("n_steps", 0)),
+                max(float(d["r_hat_nested"]) for d in diag),
+                min(min(float(d["ess_bulk"]), float(d["ess_tail"])) for d in diag),
+                str(path),
             )
         )
         flats.append(flat)
     n_out = int(sum(int(np.sum(r.coverage.outside95)) for r in rows))
     n_pairs = int(sum(r.coverage.z.size for r in rows))
     p = float(stats.binomtest(n_out, n_pairs, 0.05).pvalue)
-    return CoverageStudy(tuple(rows), n_out, n_pairs, p, correlated_p_value(n_out, flats, np.random.default_rng(base_seed)))
+    return CoverageStudy(
+        tuple(rows), n_out, n_pairs, p, correlated_p_value(n_out, flats, np.random.default_rng(base_seed))
+    )
 
 
 def correlated_p_value(n_outside: int, draws: list[NDArray[np.float64]], rng: np.random.Generator) -> float:

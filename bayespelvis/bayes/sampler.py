@@ -383,7 +383,9 @@ def sample_posterior(
             recorded = history[-1]["steps"] if history else 0
             # the next round boundary; a boundary already reached but not yet checked (interrupted between
             # the last step and the check) is checked first, so that a resumed run decides as an uninterrupted one
-            boundary = it if (it % settings.chunk == 0 and it > recorded) else (it // settings.chunk + 1) * settings.chunk
+            boundary = (
+                it if (it % settings.chunk == 0 and it > recorded) else (it // settings.chunk + 1) * settings.chunk
+            )
             target = min(settings.max_steps, boundary)
             for k, sampler in enumerate(samplers):
                 n = target - sampler.iteration

@@ -1,4 +1,4 @@
-"""Long statistical runs (``make test-slow``): MCMC coverage over the 7 cases, SBC, version A's misfit, resume by signal."""
+"""Long statistical runs (``make test-slow``): MCMC coverage of the 7 cases, SBC, version A's misfit, resume."""
 
 from __future__ import annotations
 
@@ -35,7 +35,10 @@ def test_simulation_based_calibration_of_version_b(capsys):
         print("\nSBC (100 replications, screening grid): p-values per parameter")
         for n, p in zip(result.names, result.p_values, strict=True):
             print(f"{n:>8}: {p:.3f}")
-        print(f"min p x 20 = {result.p_values.min() * 20:.3f}; max R-hat {result.max_rhat.max():.4f}; min ESS {result.min_ess.min():.0f}")
+        print(
+            f"min p x 20 = {result.p_values.min() * 20:.3f}; max R-hat {result.max_rhat.max():.4f}; "
+            f"min ESS {result.min_ess.min():.0f}"
+        )
     assert result.passes(alpha=0.01)
 
 
@@ -47,7 +50,10 @@ def test_version_a_posterior_is_flagged_and_its_bias_reported(model, capsys):
     flat = res.sampling.flat()
     bias = (flat.mean(axis=0) - theta[:18]) / flat.std(axis=0, ddof=1)
     with capsys.disabled():
-        print(f"\nversion A on case 7: PPC p = {check.p_value}, chi2/dof = {check.chi2_per_dof:.3g}; bias in posterior SDs:")
+        print(
+            f"\nversion A on case 7: PPC p = {check.p_value}, chi2/dof = {check.chi2_per_dof:.3g}; "
+            "bias in posterior SDs:"
+        )
         for n, b, rel in zip(res.sampling.names, bias, flat.mean(axis=0) / theta[:18] - 1, strict=True):
             print(f"{n:>8}: {b:12.1f} SD ({100 * rel:+.2f} %)")
     assert check.flagged and np.max(np.abs(bias)) > 100
@@ -56,8 +62,24 @@ def test_version_a_posterior_is_flagged_and_its_bias_reported(model, capsys):
 def test_sample_command_interrupted_by_sigint_resumes_to_the_same_chain(tmp_path):
     import emcee
 
-    args = [sys.executable, "-m", "bayespelvis.cli.main", "sample", "--case", "7", "--grid", "screening",
-            "--walkers", "40", "--chunk", "100", "--max-steps", "600", "--modal-draws", "0"]
+    args = [
+        sys.executable,
+        "-m",
+        "bayespelvis.cli.main",
+        "sample",
+        "--case",
+        "7",
+        "--grid",
+        "screening",
+        "--walkers",
+        "40",
+        "--chunk",
+        "100",
+        "--max-steps",
+        "600",
+        "--modal-draws",
+        "0",
+    ]
     subprocess.run([*args, "--out", str(tmp_path / "whole.h5")], check=True, capture_output=True)
     proc = subprocess.Popen([*args, "--out", str(tmp_path / "cut.h5")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     time.sleep(12)

@@ -22,8 +22,26 @@ def test_parse_cases():
 
 def test_study_runs_both_versions_on_a_local_cluster(tmp_path, capsys):
     code = main(
-        ["study", "--cases", "7", "--versions", "A,B", "--grid", "screening", "--walkers", "40", "--max-steps", "100",
-         "--modal-draws", "5", "--no-report", "--workers", "2", "--out", str(tmp_path)]
+        [
+            "study",
+            "--cases",
+            "7",
+            "--versions",
+            "A,B",
+            "--grid",
+            "screening",
+            "--walkers",
+            "40",
+            "--max-steps",
+            "100",
+            "--modal-draws",
+            "5",
+            "--no-report",
+            "--workers",
+            "2",
+            "--out",
+            str(tmp_path),
+        ]
     )
     assert code == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
