@@ -1,0 +1,113 @@
+"""When do the local minima of the cost (Fig. 12) carry posterior mass? Basins, weights, and a noise sweep.
+
+Case 7, version B, 56-line grid. The basins are the distinct optima of the updating multistart
+(``bayespelvis.update.global_search`` with Latin-hypercube starts within +-10 % of nominal, the paper's range);
+at each noise factor (1 = the paper's g = 5e-6 max|alpha|) the same noise realisation is scaled, each basin is
+re-located by a local MAP search from the previous level's optimum, sampled with emcee and weighed by its
+importance-sampling evidence; each basin's draws go through the fixed-point solver.
+
+Run: ``.venv/bin/python analysis/bayes_multimodal.py [--factors 1,100,1000,3000,10000] [--starts 20] [--out DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from bayespelvis.bayes.likelihood import FRFLikelihood
+from bayespelvis.bayes.multimodal import noise_sweep
+from bayespelvis.bayes.posterior import Posterior
+from bayespelvis.bayes.sampler import SamplerSettings
+from bayespelvis.frf.data import simulate
+from bayespelvis.model.assembly import default_model
+from bayespelvis.model.cases import get_case
+from bayespelvis.update.search import global_search
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--case", type=int, default=7)
+    parser.add_argument("--factors", default="1,100,1000,3000,10000")
+    parser.add_argument("--starts", type=int, default=20)
+    parser.add_argument("--max-basins", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--out", default="out/multimodal")
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = default_model()
+    truth = get_case(args.case).theta(model)
+    data = simulate(model, truth, "updating", noise=True, rng=np.random.default_rng(args.seed))
+    t0 = time.perf_counter()
+    search = global_search(
+        model, data, "B", n_starts=args.starts, centre="nominal", rng=np.random.default_rng(args.seed)
+    )
+    optima = sorted(search.optima, key=lambda o: o.cost)[: args.max_basins]
+    print(f"updating multistart: {len(search.optima)} distinct optima; costs {[f'{o.cost:.3g}' for o in optima]}")
+    factors = [float(f) for f in args.factors.split(",")]
+    levels = noise_sweep(
+        lambda d: Posterior(FRFLikelihood(model, d, model.parameters.names)),
+        data,
+        truth,
+        np.array([o.theta for o in optima]),
+        factors,
+        np.random.default_rng(args.seed),
+        settings=SamplerSettings(n_walkers=48, n_ensembles=2, chunk=250, min_steps=500, max_steps=2000, seed=args.seed),
+    )
+    rows = []
+    for lev in levels:
+        w = lev.weights
+        for k, (b, ev, mp) in enumerate(zip(w.basins, w.evidence, lev.modal, strict=True)):
+            zr = mp.damping_ratio
+            rows.append(
+                {
+                    "factor": lev.factor,
+                    "g": lev.g,
+                    "basin": k,
+                    "log_prob_mode": b.log_prob,
+                    "log_z": ev.log_z,
+                    "importance_rel_ess": ev.diagnostic,
+                    "weight": float(w.weights[k]),
+                    "stayed": bool(w.stayed[k]),
+                    "max_rel_dev_from_truth": float(np.max(np.abs(b.map.theta / np.where(truth == 0, 1, truth) - 1))),
+                    "damping_mean": zr.mean(axis=0).tolist(),
+                    "damping_sd": zr.std(axis=0, ddof=1).tolist(),
+                }
+            )
+            print(
+                f"factor {lev.factor:>7g}: basin {k} log p(mode) {b.log_prob:14.1f} log Z {ev.log_z:14.1f} "
+                f"(rel. ESS {ev.diagnostic:.2f}) weight {w.weights[k]:.3g} stayed {w.stayed[k]}"
+            )
+    (out / "multimodal.json").write_text(json.dumps({"rows": rows, "wall_s": time.perf_counter() - t0}, indent=1))
+    fig = Figure(figsize=(10, 4 + 0.0 * len(levels)), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    for k in range(max(r["basin"] for r in rows) + 1):
+        xs = [r["factor"] for r in rows if r["basin"] == k]
+        ax1.loglog(xs, [max(r["weight"], 1e-300) for r in rows if r["basin"] == k], "o-", label=f"basin {k}")
+    ax1.set_xlabel("noise factor (x paper's g)")
+    ax1.set_ylabel("posterior weight")
+    ax1.set_ylim(1e-12, 2)
+    ax1.legend(fontsize=7)
+    # damping-ratio spread: mixture of the basins at each factor, relative SD per mode
+    for lev in levels:
+        z = np.concatenate([mp.damping_ratio for mp in lev.modal])
+        wts = np.concatenate(
+            [np.full(mp.n_draws, w / mp.n_draws) for mp, w in zip(lev.modal, lev.weights.weights, strict=True)]
+        )
+        mean = np.average(z, axis=0, weights=wts)
+        sd = np.sqrt(np.average((z - mean) ** 2, axis=0, weights=wts))
+        ax2.semilogy(np.arange(1, 19), sd / mean, "o-", ms=3, label=f"x{lev.factor:g}")
+    ax2.set_xlabel("mode")
+    ax2.set_ylabel("relative SD of damping ratio (mixture)")
+    ax2.legend(fontsize=7)
+    fig.savefig(out / "multimodal.png", dpi=120)
+    print(f"wall time {time.perf_counter() - t0:.0f} s; results in {out}/")
+
+
+if __name__ == "__main__":
+    main()
