@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bayespelvis.update.search import global_search
 from matplotlib.figure import Figure
 
 from bayespelvis.bayes.likelihood import FRFLikelihood
@@ -26,7 +27,6 @@ from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.frf.data import simulate
 from bayespelvis.model.assembly import default_model
 from bayespelvis.model.cases import get_case
-from bayespelvis.update.search import global_search
 
 
 def main() -> None:
