@@ -132,8 +132,12 @@ def frf_direct(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, refine: b
 
 def modal_applicable(model: PelvisModel) -> bool:
     """Whether :func:`frf_modal` applies: only ``M``, ``K`` and a factored ``C``."""
-    names = {m.name for m in model.matrices}
-    return names == {"M", "K", "C"} and model.matrix_spec("C").factors is not None
+    ok = model.cache.get("modal_applicable")
+    if ok is None:
+        names = {m.name for m in model.matrices}
+        ok = names == {"M", "K", "C"} and model.matrix_spec("C").factors is not None
+        model.cache["modal_applicable"] = ok
+    return bool(ok)
 
 
 @dataclass(frozen=True)
@@ -164,29 +168,60 @@ class ModalBasis:
     w: NDArray[np.float64]
 
 
+@dataclass(frozen=True)
+class _ModalKernel:
+    """Constants of the modal route for one model (cached on the model)."""
+
+    m_index: NDArray[np.intp]
+    k_index: NDArray[np.intp]
+    c_index: NDArray[np.intp]
+    m_diag_basis: NDArray[np.float64] | None  # (n_m, n) when M is diagonal
+    m_flat: NDArray[np.float64]  # (n_m, n*n)
+    k_flat: NDArray[np.float64]  # (n_k, n*n)
+    c_weights: NDArray[np.float64]  # (n_c, r)
+    stacked: NDArray[np.float64]  # (r + n_out + 1, n): dashpots, outputs, input
+    rank: int
+
+
+def _kernel(model: PelvisModel) -> _ModalKernel:
+    kern = model.cache.get("modal")
+    if isinstance(kern, _ModalKernel):
+        return kern
+    ms, ks, cs = model.matrix_spec("M"), model.matrix_spec("K"), model.matrix_spec("C")
+    assert cs.factors is not None and cs.weights is not None
+    n = model.n_dof
+    kern = _ModalKernel(
+        m_index=model.matrix_index("M"),
+        k_index=model.matrix_index("K"),
+        c_index=model.matrix_index("C"),
+        m_diag_basis=np.diagonal(ms.basis, axis1=1, axis2=2).copy() if ms.diagonal else None,
+        m_flat=ms.basis.reshape(len(ms.parameters), n * n),
+        k_flat=ks.basis.reshape(len(ks.parameters), n * n),
+        c_weights=cs.weights,
+        stacked=np.vstack([cs.factors, model.output_map, model.input_vector[None, :]]),
+        rank=cs.factors.shape[0],
+    )
+    model.cache["modal"] = kern
+    return kern
+
+
 def modal_basis(model: PelvisModel, theta: NDArray[np.float64]) -> ModalBasis:
     """:class:`ModalBasis` of a (validated) batch of parameter vectors (n_batch, n_param)."""
-    m = model.matrix("M", theta)
-    k = model.matrix("K", theta)
-    if model.matrix_spec("M").diagonal:
-        s = 1.0 / np.sqrt(np.diagonal(m, axis1=-2, axis2=-1))
-        lam, q = np.linalg.eigh(k * s[:, :, None] * s[:, None, :])
+    kern = _kernel(model)
+    n = model.n_dof
+    k = (theta[:, kern.k_index] @ kern.k_flat).reshape(-1, n, n)
+    if kern.m_diag_basis is not None:
+        s = 1.0 / np.sqrt(theta[:, kern.m_index] @ kern.m_diag_basis)
+        lam, q = np.linalg.eigh(k * (s[:, :, None] * s[:, None, :]))
         p = s[:, :, None] * q
     else:
+        m = (theta[:, kern.m_index] @ kern.m_flat).reshape(-1, n, n)
         li = np.linalg.inv(np.linalg.cholesky(m))
         lam, q = np.linalg.eigh(li @ k @ np.swapaxes(li, -1, -2))
         p = np.swapaxes(li, -1, -2) @ q
-    spec = model.matrix_spec("C")
-    assert spec.factors is not None
-    r = spec.factors.shape[0]
-    rq = _stacked_io(model) @ p
-    return ModalBasis(lam, p, rq[:, :r], rq[:, r:-1], rq[:, -1], model.matrix_weights("C", theta))
-
-
-def _stacked_io(model: PelvisModel) -> NDArray[np.float64]:
-    spec = model.matrix_spec("C")
-    assert spec.factors is not None
-    return np.vstack([spec.factors, model.output_map, model.input_vector[None, :]])
+    r = kern.rank
+    rq = kern.stacked @ p
+    return ModalBasis(lam, p, rq[:, :r], rq[:, r:-1], rq[:, -1], theta[:, kern.c_index] @ kern.c_weights)
 
 
 def modal_resolvent(
@@ -242,7 +277,17 @@ def frf_modal(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray
     tb = np.atleast_2d(t)
     basis = modal_basis(model, tb)
     coef = term_coefficients(model, tb, w)
-    x = modal_resolvent(basis, coef, basis.bq[:, :, None])[..., 0]  # (B, F, n)
+    # one right-hand side: the Woodbury steps of modal_resolvent without its trailing axis
+    dd = 1.0 / (coef["K"][:, :, None] * basis.lam[:, None, :] + coef["M"][:, :, None])  # (B, F, n)
+    wt = coef["C"][:, :, None] * basis.w[:, None, :]  # (B, F, r)
+    u = basis.u
+    r = u.shape[1]
+    uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(u.shape[0], r * r, -1)
+    a = (dd @ np.swapaxes(uu, -1, -2)).reshape(*dd.shape[:2], r, r) * wt[:, :, None, :]
+    a[..., np.arange(r), np.arange(r)] += 1.0
+    db = dd * basis.bq[:, None, :]  # (B, F, n)
+    z = np.linalg.solve(a, (db @ np.swapaxes(u, -1, -2))[..., None])[..., 0]  # (B, F, r)
+    x = db - dd * ((wt * z) @ u)
     h = basis.tq @ np.swapaxes(x, -1, -2)  # (B, n_out, F)
     return h if t.ndim == 2 else h[0]
 

@@ -168,12 +168,15 @@ class PelvisModel:
     omega_max: float
     _matrix_index: dict[str, int] = field(init=False, repr=False, compare=False)
     _param_index: dict[str, NDArray[np.intp]] = field(init=False, repr=False, compare=False)
+    cache: dict[str, object] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         names = [m.name for m in self.matrices]
         if len(set(names)) != len(names):
             raise ModelError(f"matrix names must be unique, got {names}")
         object.__setattr__(self, "_matrix_index", {n: i for i, n in enumerate(names)})
+        # derived constants of solvers (e.g. the modal FRF kernel), built on first use; a new model starts empty
+        object.__setattr__(self, "cache", {})
         object.__setattr__(self, "_param_index", {m.name: self.parameters.indices(m.parameters) for m in self.matrices})
         term_names = [t.name for t in self.terms]
         if len(set(term_names)) != len(term_names):
@@ -270,6 +273,11 @@ class PelvisModel:
         """The same model with other nominal parameter values."""
         t = self.parameters.check(theta)
         return replace(self, parameters=ParameterSpace(self.parameters.names, self.parameters.kinds, t))
+
+    def matrix_index(self, name: str) -> NDArray[np.intp]:
+        """Positions in the parameter vector of the parameters of matrix ``name``."""
+        self.matrix_spec(name)
+        return self._param_index[name]
 
 
 def _spring_vectors(spec: ModelSpec) -> list[tuple[str, NDArray[np.float64]]]:
