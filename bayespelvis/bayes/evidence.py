@@ -97,7 +97,8 @@ def importance_log_evidence(
     xs = mean + zs * sd
     log_q = q.logpdf(zs) - np.sum(np.log(sd))
     log_p = np.concatenate([posterior.log_prob(xs[i : i + batch]) for i in range(0, n, batch)])
-    log_w = log_p - log_q - np.sum(np.log(posterior.scale))  # density in theta = density in x / prod(scale)
+    # Z = int L p(theta) d theta = int L p(theta(x)) prod(scale) dx: the weights of draws x ~ q carry the Jacobian
+    log_w = log_p - log_q + np.sum(np.log(posterior.scale))
     finite = np.isfinite(log_w)
     lw = np.where(finite, log_w, -np.inf)
     log_z = special.logsumexp(lw) - np.log(n)

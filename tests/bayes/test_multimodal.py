@@ -57,8 +57,9 @@ def test_weights_of_a_known_mixture():
     w = weigh_basins(post, basins, np.random.default_rng(0), settings, n_importance=20000)
     assert w.stayed.all()
     np.testing.assert_allclose(w.weights, [0.75, 0.25], atol=WEIGHT_ATOL)
-    # and each basin's evidence is its mixture weight (the mixture is normalised; the box holds all the mass)
-    np.testing.assert_allclose([e.log_z for e in w.evidence], post.log_w - np.log(20.0**6), atol=0.1)
+    # and each basin's evidence is its mixture weight times the prior density (the box holds all the mass)
+    log_prior_density = -np.sum(np.log(20.0 * post.scale))
+    np.testing.assert_allclose([e.log_z for e in w.evidence], post.log_w + log_prior_density, atol=0.1)
 
 
 def test_locate_basins_clusters_end_points(model):
