@@ -15,42 +15,48 @@ WEIGHT_ATOL = 0.03  # absolute, on weights of 0.75 / 0.25
 
 
 class MixturePosterior:
-    """Two separated, correlated Gaussians in 6 dimensions inside a uniform box; known weights 0.75 and 0.25."""
+    """Two separated, correlated Gaussians in 6 dimensions inside a uniform box; known weights 0.75 and 0.25.
+
+    Sampled in scaled coordinates ``x = theta / scale`` with scales far from 1, as the pelvis parameters are,
+    so that the evidence's Jacobian ``prod(scale)`` is exercised.
+    """
 
     ndim = 6
     names = tuple(f"p{i}" for i in range(6))
 
     def __init__(self) -> None:
-        self.scale = np.ones(self.ndim)
-        self.prior = IndependentPrior(
-            self.names, ("uniform",) * 6, np.full(6, -10.0), np.full(6, 10.0), np.full(6, -10.0), np.full(6, 10.0)
-        )
+        self.scale = np.array([1e5, 1e5, 0.5, 2.0, 1e-3, 1.0])
+        lo, hi = -10.0 * self.scale, 10.0 * self.scale
+        self.prior = IndependentPrior(self.names, ("uniform",) * 6, lo, hi, lo, hi)
         rng = np.random.default_rng(1)
         a = rng.normal(size=(6, 6))
-        self.cov = [0.01 * (a @ a.T / 6 + np.eye(6)), 0.02 * np.eye(6)]
-        self.means = [np.zeros(6), np.full(6, 3.0)]
+        self.cov = [0.01 * (a @ a.T / 6 + np.eye(6)), 0.02 * np.eye(6)]  # in x
+        self.means = [np.zeros(6), np.full(6, 3.0)]  # in x
         self.log_w = np.log([0.75, 0.25])
 
     def to_x(self, t):
-        return np.asarray(t, dtype=float)
+        return np.asarray(t, dtype=float) / self.scale
 
     def to_theta(self, x):
-        return np.asarray(x, dtype=float)
+        return np.asarray(x, dtype=float) * self.scale
 
     def log_prob(self, x):
+        """Mixture density in theta (normalised) times the uniform prior density in theta."""
         xb = np.atleast_2d(x)
+        theta = self.to_theta(xb)
+        # a density in theta: the x-space Gaussian over the Jacobian prod(scale)
         comps = [
-            lw + stats.multivariate_normal(m, c).logpdf(xb)
+            lw + stats.multivariate_normal(m, c).logpdf(theta / self.scale) - np.sum(np.log(self.scale))
             for lw, m, c in zip(self.log_w, self.means, self.cov, strict=True)
         ]
-        out = special.logsumexp(np.stack(comps), axis=0) + self.prior.log_pdf(xb)
+        out = special.logsumexp(np.stack(comps), axis=0) + self.prior.log_pdf(theta)
         return out if np.ndim(x) == 2 else out[0]
 
 
 def test_weights_of_a_known_mixture():
     post = MixturePosterior()
     basins = [
-        Basin(MapResult(m, m, float(post.log_prob(m)), c, True, "", 0), 1)
+        Basin(MapResult(m, post.to_theta(m), float(post.log_prob(m)), c, True, "", 0), 1)
         for m, c in zip(post.means, post.cov, strict=True)
     ]
     settings = SamplerSettings(n_walkers=24, n_ensembles=2, chunk=200, min_steps=600, max_steps=600, seed=3)
