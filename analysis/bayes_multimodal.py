@@ -71,8 +71,10 @@ def main() -> None:
                     "basin": k,
                     "log_prob_mode": b.log_prob,
                     "log_z": ev.log_z,
-                    "importance_rel_ess": ev.diagnostic,
+                    "log_z_importance": w.importance[k].log_z,
+                    "importance_rel_ess": w.importance[k].diagnostic,
                     "weight": float(w.weights[k]),
+                    "weight_importance": float(w.weights_importance[k]),
                     "stayed": bool(w.stayed[k]),
                     "max_rel_dev_from_truth": float(np.max(np.abs(b.map.theta / np.where(truth == 0, 1, truth) - 1))),
                     "damping_mean": zr.mean(axis=0).tolist(),
@@ -81,7 +83,7 @@ def main() -> None:
             )
             print(
                 f"factor {lev.factor:>7g}: basin {k} log p(mode) {b.log_prob:14.1f} log Z {ev.log_z:14.1f} "
-                f"(rel. ESS {ev.diagnostic:.2f}) weight {w.weights[k]:.3g} stayed {w.stayed[k]}"
+                f"(importance {w.importance[k].log_z:14.1f}) weight {w.weights[k]:.3g} stayed {w.stayed[k]}"
             )
     (out / "multimodal.json").write_text(json.dumps({"rows": rows, "wall_s": time.perf_counter() - t0}, indent=1))
     fig = Figure(figsize=(10, 4 + 0.0 * len(levels)), layout="constrained")

@@ -7,11 +7,14 @@ and the global one scales as ``1/g^2``, while the basin widths scale as ``g``.
 
 * :func:`locate_basins` -- local MAP searches from given starts, end points
   clustered (same basin when within ``tol`` standard deviations of each other);
-* :func:`weigh_basins` -- each basin's evidence by importance sampling from a
-  Student-t fitted to that basin's MCMC draws
-  (:func:`~bayespelvis.bayes.evidence.importance_log_evidence`), normalised
-  to posterior weights; the estimator is validated on a mixture with known
-  weights (tests) and against nested sampling (``analysis/bayes_multimodal.py``);
+* :func:`weigh_basins` -- each basin's evidence by the Laplace approximation
+  at its mode (with the half-Gaussian correction at a bound) and, as a check,
+  by importance sampling from a Student-t fitted to the basin's MCMC draws,
+  normalised to posterior weights. The Laplace evidence agreed with dynesty's
+  nested sampling within 0.3 nats on cases 1 and 7 at 30 times the paper's
+  noise (``analysis/bayes_evidence.py``); importance sampling recovers known
+  mixture weights (tests) but fell 1-2 nats short of nested sampling there,
+  when its proposal was fitted to short chains;
 * :func:`noise_sweep` -- the same data realisation with its noise scaled by
   each factor; basins re-located from the previous level's optima, sampled and
   weighed; each basin's draws pushed through the fixed-point solver give the
@@ -27,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
-from bayespelvis.bayes.evidence import Evidence, importance_log_evidence
+from bayespelvis.bayes.evidence import Evidence, importance_log_evidence, laplace_log_evidence
 from bayespelvis.bayes.modal_posterior import ModalPosterior, modal_posterior
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.bayes.sampler import SamplerSettings, SamplingResult, sample_posterior
@@ -85,9 +88,13 @@ class BasinWeights:
     runs : tuple of SamplingResult
         MCMC of each basin (started at its mode).
     evidence : tuple of Evidence
-        Each basin's evidence (importance sampling).
+        Each basin's evidence (Laplace).
+    importance : tuple of Evidence
+        Each basin's evidence by importance sampling (a check).
     weights : (n_basins,) ndarray
-        ``Z_k / sum Z``.
+        ``Z_k / sum Z`` with the Laplace evidences.
+    weights_importance : (n_basins,) ndarray
+        The same with the importance-sampling evidences.
     stayed : (n_basins,) ndarray of bool
         Whether the basin's chains stayed in it (did not fall into a better basin).
     """
@@ -95,7 +102,9 @@ class BasinWeights:
     basins: tuple[Basin, ...]
     runs: tuple[SamplingResult, ...]
     evidence: tuple[Evidence, ...]
+    importance: tuple[Evidence, ...]
     weights: NDArray[np.float64]
+    weights_importance: NDArray[np.float64]
     stayed: NDArray[np.bool_]
 
 
@@ -114,20 +123,31 @@ def weigh_basins(
         if settings is not None
         else SamplerSettings(n_walkers=48, n_ensembles=2, chunk=250, min_steps=500, max_steps=3000)
     )
-    runs, evidence, stayed = [], [], []
+    runs, evidence, importance, stayed = [], [], [], []
     for k, b in enumerate(basins):
         run = sample_posterior(posterior, b.map, replace(settings, seed=settings.seed + k))
         flat = run.flat()
-        ev = importance_log_evidence(
-            posterior, flat[rng.choice(flat.shape[0], min(5000, flat.shape[0]), replace=False)], rng, n=n_importance
-        )
+        pick = rng.choice(flat.shape[0], min(5000, flat.shape[0]), replace=False)
+        importance.append(importance_log_evidence(posterior, flat[pick], rng, n=n_importance))
+        ev = laplace_log_evidence(posterior, b.map)
         # the chains left the basin if their best draw beats the basin's mode by more than the Laplace scale
         stayed.append(bool(np.max(run.log_prob) <= b.map.log_prob + 2.0 * posterior.ndim))
         runs.append(run)
         evidence.append(ev)
-    log_z = np.array([e.log_z for e in evidence])
-    w = np.exp(log_z - special.logsumexp(log_z))
-    return BasinWeights(tuple(basins), tuple(runs), tuple(evidence), w, np.array(stayed))
+
+    def normalise(values: list[Evidence]) -> NDArray[np.float64]:
+        log_z = np.array([e.log_z for e in values])
+        return np.asarray(np.exp(log_z - special.logsumexp(log_z)))
+
+    return BasinWeights(
+        tuple(basins),
+        tuple(runs),
+        tuple(evidence),
+        tuple(importance),
+        normalise(evidence),
+        normalise(importance),
+        np.array(stayed),
+    )
 
 
 @dataclass(frozen=True)

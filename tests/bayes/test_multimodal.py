@@ -62,9 +62,12 @@ def test_weights_of_a_known_mixture():
     settings = SamplerSettings(n_walkers=24, n_ensembles=2, chunk=200, min_steps=600, max_steps=600, seed=3)
     w = weigh_basins(post, basins, np.random.default_rng(0), settings, n_importance=20000)
     assert w.stayed.all()
+    # Laplace (exact for Gaussian basins) and importance sampling both recover the known weights
     np.testing.assert_allclose(w.weights, [0.75, 0.25], atol=WEIGHT_ATOL)
+    np.testing.assert_allclose(w.weights_importance, [0.75, 0.25], atol=WEIGHT_ATOL)
     # and each basin's evidence is its mixture weight times the prior density (the box holds all the mass)
     log_prior_density = -np.sum(np.log(20.0 * post.scale))
+    np.testing.assert_allclose([e.log_z for e in w.importance], post.log_w + log_prior_density, atol=0.1)
     np.testing.assert_allclose([e.log_z for e in w.evidence], post.log_w + log_prior_density, atol=0.1)
 
 
