@@ -198,8 +198,8 @@ def _compare(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             comp = compare_versions(
                 da,
                 db,
-                runs["A"]["log_z_importance"],
-                runs["B"]["log_z_importance"],
+                runs["A"]["log_z_laplace"],
+                runs["B"]["log_z_laplace"],
                 runs["A"]["ppc_flagged"],
                 runs["B"]["ppc_flagged"],
             )
@@ -219,6 +219,7 @@ _RUN_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("outside 95 %", "n_outside95", "d"),
     ("PPC p", "ppc_p", ".3f"),
     ("chi2/dof", "ppc_chi2_per_dof", ".3g"),
+    ("log Z (Laplace)", "log_z_laplace", ".1f"),
     ("log Z (IS)", "log_z_importance", ".1f"),
 )
 

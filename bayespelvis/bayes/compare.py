@@ -15,8 +15,9 @@ a line are one observation). The verdict:
    standard error; below that the data cannot tell the versions apart (case 1,
    where ``f_k = f_c = 0`` and A is B with the factors at their bound).
 
-The log Bayes factor from the evidences is reported beside it; in case 1 it
-favours A by the Occam factor of B's two extra parameters.
+The log Bayes factor from the evidences (Laplace, validated against nested
+sampling in ``analysis/bayes_evidence.py``) is reported beside it; in case 1
+it favours A by the Occam factor of B's two extra parameters.
 """
 
 from __future__ import annotations
