@@ -19,11 +19,12 @@ from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["FRF_KINDS", "FRFData", "simulate"]
+__all__ = ["FRF_KINDS", "KIND_POWER", "FRFData", "simulate"]
 
 #: FRF types (as UFF 58 declares them by the ordinate's data type).
 FRF_KINDS = ("receptance", "mobility", "accelerance", "unknown")
-_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
+#: Power of ``s`` relating each FRF type to receptance (``H = (j omega)^p alpha``).
+KIND_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
 
 
 @dataclass(frozen=True)
@@ -149,9 +150,9 @@ class FRFData:
 
         Converting towards receptance divides by ``j omega``; a 0 Hz line is then dropped.
         """
-        if kind not in _POWER or self.kind not in _POWER:
+        if kind not in KIND_POWER or self.kind not in KIND_POWER:
             raise DataError(f"cannot convert {self.kind!r} FRFs to {kind!r}")
-        p = _POWER[kind] - _POWER[self.kind]
+        p = KIND_POWER[kind] - KIND_POWER[self.kind]
         data = self if p >= 0 or self.frequency_hz[0] > 0 else self.band(self.frequency_hz[1], self.frequency_hz[-1])
         factor = (1j * data.omega) ** p
         return _replace(data, H=data.H * factor[None, :], kind=kind)

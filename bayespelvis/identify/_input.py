@@ -16,12 +16,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.data import KIND_POWER, FRFData
 
 __all__ = ["KIND_POWER", "BandData", "check_orders", "prepare"]
-
-#: Power of ``s`` relating each FRF type to receptance (``H = (j omega)^p alpha``).
-KIND_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
 
 
 @dataclass(frozen=True)
