@@ -1,0 +1,298 @@
+"""The updating cost of Eqs. 6-7 as a residual vector for ``scipy.optimize.least_squares``.
+
+Eq. 6, ``J(p) = sum_k sum_m a Re(ds_km)^2 + b Im(ds_km)^2`` with
+``ds = alpha_syn(omega_k, m, p) - alpha_meas(omega_k, m)`` (Eq. 7), is an
+unnormalised sum of squares in (m/N)^2, and the paper's thresholds (1e-13 for
+screening, 1e-17 for termination) are absolute numbers on that scale. Here
+
+    r = [sqrt(a) Re(ds), sqrt(b) Im(ds)] / s_r,     J = s_r^2 ||r||^2,
+
+with ``s_r`` a fixed residual scale (default ``max |alpha_meas|``) so that the
+optimiser works with numbers of order one; :meth:`UpdateCost.cost` returns
+``J`` itself in (m/N)^2.
+
+Parameters are dimensionless, ``x_i = theta_i / s_i``: ``s_i`` is the nominal
+value (Table 1) for masses, stiffnesses and damping coefficients, and 1 for the
+factors ``f_k``, ``f_c`` (nominal 0, so they are kept absolute). Version A
+frees the 18 constant parameters with ``f_k = f_c = 0`` fixed; version B frees
+all 20 (Section 3.3.1). Bounds keep the model physical: masses, stiffnesses
+and damping coefficients within ``[1e-2, 1e2]`` times nominal, ``f_k, f_c`` in
+``[0, 10]``.
+
+The analytic Jacobian comes from :class:`~bayespelvis.update.kernel.FRFKernel`
+(the forward model's FRF derivatives on the data's grid); the FRF is cached so
+that ``least_squares``' separate calls of ``fun`` and ``jac`` at one point
+cost one evaluation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.grids import FrequencyGrid
+from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.model.parameters import PAPER_PARAMETERS_18, PAPER_PARAMETERS_20
+from bayespelvis.update.kernel import FRFKernel
+
+__all__ = [
+    "DEFAULT_FACTOR_BOUNDS",
+    "DEFAULT_RELATIVE_BOUNDS",
+    "PAPER_WEIGHTS",
+    "VERSIONS",
+    "UpdateCost",
+    "on_grid",
+    "version_parameters",
+]
+
+#: Eq. 6 weights ``(a, b)`` of the real and imaginary parts (Section 3.3).
+PAPER_WEIGHTS: tuple[float, float] = (1.0, 10.0)
+#: Free parameters of the paper's versions A and B (Section 3.3.1).
+VERSIONS: dict[str, tuple[str, ...]] = {"A": PAPER_PARAMETERS_18, "B": PAPER_PARAMETERS_20}
+#: Bounds of masses, stiffnesses and damping coefficients, as multiples of nominal.
+DEFAULT_RELATIVE_BOUNDS: tuple[float, float] = (1e-2, 1e2)
+#: Bounds of the factors ``f_k``, ``f_c`` (absolute).
+DEFAULT_FACTOR_BOUNDS: tuple[float, float] = (0.0, 10.0)
+
+
+def version_parameters(version: str | Sequence[str]) -> tuple[str, ...]:
+    """Free parameter names of version ``"A"`` (18) or ``"B"`` (20), or an explicit list.
+
+    Parameters
+    ----------
+    version : str or sequence of str
+    """
+    if isinstance(version, str):
+        key = version.strip().upper()
+        if key not in VERSIONS:
+            raise ParameterError(f"version {version!r} must be one of {sorted(VERSIONS)} or a list of names")
+        return VERSIONS[key]
+    names = tuple(version)
+    if not names:
+        raise ParameterError("the list of free parameters is empty")
+    return names
+
+
+def on_grid(data: FRFData, grid: FrequencyGrid | ArrayLike, atol_hz: float = 1e-6) -> FRFData:
+    """The lines of ``data`` at the frequencies of ``grid`` (e.g. the 12 screening lines of 56).
+
+    Parameters
+    ----------
+    data : FRFData
+    grid : FrequencyGrid or (n,) array_like, Hz
+    atol_hz : float
+        Matching tolerance, Hz.
+
+    Raises
+    ------
+    DataError
+        If a grid frequency has no line in the data.
+    """
+    f = grid.frequency_hz if isinstance(grid, FrequencyGrid) else np.asarray(grid, dtype=float)
+    idx = np.searchsorted(data.frequency_hz, f - atol_hz)
+    idx = np.minimum(idx, data.frequency_hz.size - 1)
+    bad = np.abs(data.frequency_hz[idx] - f) > atol_hz
+    if np.any(bad):
+        raise DataError(f"the data have no line at {f[bad][0]} Hz (they span {data.frequency_hz.size} lines)")
+    from dataclasses import replace
+
+    return replace(data, frequency_hz=data.frequency_hz[idx], H=data.H[:, idx])
+
+
+class UpdateCost:
+    """Residuals and Jacobian of Eq. 6 for one data set and one set of free parameters.
+
+    Parameters
+    ----------
+    model : PelvisModel
+        The paper's model (:func:`~bayespelvis.update.kernel.kernel_applicable`).
+    data : FRFData
+        Measured receptances, one per model output, in the model's output order.
+    version : {"A", "B"} or sequence of str
+        Free parameters (default ``"B"``, the 20 of Section 3.3.1).
+    fixed : (n_param,) array_like, optional
+        Full vector (SI) giving the parameters that are not free (default: the
+        model's nominal values, ``f_k = f_c = 0``).
+    weights : (float, float)
+        ``(a, b)`` of Eq. 6 (default ``(1, 10)``).
+    residual_scale : float, optional, m/N
+        ``s_r`` (default ``max |alpha_meas|``).
+    relative_bounds : (float, float)
+        Bounds of physical parameters as multiples of nominal.
+    factor_bounds : (float, float)
+        Bounds of ``f_k``, ``f_c``.
+
+    Raises
+    ------
+    DataError
+        If the data are not receptances or do not have one FRF per model output.
+    ParameterError
+        If a weight, scale or bound is invalid.
+    """
+
+    def __init__(
+        self,
+        model: PelvisModel,
+        data: FRFData,
+        version: str | Sequence[str] = "B",
+        fixed: ArrayLike | None = None,
+        weights: tuple[float, float] = PAPER_WEIGHTS,
+        residual_scale: float | None = None,
+        relative_bounds: tuple[float, float] = DEFAULT_RELATIVE_BOUNDS,
+        factor_bounds: tuple[float, float] = DEFAULT_FACTOR_BOUNDS,
+    ) -> None:
+        if data.kind != "receptance":
+            raise DataError(f"the updating cost compares receptances; the data are {data.kind!r} (use as_kind)")
+        if data.n_out != model.n_out:
+            raise DataError(f"the data have {data.n_out} FRFs, the model has {model.n_out} outputs")
+        model_labels = tuple(c.label for c in model.outputs)
+        if not data.labels[0].startswith("frf") and data.labels != model_labels:
+            bad = next(i for i, (a, b) in enumerate(zip(data.labels, model_labels, strict=True)) if a != b)
+            raise DataError(
+                f"FRF {bad} is labelled {data.labels[bad]!r}, the model's output {bad} is {model_labels[bad]!r}"
+            )
+        a, b = (float(v) for v in weights)
+        if not (np.isfinite(a) and np.isfinite(b) and a >= 0 and b >= 0 and a + b > 0):
+            raise ParameterError(f"weights (a, b) must be finite, >= 0 and not both 0, got {weights}")
+        space = model.parameters
+        self.model = model
+        self.data = data
+        self.names = version_parameters(version)
+        self.free = space.subset(self.names)
+        self._idx = space.indices(self.names)
+        self.fixed = space.nominal.copy() if fixed is None else space.check(fixed).copy()
+        if self.fixed.ndim != 1:
+            raise ParameterError(f"fixed must be one full parameter vector, got shape {self.fixed.shape}")
+        self.weights = (a, b)
+        is_factor = np.array([k == "factor" for k in self.free.kinds])
+        nominal = self.free.nominal
+        if np.any((nominal <= 0) & ~is_factor):
+            bad_name = self.names[int(np.argmax((nominal <= 0) & ~is_factor))]
+            raise ParameterError(f"parameter {bad_name!r} has a nominal value <= 0 and cannot be scaled by it")
+        #: dimensionless parameter scale s_i: theta_i = s_i x_i
+        self.scale = np.where(is_factor, 1.0, nominal)
+        lo_r, hi_r = relative_bounds
+        lo_f, hi_f = factor_bounds
+        if not 0 < lo_r < 1 < hi_r:
+            raise ParameterError(f"relative_bounds must satisfy 0 < lower < 1 < upper, got {relative_bounds}")
+        if not 0 <= lo_f < hi_f:
+            raise ParameterError(f"factor_bounds must satisfy 0 <= lower < upper, got {factor_bounds}")
+        self.lower = np.where(is_factor, lo_f, lo_r)
+        self.upper = np.where(is_factor, hi_f, hi_r)
+        self.is_factor = is_factor
+        self.kernel = FRFKernel(model, data.omega, self.names)
+        h = data.H
+        self.residual_scale = float(np.abs(h).max()) if residual_scale is None else float(residual_scale)
+        if not (np.isfinite(self.residual_scale) and self.residual_scale > 0):
+            raise ParameterError(f"residual_scale must be a positive number, got {residual_scale}")
+        sw = np.sqrt(np.array([a, b])) / self.residual_scale
+        self._sw = sw
+        self._target = np.concatenate([sw[0] * h.real.ravel(), sw[1] * h.imag.ravel()])
+        self._jscale = np.empty((2, 1, self.names.__len__()))
+        self._jscale[0, 0] = sw[0] * self.scale
+        self._jscale[1, 0] = sw[1] * self.scale
+        self._cache_x: NDArray[np.float64] | None = None
+        self._cache_r: NDArray[np.float64] | None = None
+        self.n_evaluations = 0
+        self.n_jacobians = 0
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def n_free(self) -> int:
+        """Number of free parameters."""
+        return len(self.names)
+
+    @property
+    def n_residuals(self) -> int:
+        """Length of the residual vector, ``2 n_out n_freq``."""
+        return int(self._target.size)
+
+    @property
+    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(lower, upper)`` of the dimensionless parameters, for ``least_squares``."""
+        return self.lower.copy(), self.upper.copy()
+
+    def theta(self, x: ArrayLike) -> NDArray[np.float64]:
+        """Full parameter vector (SI) of dimensionless free values ``x`` (n_free,)."""
+        xv = np.asarray(x, dtype=float)
+        if xv.shape != (self.n_free,):
+            raise ParameterError(f"x has shape {xv.shape}, expected ({self.n_free},)")
+        t = self.fixed.copy()
+        t[self._idx] = self.scale * xv
+        return t
+
+    def x_of(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Dimensionless free values of a full parameter vector (SI)."""
+        t = self.model.parameters.check(theta)
+        if t.ndim != 1:
+            raise ParameterError(f"x_of takes one full vector, got shape {t.shape}")
+        return np.asarray(t[self._idx] / self.scale, dtype=float)
+
+    def clip(self, x: ArrayLike) -> NDArray[np.float64]:
+        """``x`` moved inside the bounds (strictly, as ``least_squares`` requires of a start)."""
+        xv = np.asarray(x, dtype=float)
+        span = self.upper - self.lower
+        return np.asarray(np.clip(xv, self.lower + 1e-12 * span, self.upper - 1e-12 * span), dtype=float)
+
+    # ------------------------------------------------------------------ residuals
+    def _check_x(self, x: ArrayLike) -> NDArray[np.float64]:
+        xv = np.asarray(x, dtype=float)
+        if xv.shape != (self.n_free,):
+            raise ParameterError(f"x has shape {xv.shape}, expected ({self.n_free},)")
+        if not np.all(np.isfinite(xv)):
+            raise ParameterError(f"x has non-finite entries: {xv}")
+        return xv
+
+    def residuals(self, x: ArrayLike) -> NDArray[np.float64]:
+        """Weighted, scaled residual vector ``r(x)`` (2 n_out n_freq,), dimensionless (Eqs. 6-7)."""
+        xv = self._check_x(x)
+        if self._cache_x is not None and np.array_equal(xv, self._cache_x):
+            assert self._cache_r is not None
+            return self._cache_r.copy()
+        h = self.kernel.frf(self.theta(xv))
+        self.n_evaluations += 1
+        r = np.concatenate([self._sw[0] * h.real.ravel(), self._sw[1] * h.imag.ravel()])
+        r -= self._target
+        self._cache_x, self._cache_r = xv.copy(), r
+        return r.copy()
+
+    def jacobian(self, x: ArrayLike) -> NDArray[np.float64]:
+        """``dr/dx`` (n_residuals, n_free), analytic."""
+        return self.residuals_jacobian(x)[1]
+
+    def residuals_jacobian(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Residuals and Jacobian at one point (one kernel evaluation)."""
+        xv = self._check_x(x)
+        h, dh = self.kernel.frf_jacobian_ofp(self.theta(xv))
+        self.n_jacobians += 1
+        r = np.concatenate([self._sw[0] * h.real.ravel(), self._sw[1] * h.imag.ravel()])
+        r -= self._target
+        self._cache_x, self._cache_r = xv.copy(), r
+        n = self.n_free
+        jac = np.empty((2, dh.shape[0] * dh.shape[1], n))
+        np.multiply(dh.real.reshape(-1, n), self._jscale[0], out=jac[0])
+        np.multiply(dh.imag.reshape(-1, n), self._jscale[1], out=jac[1])
+        return r.copy(), jac.reshape(-1, n)
+
+    def cost(self, x: ArrayLike) -> float:
+        """Eq. 6, ``J`` in (m/N)^2, at dimensionless ``x``."""
+        r = self.residuals(x)
+        return float(self.residual_scale**2 * (r @ r))
+
+    def cost_theta(self, theta: ArrayLike) -> float:
+        """Eq. 6 at a full parameter vector (SI); parameters that are not free must equal ``fixed``."""
+        t = self.model.parameters.check(theta)
+        other = np.setdiff1d(np.arange(t.size), self._idx)
+        if not np.allclose(t[other], self.fixed[other], rtol=1e-12, atol=0):
+            bad = self.model.parameters.names[other[np.argmax(~np.isclose(t[other], self.fixed[other]))]]
+            raise ParameterError(f"parameter {bad!r} is not free in this cost and differs from its fixed value")
+        return self.cost(self.x_of(t))
+
+    def cost_of_residuals(self, r: ArrayLike) -> float:
+        """Eq. 6 from a residual vector of this cost."""
+        rv = np.asarray(r, dtype=float)
+        return float(self.residual_scale**2 * (rv @ rv))
