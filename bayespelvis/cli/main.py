@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from bayespelvis import __version__
-from bayespelvis.cli import demo, modes, simulate
+from bayespelvis.cli import demo, modes, simulate, update
 from bayespelvis.errors import BayespelvisError
 
 __all__ = ["build_parser", "main"]
@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="bayespelvis", description="System identification of the frequency-dependent pelvis model.")
     parser.add_argument("--version", action="version", version=f"bayespelvis {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for module in (demo, simulate, modes):
+    for module in (demo, simulate, modes, update):
         module.add_parser(sub)
     return parser
 

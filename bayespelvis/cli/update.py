@@ -1,0 +1,168 @@
+"""``bayespelvis update``: fit the physical parameters to FRFs (Eq. 6, versions A and B).
+
+``bayespelvis update data.uff --version B --out fit.json`` updates the model on
+measured (or simulated) receptances; ``bayespelvis update --case 7 --version B``
+runs the synthetic study: the case is simulated on the 56-line grid with Eq. 8
+noise (``--seed``), updated, and compared with the truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bayespelvis.cli.common import add_model_option, mode_records, model_from_args, output_path, parse_case, print_json
+from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.frf.data import FRFData, simulate
+from bayespelvis.frf.grids import UPDATING_GRID
+from bayespelvis.io.uff import read_uff
+from bayespelvis.modal.fixed_point import fixed_point_modes
+from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.model.cases import get_case
+from bayespelvis.update.cost import on_grid
+from bayespelvis.update.evaluation import compare_to_truth
+from bayespelvis.update.paper import PAPER_MAX_TRIALS, paper_procedure
+from bayespelvis.update.result import UpdateResult
+from bayespelvis.update.search import global_search
+
+__all__ = ["add_parser", "result_record", "run"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
+    p = sub.add_parser("update", help="fit the physical parameters to FRFs (Eq. 6)", description=__doc__)
+    p.add_argument("data", nargs="?", help="UFF file of the 28 receptances (or use --case)")
+    p.add_argument("--case", type=parse_case, help="synthetic study: simulate this case of Table 2 (1-7)")
+    p.add_argument("--version", choices=("A", "B"), default="B", help="A: 18 constant parameters; B: + f_k, f_c")
+    p.add_argument(
+        "--method", choices=("global", "paper"), default="global", help="global search (default) or the paper's"
+    )
+    p.add_argument("--starts", type=int, default=4, help="Latin-hypercube starts after the equation-error start")
+    p.add_argument("--max-trials", type=int, default=PAPER_MAX_TRIALS, help="paper's procedure: start sets")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starts (and of the noise with --case)")
+    p.add_argument("--noise-free", action="store_true", help="with --case: no Eq. 8 noise")
+    p.add_argument(
+        "--lines",
+        choices=("updating", "all"),
+        default="updating",
+        help="use the 56 lines of the updating grid (default) or every line of the file",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--out", help="write the full result (optimum, cost, trial log, modes) as JSON")
+    add_model_option(p)
+    p.set_defaults(run=run)
+
+
+def _check(args: argparse.Namespace) -> None:
+    if (args.data is None) == (args.case is None):
+        raise ParameterError("give either a data file or --case N (not both)")
+    if args.starts < 0:
+        raise ParameterError(f"--starts {args.starts}: must be >= 0")
+    if args.max_trials < 1:
+        raise ParameterError(f"--max-trials {args.max_trials}: must be >= 1")
+    if args.seed < 0:
+        raise ParameterError(f"--seed {args.seed}: must be >= 0")
+    if args.noise_free and args.case is None:
+        raise ParameterError("--noise-free applies to --case only")
+
+
+def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.ndarray | None]:
+    if args.case is not None:
+        case = get_case(args.case)
+        theta = case.theta(model)
+        noisy = not args.noise_free
+        rng = np.random.default_rng(args.seed) if noisy else None
+        data = simulate(model, theta, "updating", noise=noisy, rng=rng, meta={"case": case.number})
+        return data, theta
+    data = read_uff(args.data)
+    if data.kind != "receptance":
+        data = data.as_kind("receptance")
+    if args.lines == "updating":
+        try:
+            data = on_grid(data, UPDATING_GRID)
+        except DataError as exc:
+            raise DataError(f"{exc}; the updating grid is 0-550 Hz every 10 Hz (use --lines all)") from None
+    return data, None
+
+
+def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
+    """JSON record of a result: SI units, damping as fractions, modes of the updated model."""
+    modes = fixed_point_modes(model, result.theta)
+    trials = [
+        {
+            "index": t.index,
+            "origin": t.origin,
+            "screening_cost": t.screening.cost if t.screening is not None else None,
+            "accepted": t.accepted,
+            "cost": t.full.cost if t.full is not None else None,
+            "nfev": (t.screening.nfev if t.screening else 0) + (t.full.nfev if t.full else 0),
+            "status": t.full.status if t.full is not None else None,
+        }
+        for t in result.trials
+    ]
+    return {
+        "version": result.version,
+        "method": result.method,
+        "parameters": result.parameters,
+        "free": list(result.names),
+        "cost": result.cost,
+        "noise_floor": result.noise_floor,
+        "success": result.success,
+        "message": result.message,
+        "trials": len(result.trials),
+        "local_fits": result.n_local_fits,
+        "wall_time_s": result.wall_time,
+        "optima": [{"cost": o.cost, "trials": list(o.trials), "converged": o.converged} for o in result.optima],
+        "trial_log": trials,
+        "modes": mode_records(modes),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    out: Path | None = output_path(args.out) if args.out else None
+    model = model_from_args(args)
+    data, truth = _load(args, model)
+    rng = np.random.default_rng(args.seed)
+    if args.method == "paper":
+        centre = truth if truth is not None else None
+        result = paper_procedure(model, data, args.version, centre=centre, max_trials=args.max_trials, rng=rng)
+    else:
+        result = global_search(model, data, args.version, n_starts=args.starts, rng=rng)
+    record = result_record(result, model)
+    if truth is not None:
+        cmp = compare_to_truth(model, result.theta, truth)
+        record["case"] = int(args.case)
+        record["truth"] = model.parameters.as_dict(truth)
+        record["parameter_error"] = dict(zip(model.parameters.names, cmp.parameter_error.tolist(), strict=True))
+        record["frequency_error"] = cmp.frequency_error.tolist()
+        record["damping_error"] = cmp.damping_error.tolist()
+    if out is not None:
+        out.write_text(json.dumps(record, indent=1))
+    if args.json:
+        print_json({k: record[k] for k in ("version", "parameters", "cost", "trials", "modes")})
+        return 0
+    src = (
+        f"case {args.case} ({'noise-free' if args.noise_free else f'Eq. 8 noise, seed {args.seed}'})"
+        if truth is not None
+        else args.data
+    )
+    floor = f", noise floor {result.noise_floor:.3e}" if result.noise_floor is not None else ""
+    print(
+        f"version {result.version}, {result.method} search on {src}: cost {result.cost:.4e} (m/N)^2{floor}; "
+        f"{len(result.trials)} trials, {result.n_local_fits} local fits, {len(result.optima)} optima, "
+        f"{result.wall_time:.1f} s; {'success' if result.success else 'NOT successful'} ({result.message})"
+    )
+    print(f"{'parameter':>10} {'value':>14}" + (f" {'truth':>14} {'error':>10}" if truth is not None else ""))
+    for i, (name, value) in enumerate(result.parameters.items()):
+        line = f"{name:>10} {value:14.6g}"
+        if truth is not None:
+            err = record["parameter_error"][name]
+            line += f" {truth[i]:14.6g} {100 * err:9.3f}" + ("%" if truth[i] != 0 else " (abs/100)")
+        print(line)
+    if out is not None:
+        print(f"wrote {out}")
+    return 0
