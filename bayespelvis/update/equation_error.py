@@ -205,20 +205,27 @@ def equation_error_estimate(
         s_mat[o + n_c :, n_m + n_k :] = f_c * np.eye(n_c)
         return s_mat
 
-    def solve(f_k: float, f_c: float, gram: _Gram) -> tuple[NDArray[np.float64], float]:
+    def solve(f_k: float, f_c: float, gram: _Gram, exact: bool = True) -> tuple[NDArray[np.float64], float]:
+        """Linear least squares for given factors: normal equations (fast, for the grid) or QR (exact)."""
         s_mat = products(f_k, f_c) * gram.norm[:, None]  # the normalised columns carry norm * u
         s_free = s_mat[:, free_cols] * nominal[free_cols]
         u_fixed = s_mat[:, ~free_cols] @ theta_fixed[~free_cols]
-        a = s_free.T @ gram.g @ s_free
-        rhs_x = s_free.T @ (gram.h - gram.g @ u_fixed)
-        x = np.linalg.solve(a, rhs_x)
+        if exact:
+            a_mat, b_vec = gram.pr @ s_free, gram.r - gram.pr @ u_fixed
+            x = np.linalg.lstsq(a_mat, b_vec, rcond=None)[0]
+        else:
+            x = np.linalg.solve(s_free.T @ gram.g @ s_free, s_free.T @ (gram.h - gram.g @ u_fixed))
         if np.any(x < lo) or np.any(x > hi):
             x = lsq_linear(gram.pr @ s_free, gram.r - gram.pr @ u_fixed, bounds=(lo, hi), method="bvls").x
         u = s_free @ x + u_fixed
-        res = float(u @ gram.g @ u - 2.0 * u @ gram.h + gram.rr)
+        if exact:
+            res_vec = gram.pr @ u - gram.r
+            res = float(res_vec @ res_vec)
+        else:
+            res = max(float(u @ gram.g @ u - 2.0 * u @ gram.h + gram.rr), 0.0)
         theta_c = theta_fixed.copy()
         theta_c[free_cols] = x * nominal[free_cols]
-        return theta_c, max(res, 0.0)
+        return theta_c, res
 
     # pass-1 weights: one scalar per line, ||Z(omega_k)|| of the nominal constant model
     z_nom = _dynamic_stiffness(model, space.nominal, w)
@@ -246,7 +253,7 @@ def equation_error_estimate(
         res = minimize(objective, v0, method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 0.0, "maxiter": 400})
         return factors_of(res.x)
 
-    profile = np.array([[solve(fk, fc, gram1)[1] for fc in gc] for fk in gk])
+    profile = np.array([[solve(fk, fc, gram1, exact=False)[1] for fc in gc] for fk in gk])
     i, j = np.unravel_index(int(np.argmin(profile)), profile.shape)
     f_k, f_c = best_factors(gram1, (float(gk[i]), float(gc[j])))
     theta_c, res2 = solve(f_k, f_c, gram1)

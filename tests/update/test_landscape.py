@@ -1,0 +1,74 @@
+"""Fig. 12: one-parameter sweeps, their local minima, and the grid lines that make the walls."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import find_peaks
+
+from bayespelvis.errors import ParameterError
+from bayespelvis.frf.grids import UPDATING_GRID
+from bayespelvis.model.cases import get_case
+from bayespelvis.update.landscape import line_crossings, mode_gaps, parameter_sweeps, sweep_minima
+from tests.update.conftest import case_data
+
+PAPER_FIG12 = ("m_ili_L", "m_sac", "k_il_L", "k_ps_L")
+
+
+@pytest.fixture(scope="module")
+def sweep(model):
+    return parameter_sweeps(model, case_data(7), get_case(7).theta(model), n_points=161)
+
+
+def test_fig12_parameters_have_local_minima_away_from_the_truth(sweep):
+    centre = int(np.argmin(np.abs(sweep.offset)))
+    assert np.all(np.argmin(sweep.cost, axis=1) == centre)  # the global minimum of every sweep is the truth
+    assert sweep.cost[:, centre].max() < 1e-30
+    for name in PAPER_FIG12:
+        assert name in sweep.spurious
+    for name in ("c_s_L", "c_s_R", "c_p", "f_c", "k_as_L", "k_pv"):
+        assert name not in sweep.spurious  # convex over +-20 % (the paper: "the other parameters")
+
+
+def test_every_wall_of_m_ili_is_a_mode_crossing_a_grid_line(model, sweep):
+    name = "m_ili_L"
+    y = sweep.cost[sweep.names.index(name)]
+    walls, _ = find_peaks(np.log(y), prominence=0.01)
+    crossings = line_crossings(model, sweep, name, UPDATING_GRID.frequency_hz)
+    step = sweep.offset[1] - sweep.offset[0]
+    assert walls.size >= 2
+    for k in walls:
+        nearest = min(abs(c.offset - sweep.offset[k]) for c in crossings)
+        assert nearest <= 1.5 * step
+    # mode 18 sits 0.02 Hz above the 430 Hz line: crossing it is no wall (the true peak is on that line)
+    c430 = [c for c in crossings if c.mode == 18 and c.line_hz == 430.0]
+    assert c430 and min(abs(c430[0].offset - sweep.offset[k]) for k in walls) > 3 * step
+
+
+def test_mode_gaps_of_the_close_pairs(model, sweep):
+    gaps = mode_gaps(model, sweep, "k_ps_L", stride=8)
+    assert set(gaps) == {(9, 10), (15, 16)}
+    assert 0 < gaps[(15, 16)][1] < 5.0 and 0 < gaps[(9, 10)][1] < 5.0
+
+
+def test_sweep_minima_on_a_known_curve():
+    x = np.linspace(-1, 1, 201)
+    y = 2 + np.cos(6 * np.pi * x) + 0.5 * x
+    mins = sweep_minima(y)
+    assert len(mins) == 6  # cos(6 pi x) has period 1/3
+    assert sweep_minima(y + 1e-9 * np.sin(500 * x), depth=1e-3) == mins
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"), [({"span": 1.5}, "span"), ({"n_points": 10}, "odd integer"), ({"names": ["k_q"]}, "k_q")]
+)
+def test_sweeps_reject_bad_options(model, kwargs, match):
+    with pytest.raises(ParameterError, match=match):
+        parameter_sweeps(model, case_data(7), get_case(7).theta(model), **kwargs)
+
+
+def test_sweep_minima_rejects_bad_curves():
+    with pytest.raises(ParameterError, match="at least 3 points"):
+        sweep_minima([1.0, 2.0])
+    with pytest.raises(ParameterError, match="finite and positive"):
+        sweep_minima([1.0, 0.0, 2.0])
