@@ -25,6 +25,7 @@ def plot_landscape(
     crossings: Mapping[str, Sequence[LineCrossing]] | None = None,
     ncols: int = 4,
     title: str | None = None,
+    decades: float = 3.0,
 ) -> Figure:
     """Eq. 6 along one-parameter sweeps (Fig. 12), local minima marked, grid-line crossings drawn.
 
@@ -38,13 +39,16 @@ def plot_landscape(
         thin vertical lines labelled with the mode number).
     ncols : int
     title : str, optional
+    decades : float
+        Decades shown below the lowest local minimum away from the centre (the
+        noise-free centre itself, ~1e-30, would flatten everything else).
     """
     chosen = tuple(sweep.names if names is None else names)
     for n in chosen:
         if n not in sweep.names:
             raise DataError(f"{n!r} was not swept; swept: {list(sweep.names)}")
     nrows = -(-len(chosen) // ncols)
-    fig = Figure(figsize=(3.2 * ncols, 2.5 * nrows + 0.6), layout="constrained")
+    fig = Figure(figsize=(max(3.2 * ncols, 8.0), 2.6 * nrows + 0.6), layout="constrained")
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
     for ax, name in zip(axes, chosen, strict=False):
         i = sweep.names.index(name)
@@ -59,13 +63,18 @@ def plot_landscape(
                 xc = 100 * c.offset if sweep.relative[i] else c.offset
                 ax.axvline(xc, color="0.75", lw=0.6, zorder=0)
                 ax.text(xc, 1.0, f"{c.mode}", transform=ax.get_xaxis_transform(), fontsize=6, ha="center", va="bottom")
-        ax.set_title(name, fontsize="small")
+        centre = int(np.argmin(np.abs(sweep.offset)))
+        others = [k for k in mins if abs(k - centre) > 1] or [
+            int(np.argmin(np.where(np.arange(y.size) == centre, np.inf, y)))
+        ]
+        ax.set_ylim(bottom=max(y.min(), 10 ** (np.log10(y[others].min()) - decades)))
+        ax.set_title(name, fontsize="small", pad=10)
         ax.set_xlabel("change (%)" if sweep.relative[i] else "change (absolute)", fontsize="small")
         ax.tick_params(labelsize="x-small")
     for ax in axes[len(chosen) :]:
         ax.set_visible(False)
     axes[0].set_ylabel("Eq. 6 cost ((m/N)$^2$)", fontsize="small")
-    fig.suptitle(title or "Eq. 6 along one-parameter sweeps (others at the centre)")
+    fig.suptitle(title or "Eq. 6 along one-parameter sweeps (others at the centre)", fontsize="medium")
     return fig
 
 

@@ -195,6 +195,7 @@ class UpdateCost:
         self._jscale = np.empty((2, 1, self.names.__len__()))
         self._jscale[0, 0] = sw[0] * self.scale
         self._jscale[1, 0] = sw[1] * self.scale
+        self._dh: NDArray[np.complex128] | None = None
         self._cache_x: NDArray[np.float64] | None = None
         self._cache_r: NDArray[np.float64] | None = None
         self.n_evaluations = 0
@@ -264,16 +265,34 @@ class UpdateCost:
         """``dr/dx`` (n_residuals, n_free), analytic."""
         return self.residuals_jacobian(x)[1]
 
-    def residuals_jacobian(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Residuals and Jacobian at one point (one kernel evaluation)."""
+    def residuals_jacobian(
+        self, x: ArrayLike, out: NDArray[np.float64] | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Residuals and Jacobian at one point (one kernel evaluation).
+
+        Parameters
+        ----------
+        x : (n_free,) array_like
+        out : (n_residuals, n_free) ndarray, optional
+            Where to write the Jacobian (an optimiser reuses one array).
+
+        Returns
+        -------
+        r : (n_residuals,) ndarray
+        jac : (n_residuals, n_free) ndarray (``out`` when given)
+        """
         xv = self._check_x(x)
-        h, dh = self.kernel.frf_jacobian_ofp(self.theta(xv))
+        n = self.n_free
+        if out is not None and (out.shape != (self.n_residuals, n) or out.dtype != np.float64):
+            raise ParameterError(f"out must be a float array of shape {(self.n_residuals, n)}, got {out.shape}")
+        if self._dh is None:
+            self._dh = np.empty((self.data.n_out, self.data.frequency_hz.size, n), dtype=complex)
+        h, dh = self.kernel.frf_jacobian_ofp(self.theta(xv), out=self._dh)
         self.n_jacobians += 1
         r = np.concatenate([self._sw[0] * h.real.ravel(), self._sw[1] * h.imag.ravel()])
         r -= self._target
         self._cache_x, self._cache_r = xv.copy(), r
-        n = self.n_free
-        jac = np.empty((2, dh.shape[0] * dh.shape[1], n))
+        jac = (np.empty((self.n_residuals, n)) if out is None else out).reshape(2, -1, n)
         np.multiply(dh.real.reshape(-1, n), self._jscale[0], out=jac[0])
         np.multiply(dh.imag.reshape(-1, n), self._jscale[1], out=jac[1])
         return r.copy(), jac.reshape(-1, n)

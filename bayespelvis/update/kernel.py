@@ -63,6 +63,10 @@ def kernel_applicable(model: PelvisModel) -> bool:
     return {"f_k", "f_c"} <= set(model.parameters.names)
 
 
+_Modal = dict[str, NDArray[np.float64]]
+_Woodbury = tuple[NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128], NDArray[np.complex128]]
+
+
 def _rv(a: NDArray[np.complex128]) -> NDArray[np.float64]:
     return a.view(np.float64)
 
@@ -140,8 +144,9 @@ class FRFKernel:
         self._basis = basis
         self._coef = coef
         self._x2 = np.empty((2 * nf, n))
-        #: extra mass-proportional viscous damping ``2 sigma M`` (rad/s; homotopy only, 0 = Eq. 1)
-        self.sigma_extra = 0.0
+        self._last: tuple[NDArray[np.float64], _Modal, _Woodbury | None] | None = None
+        self._work: dict[str, NDArray[np.complex128]] = {}
+        self._work_r: dict[str, NDArray[np.float64]] = {}
 
     # ------------------------------------------------------------------ helpers
     def _check(self, theta: ArrayLike) -> NDArray[np.float64]:
@@ -150,35 +155,32 @@ class FRFKernel:
             raise ParameterError(f"the kernel takes one parameter vector, got shape {t.shape}")
         return t
 
-    def _modal(self, t: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+    def _modal(self, t: NDArray[np.float64]) -> _Modal:
         s = 1.0 / np.sqrt(t[self._im] @ self._mdiag)
         k = self._k.evaluate(t[self._ik])
         lam, q = np.linalg.eigh(k * s[:, None] * s[None, :])
         phi = s[:, None] * q
         u = self._factors @ phi
         ut = np.ascontiguousarray(u.T)
-        return {"k": k, "lam": lam, "phi": phi, "u": u, "ut": ut, "wv": t[self._ic] @ self._weights}
+        uu = (u[:, None, :] * u[None, :, :]).reshape(-1, u.shape[1])  # rows (i, j): U_in U_jn
+        return {"k": k, "lam": lam, "phi": phi, "u": u, "ut": ut, "uu": uu, "wv": t[self._ic] @ self._weights}
 
-    def _woodbury(
-        self, t: NDArray[np.float64], b: dict[str, NDArray[np.float64]]
-    ) -> tuple[NDArray[np.float64], NDArray[np.complex128], NDArray[np.complex128], NDArray[np.complex128]] | None:
+    def _woodbury(self, t: NDArray[np.float64], b: _Modal) -> _Woodbury | None:
         """``E`` (n, F), ``Wt`` (8, F), ``(I + U E U^T Wt)^-1`` (F, 8, 8) and ``x'`` (n, F); None if unsafe."""
         ck = 1.0 + t[self._ifk] * self._dk
         cc = self.omega + t[self._ifc] * self.model.omega_max / 4.0
         ck_lam = b["lam"][:, None] * ck[None, :]
         d = ck_lam - self._w2[None, :]
-        if self.sigma_extra:
-            d = d + 2j * self.sigma_extra * self.omega[None, :]
-        elif np.any(np.abs(d) <= _WOODBURY_MARGIN * (np.abs(ck_lam) + self._w2[None, :])):
+        if np.any(np.abs(d) <= _WOODBURY_MARGIN * (np.abs(ck_lam) + self._w2[None, :])):
             return None
         e = 1.0 / d
+        r = b["u"].shape[0]
         wt = 1j * (b["wv"][:, None] * cc[None, :])  # (8, F)
-        eut = e.T[:, :, None] * b["ut"][None]  # (F, n, 8)
-        a = (b["u"] @ eut) * wt.T[:, None, :]
-        a += np.eye(a.shape[-1])
+        a = (b["uu"] @ e).reshape(r, r, -1).transpose(2, 0, 1) * wt.T[:, None, :]  # U E U^T Wt, (F, 8, 8)
+        a += np.eye(r)
         ainv = np.linalg.inv(a)
         eb = e * (b["phi"].T @ self.model.input_vector)[:, None]  # (n, F), real
-        y = wt * (ainv @ (b["u"] @ eb).T[:, :, None])[:, :, 0].T  # (8, F)
+        y = wt * np.sum(ainv * (b["u"] @ eb).T[:, None, :], axis=-1).T  # (8, F)
         xq = eb - e * _cv(b["ut"] @ _rv(np.ascontiguousarray(y)))
         return e, wt, ainv, xq
 
@@ -196,12 +198,25 @@ class FRFKernel:
         (n_out, n_freq) complex ndarray, m/N
         """
         t = self._check(theta)
-        b = self._modal(t)
-        wb = self._woodbury(t, b)
+        b, wb = self._prepare(t)
         if wb is None:
             return self._direct(t)[0]
         tq = self.model.output_map @ b["phi"]
         return _cv(tq @ _rv(wb[3]))
+
+    def _prepare(self, t: NDArray[np.float64]) -> tuple[_Modal, _Woodbury | None]:
+        """Modal basis and Woodbury factors of ``t``, reused when the same vector comes again.
+
+        ``least_squares`` evaluates the residuals at a trial point and, if the step is
+        accepted, the Jacobian at the same point: the second call reuses the first's work.
+        """
+        last = self._last
+        if last is not None and np.array_equal(last[0], t):
+            return last[1], last[2]
+        b = self._modal(t)
+        wb = self._woodbury(t, b)
+        self._last = (t.copy(), b, wb)
+        return b, wb
 
     def frf_jacobian(self, theta: ArrayLike) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
         """FRFs and their derivatives with respect to :attr:`names` (layout of ``frf_jacobian``).
@@ -219,22 +234,38 @@ class FRFKernel:
         h, dh = self.frf_jacobian_ofp(theta)
         return h, np.ascontiguousarray(np.transpose(dh, (2, 0, 1)))
 
-    def frf_jacobian_ofp(self, theta: ArrayLike) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    def frf_jacobian_ofp(
+        self, theta: ArrayLike, out: NDArray[np.complex128] | None = None
+    ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
         """As :meth:`frf_jacobian`, with ``dH`` in the layout (n_out, n_freq, n_p) (no transpose).
+
+        Parameters
+        ----------
+        theta : (n_param,) array_like
+            Full parameter vector, SI units.
+        out : (n_out, n_freq, n_p) complex ndarray, optional
+            Where to write ``dH`` (a caller that evaluates many Jacobians reuses one array;
+            fresh arrays of this size cost more in page faults than in arithmetic).
 
         Returns
         -------
         H : (n_out, n_freq) complex ndarray, m/N
-        dH : (n_out, n_freq, n_p) complex ndarray, m/N per SI unit
+        dH : (n_out, n_freq, n_p) complex ndarray, m/N per SI unit (``out`` when given)
         """
         t = self._check(theta)
-        b = self._modal(t)
-        wb = self._woodbury(t, b)
+        n_out, n, nf, npar = self.model.n_out, self.model.n_dof, self.omega.size, len(self.names)
+        if out is not None and (out.shape != (n_out, nf, npar) or out.dtype != np.complex128):
+            raise ParameterError(f"out must be a complex array of shape {(n_out, nf, npar)}, got {out.shape}")
+        b, wb = self._prepare(t)
         if wb is None:
-            h, dh = self._direct(t)
-            return h, np.ascontiguousarray(np.transpose(dh, (1, 2, 0)))
+            h, dh_direct = self._direct(t)
+            dh_t = np.transpose(dh_direct, (1, 2, 0))
+            if out is None:
+                return h, np.ascontiguousarray(dh_t)
+            out[...] = dh_t
+            return h, out
         e, wt, ainv, xq = wb
-        n, nf, npar = self.model.n_dof, self.omega.size, len(self.names)
+        buf_r, buf = self._buffers()
         phi = b["phi"]
         tq = self.model.output_map @ phi
         h = _cv(tq @ _rv(xq))
@@ -252,19 +283,37 @@ class FRFKernel:
         x2 = self._x2
         x2[:nf] = xq.real.T
         x2[nf:] = xq.imag.T
-        v2 = x2 @ gt  # (n, 2F, p): G_p x', real and imaginary parts
-        v = v2[:, :nf] + 1j * v2[:, nf:]  # (n, F, p)
+        v2 = np.matmul(x2, gt, out=buf_r["v2"])  # (n, 2F, p): G_p x', real and imaginary parts
+        v = buf["v"]
+        v.real = v2[:, :nf]
+        v.imag = v2[:, nf:]
         v *= coef
         v *= e[:, :, None]  # E V
-        uev = _cv(b["u"] @ _rv(v.reshape(n, nf * npar))).reshape(-1, nf, npar)
-        q = np.empty_like(uev)
+        uev = buf["uev"]
+        np.matmul(b["u"], _rv(v.reshape(n, nf * npar)), out=_rv(uev.reshape(-1, nf * npar)))
+        q = buf["q"]
         np.matmul(ainv, uev.transpose(1, 0, 2), out=q.transpose(1, 0, 2))
         q *= wt[:, :, None]
-        r = _cv(b["ut"] @ _rv(q.reshape(-1, nf * npar))).reshape(n, nf, npar)
+        r = buf["r"]
+        np.matmul(b["ut"], _rv(q.reshape(-1, nf * npar)), out=_rv(r.reshape(n, nf * npar)))
         r *= e[:, :, None]
         np.subtract(v, r, out=r)  # Z'^-1 (-c_p G_p x')
-        dh = _cv(tq @ _rv(r.reshape(n, nf * npar))).reshape(-1, nf, npar)
+        dh = np.empty((n_out, nf, npar), dtype=complex) if out is None else out
+        np.matmul(tq, _rv(r.reshape(n, nf * npar)), out=_rv(dh.reshape(n_out, nf * npar)))
         return h, dh
+
+    def _buffers(self) -> tuple[dict[str, NDArray[np.float64]], dict[str, NDArray[np.complex128]]]:
+        """Work arrays of :meth:`frf_jacobian_ofp` (real, complex), allocated once."""
+        if not self._work:
+            n, nf, npar, r = self.model.n_dof, self.omega.size, len(self.names), self._factors.shape[0]
+            self._work_r = {"v2": np.empty((n, 2 * nf, npar))}
+            self._work = {
+                "v": np.empty((n, nf, npar), dtype=complex),
+                "uev": np.empty((r, nf, npar), dtype=complex),
+                "q": np.empty((r, nf, npar), dtype=complex),
+                "r": np.empty((n, nf, npar), dtype=complex),
+            }
+        return self._work_r, self._work
 
     def _direct(self, t: NDArray[np.float64]) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
         """Reference path: ``frf_jacobian(method="direct")``, used where Woodbury is unsafe."""

@@ -138,8 +138,13 @@ def local_fit(
     def fun(u: NDArray[np.float64]) -> NDArray[np.float64]:
         return cost.residuals(start + step * u)
 
+    jac_buffer = np.empty((cost.n_residuals, cost.n_free))
+
     def jac(u: NDArray[np.float64]) -> NDArray[np.float64]:
-        return cost.jacobian(start + step * u) * step
+        # least_squares keeps one Jacobian until it asks for the next: one array serves every call
+        out = cost.residuals_jacobian(start + step * u, out=jac_buffer)[1]
+        out *= step
+        return out
 
     def callback(intermediate_result: OptimizeResult) -> None:
         rr = 2.0 * float(intermediate_result.cost)

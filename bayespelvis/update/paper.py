@@ -97,6 +97,7 @@ def paper_procedure(
     cost_tol: float = PAPER_COST_TOL,
     screening_max_nfev: int = 200,
     max_nfev: int = 400,
+    step: float = 0.01,
     rng: np.random.Generator | None = None,
     weights: tuple[float, float] = PAPER_WEIGHTS,
 ) -> UpdateResult:
@@ -128,6 +129,8 @@ def paper_procedure(
         Termination tolerance of the full fit on the decrease of Eq. 6 (paper: 1e-17).
     screening_max_nfev, max_nfev : int
         Evaluation budgets of a screening fit and of the full fit.
+    step : float
+        First trust-region radius of every fit (dimensionless, :func:`~bayespelvis.update.local.local_fit`).
     rng : numpy.random.Generator, optional
     weights : (float, float)
 
@@ -167,12 +170,12 @@ def paper_procedure(
         x0 = c_x * rng.uniform(1 - start_range, 1 + start_range, c_x.size)
         if factor_range is not None and np.any(full.is_factor):
             x0[full.is_factor] = rng.uniform(*factor_range, int(np.sum(full.is_factor)))
-        s = local_fit(screen, x0, max_nfev=screening_max_nfev, stop_below=thr)
+        s = local_fit(screen, x0, step=step, max_nfev=screening_max_nfev, stop_below=thr)
         ok = s.cost < thr
         if best_screen is None or s.cost < best_screen.cost:
             best_screen = s
         if ok:
-            f = local_fit(full, s.x, max_nfev=max_nfev, cost_tol=cost_tol)
+            f = local_fit(full, s.x, step=step, max_nfev=max_nfev, cost_tol=cost_tol)
             trials.append(Trial(i, "random", screen.clip(x0), s, True, f))
             accepted = f
             break

@@ -12,7 +12,9 @@ needs no luck:
    the force balance ``Z(omega; theta) T^+ H = b`` is linear in the parameters
    (for fixed ``f_k, f_c``, which a profile finds), so its minimum is unique and
    no resonance is ever crossed; one trust-region fit of Eq. 6 on the full
-   grid polishes it;
+   grid polishes it. With large noise the estimate can miss the global basin;
+   then (cost above the noise floor) the equation error is repeated, whitened
+   with the latest optimum (iterative equation error), and polished again;
 2. ``n_starts`` Latin-hypercube starts within ``+-start_range`` of a centre
    (the polished optimum by default, or the nominal parameters), each
    followed by one full fit. They map the secondary basins (for a posterior
@@ -196,6 +198,8 @@ def global_search(
     max_nfev: int = 400,
     cluster_tol: float = 1e-3,
     weights: tuple[float, float] = PAPER_WEIGHTS,
+    refine: int = 3,
+    floor_margin: float = 1.25,
 ) -> UpdateResult:
     """Global minimum of Eq. 6 and the distinct local optima around it.
 
@@ -228,6 +232,13 @@ def global_search(
         End points closer than this (dimensionless, infinity norm) are one optimum.
     weights : (float, float)
         ``(a, b)`` of Eq. 6.
+    refine : int
+        Iterations of the equation error whitened with the latest optimum (each one
+        more full fit), made while the best cost exceeds ``floor_margin`` times the
+        noise floor (data with ``noise_g``) and the last iteration improved it.
+    floor_margin : float
+        A cost below ``floor_margin`` times the noise floor is taken as the global
+        minimum: its fluctuation is ~5 % (1568 residual pairs), local minima cost ~1000 times more.
 
     Returns
     -------
@@ -242,6 +253,10 @@ def global_search(
         raise ParameterError(f"centre {centre!r} must be one of {_CENTRES}")
     if not (np.isfinite(cluster_tol) and cluster_tol > 0):
         raise ParameterError(f"cluster_tol must be a positive number, got {cluster_tol}")
+    if not (isinstance(refine, int) and refine >= 0):
+        raise ParameterError(f"refine must be an integer >= 0, got {refine!r}")
+    if not floor_margin >= 1:
+        raise ParameterError(f"floor_margin must be >= 1, got {floor_margin}")
     lo_f, hi_f = factor_range
     if not 0 <= lo_f < hi_f:
         raise ParameterError(f"factor_range must satisfy 0 <= lower < upper, got {factor_range}")
@@ -259,9 +274,22 @@ def global_search(
         f = local_fit(cost, x0, max_nfev=max_nfev)
         trials.append(Trial(0, "equation-error", x0, None, None, f))
         fits.append((0, f))
+        floor = noise_floor(cost)
+        best_ee = f
+        for _ in range(refine):
+            if floor is not None and best_ee.cost <= floor_margin * floor:
+                break
+            est = equation_error_estimate(model, data, version, fixed=cost.fixed, reference=best_ee.theta)
+            x0 = cost.clip(cost.x_of(est.theta))
+            f = local_fit(cost, x0, max_nfev=max_nfev)
+            trials.append(Trial(len(trials), "equation-error (refined)", x0, None, None, f))
+            fits.append((len(trials) - 1, f))
+            if not f.cost < best_ee.cost * (1 - 1e-9):
+                break
+            best_ee = f
     if n_starts:
         if use_ee and centre == "optimum":
-            c = fits[0][1].x
+            c = min((f for _, f in fits), key=lambda f: f.cost).x
             half = np.where(cost.is_factor, start_range * (hi_f - lo_f), start_range * np.abs(c))
             lower, upper = np.maximum(c - half, cost.lower), c + half
         else:

@@ -59,3 +59,29 @@ def test_needs_outputs_that_observe_every_dof(model):
 def test_rejects_bad_options(model, kwargs, match):
     with pytest.raises(ParameterError, match=match):
         equation_error_estimate(model, case_data(7), **kwargs)
+
+
+def test_bias_compensation_reduces_the_errors_in_variables_bias(model):
+    """With 20 times the noise, the regressors' noise shrinks pass 1 towards zero; compensation removes most of it."""
+    from bayespelvis.frf.data import simulate
+
+    truth = get_case(1).theta(model)
+    g = 20 * case_data(1, seed=1).noise_g
+    data = simulate(model, truth, "updating", noise=True, rng=np.random.default_rng(0), noise_g=g)
+    plain = equation_error_estimate(model, data, "B", passes=1, noise_g=None)
+    comp = equation_error_estimate(model, data, "B", passes=1)
+    err_plain = np.median(np.abs(plain.theta[:18] / truth[:18] - 1))
+    err_comp = np.median(np.abs(comp.theta[:18] / truth[:18] - 1))
+    assert err_comp < 0.5 * err_plain
+
+
+def test_reference_whitening_skips_pass_1(model):
+    data = case_data(7, seed=3)
+    truth = get_case(7).theta(model)
+    est = equation_error_estimate(model, data, "B", reference=truth)
+    assert est.passes == 1 and est.profile.size == 0
+    assert recovery_errors(est.theta, truth)[0] < 0.01
+    with pytest.raises(ParameterError, match="passes=2"):
+        equation_error_estimate(model, data, "B", reference=truth, passes=1)
+    with pytest.raises(ParameterError, match="noise_g"):
+        equation_error_estimate(model, data, "B", noise_g="estimate")

@@ -125,3 +125,18 @@ def test_cluster_merges_close_end_points(model):
 def test_global_search_rejects_bad_options(model, kwargs, match):
     with pytest.raises(ParameterError, match=match):
         global_search(model, case_data(1), "B", **kwargs)
+
+
+def test_refinement_recovers_the_global_minimum_with_large_noise(model):
+    """g from the 0.05 Hz grid (84 times larger for case 5): the first polish can miss, the refined ones do not."""
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.frf.grids import MODAL_GRID
+    from bayespelvis.frf.synthesis import frf
+
+    truth = get_case(5).theta(model)
+    g = 5e-6 * float(np.abs(frf(model, truth, MODAL_GRID.omega)).max())
+    data = simulate(model, truth, "updating", noise=True, rng=np.random.default_rng(1), noise_g=g)
+    r = global_search(model, data, "B", n_starts=0)
+    assert r.cost <= 1.25 * r.noise_floor
+    assert r.trials[0].full.cost > 2 * r.cost  # the equation-error start alone missed the basin
+    assert r.trials[-1].origin == "equation-error (refined)"

@@ -1,0 +1,71 @@
+"""Speed of the updating (pytest-benchmark; `make bench` reports medians).
+
+Targets (issue 4): one 56-line residual + Jacobian evaluation for 20 parameters <= 1 ms; the full version B
+global search of one case <= 30 s on one core (the median over the 7 cases is measured by
+``analysis/update_global_search.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bayespelvis.frf.data import simulate
+from bayespelvis.frf.grids import SCREENING_GRID
+from bayespelvis.model.cases import CASES
+from bayespelvis.update.cost import UpdateCost, on_grid
+from bayespelvis.update.equation_error import equation_error_estimate
+from bayespelvis.update.search import global_search
+
+
+@pytest.fixture(scope="module")
+def data7(model):
+    return simulate(model, CASES[7].theta(model), "updating", noise=True, rng=np.random.default_rng(7))
+
+
+@pytest.fixture
+def points():
+    """Fresh dimensionless points, so that nothing is cached between calls."""
+    pool = np.random.default_rng(0).uniform(0.95, 1.05, (256, 20))
+    pool[:, 18:] = np.random.default_rng(1).uniform(0.5, 1.5, (256, 2))
+    state = {"i": 0}
+
+    def next_point():
+        state["i"] = (state["i"] + 1) % len(pool)
+        return pool[state["i"]]
+
+    return next_point
+
+
+@pytest.mark.benchmark(group="update-cost-56-lines")
+def test_residuals_and_jacobian_56_lines_20_parameters(benchmark, model, data7, points):
+    cost = UpdateCost(model, data7, "B")
+    r, jac = benchmark(lambda: cost.residuals_jacobian(points()))
+    assert jac.shape == (3136, 20) and r.shape == (3136,)
+
+
+@pytest.mark.benchmark(group="update-cost-56-lines")
+def test_residuals_56_lines(benchmark, model, data7, points):
+    cost = UpdateCost(model, data7, "B")
+    r = benchmark(lambda: cost.residuals(points()))
+    assert r.shape == (3136,)
+
+
+@pytest.mark.benchmark(group="update-cost-12-lines")
+def test_residuals_and_jacobian_12_lines(benchmark, model, data7, points):
+    cost = UpdateCost(model, on_grid(data7, SCREENING_GRID), "B")
+    benchmark(lambda: cost.residuals_jacobian(points()))
+
+
+@pytest.mark.benchmark(group="update-search")
+def test_equation_error_estimate(benchmark, model, data7):
+    est = benchmark(lambda: equation_error_estimate(model, data7, "B"))
+    assert est.theta.shape == (20,)
+
+
+@pytest.mark.benchmark(group="update-search")
+def test_global_search_version_b_case_7(benchmark, model, data7):
+    r = benchmark.pedantic(
+        lambda: global_search(model, data7, "B", n_starts=8, rng=np.random.default_rng(0)), rounds=3, iterations=1
+    )
+    assert r.n_local_fits == 9
