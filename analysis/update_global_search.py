@@ -16,6 +16,7 @@ Writes ``update_global_search.json``.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -55,11 +56,28 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--starts", type=int, default=8, help="Latin-hypercube starts per search")
     parser.add_argument("--multistart", type=int, default=30, help="plain local fits per case and range (part 3)")
+    parser.add_argument("--parts", default="1,2,3,4", help="parts to run (the others are kept from an earlier run)")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    parts = {int(p) for p in args.parts.split(",")}
     model = default_model()
-    rec: dict = {"starts": args.starts, "seeds": args.seeds}
+    path = out / "update_global_search.json"
+    rec: dict = json.loads(path.read_text()) if path.exists() else {}
+    rec.update({"starts": args.starts, "seeds": args.seeds})
+    if 1 in parts:
+        part1(model, rec, args)
+    if 2 in parts:
+        part2(model, rec, args)
+    if 3 in parts:
+        part3(model, rec, args)
+    if 4 in parts:
+        part4(model, rec, args)
+    save_json(path, rec)
+    print(f"wrote {path}")
+
+
+def part1(model, rec, args):  # type: ignore[no-untyped-def]
 
     print("1. noise-free, version B", flush=True)
     rec["noise_free"] = {}
@@ -73,6 +91,8 @@ def main() -> None:
             flush=True,
         )
 
+
+def part2(model, rec, args):  # type: ignore[no-untyped-def]
     print(f"2. Eq. 8 noise, {args.seeds} seeds", flush=True)
     runs = []
     for c in CASES:
@@ -103,6 +123,8 @@ def main() -> None:
         flush=True,
     )
 
+
+def part3(model, rec, args):  # type: ignore[no-untyped-def]
     print("3. plain multistart: fraction of local fits reaching the global minimum", flush=True)
     rec["multistart"] = {}
     for c in (1, 5, 7):
@@ -136,6 +158,8 @@ def main() -> None:
         rec["multistart"][f"case{c}_global_search_range0.3"] = s30
         print(f"  case {c}: global search with +-30 % Latin hypercube: ok={s30['ok']}", flush=True)
 
+
+def part4(model, rec, args):  # type: ignore[no-untyped-def]
     print("4. larger noise: g = 5e-6 max|alpha| of the 0.05 Hz grid", flush=True)
     rec["modal_grid_noise"] = {}
     for c in CASES:
@@ -148,8 +172,6 @@ def main() -> None:
             f"{np.median([x['cost'] / x['noise_floor'] for x in res]):.3f}",
             flush=True,
         )
-    save_json(out / "update_global_search.json", rec)
-    print(f"wrote {out / 'update_global_search.json'}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,9 @@ amplitude known (the data's ``noise_g``), the expected noise part of the normal
 matrix is subtracted (bias-compensated least squares).
 
 Weighting: pass 1 divides each line by ``||Z(omega_k; theta_nominal)||_2``
-(no resonances in the weight); pass 2 whitens each line's force residual by
+(no resonances in the weight) and, with known noise, multiplies it by
+``snr^2 / (1 + snr^2)`` (``snr`` of ``q_k``: lines buried in noise bring bias, not
+information); pass 2 whitens each line's force residual by
 its noise covariance ``Z_k (T^T T)^-1 Z_k^H`` with ``Z_k`` from pass 1, which
 turns the residual into the linearised output error ``R (q_k - q_model,k)``
 (``T^T T = R^T R``). The estimate is a start for the Eq. 6 fit, biased by
@@ -319,6 +321,11 @@ def equation_error_estimate(
     # pass-1 weights: one scalar per line, ||Z(omega_k)|| of the nominal constant model
     z_nom = _dynamic_stiffness(model, space.nominal, w)
     line_w = 1.0 / np.linalg.norm(z_nom, ord=2, axis=(1, 2))
+    if compensate:
+        # lines whose dof response is buried in noise carry bias more than information: Wiener-like weights
+        t_pinv = np.linalg.pinv(t_map)
+        snr = np.linalg.norm(q, axis=0) / (g_value * np.sqrt(np.trace(t_pinv @ t_pinv.T)))
+        line_w = line_w * snr**2 / (1.0 + snr**2)
     noise1 = _regressor_noise(model, w, g_value, line_w=line_w) if compensate else None
     gram1 = _Gram(regs * line_w[:, None, None], (rhs * line_w[:, None]).astype(complex), noise1)
 

@@ -47,6 +47,8 @@ from bayespelvis.update.result import Optimum, Trial, UpdateResult
 __all__ = ["cluster_optima", "finish", "fit", "global_search", "latin_hypercube", "noise_floor"]
 
 _CENTRES = ("optimum", "nominal")
+# Eq. 6 below this fraction of the data's own weighted energy is round-off (noise-free data fitted exactly).
+_NUMERICAL_ZERO = 1e-20
 
 
 def latin_hypercube(n: int, lower: ArrayLike, upper: ArrayLike, rng: np.random.Generator) -> NDArray[np.float64]:
@@ -198,7 +200,7 @@ def global_search(
     max_nfev: int = 400,
     cluster_tol: float = 1e-3,
     weights: tuple[float, float] = PAPER_WEIGHTS,
-    refine: int = 3,
+    refine: int = 4,
     floor_margin: float = 1.25,
 ) -> UpdateResult:
     """Global minimum of Eq. 6 and the distinct local optima around it.
@@ -235,7 +237,8 @@ def global_search(
     refine : int
         Iterations of the equation error whitened with the latest optimum (each one
         more full fit), made while the best cost exceeds ``floor_margin`` times the
-        noise floor (data with ``noise_g``) and the last iteration improved it.
+        noise floor (data with ``noise_g``) or, without ``noise_g``, round-off
+        (1e-20 of the data's weighted energy), and the last iteration improved it by 0.1 %.
     floor_margin : float
         A cost below ``floor_margin`` times the noise floor is taken as the global
         minimum: its fluctuation is ~5 % (1568 residual pairs), local minima cost ~1000 times more.
@@ -275,18 +278,20 @@ def global_search(
         trials.append(Trial(0, "equation-error", x0, None, None, f))
         fits.append((0, f))
         floor = noise_floor(cost)
+        zero = _NUMERICAL_ZERO * float(np.sum(cost.weights[0] * data.H.real**2 + cost.weights[1] * data.H.imag**2))
         best_ee = f
         for _ in range(refine):
-            if floor is not None and best_ee.cost <= floor_margin * floor:
-                break
+            if best_ee.cost <= zero or (floor is not None and best_ee.cost <= floor_margin * floor):
+                break  # noise-free data fitted to round-off, or a cost the noise explains
             est = equation_error_estimate(model, data, version, fixed=cost.fixed, reference=best_ee.theta)
             x0 = cost.clip(cost.x_of(est.theta))
             f = local_fit(cost, x0, max_nfev=max_nfev)
             trials.append(Trial(len(trials), "equation-error (refined)", x0, None, None, f))
             fits.append((len(trials) - 1, f))
-            if not f.cost < best_ee.cost * (1 - 1e-9):
+            improved = f.cost < best_ee.cost * (1 - 1e-3)
+            best_ee = f if f.cost < best_ee.cost else best_ee
+            if not improved:
                 break
-            best_ee = f
     if n_starts:
         if use_ee and centre == "optimum":
             c = min((f for _, f in fits), key=lambda f: f.cost).x
