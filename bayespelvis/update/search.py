@@ -12,9 +12,9 @@ needs no luck:
    the force balance ``Z(omega; theta) T^+ H = b`` is linear in the parameters
    (for fixed ``f_k, f_c``, which a profile finds), so its minimum is unique and
    no resonance is ever crossed; one trust-region fit of Eq. 6 on the full
-   grid polishes it. With large noise the estimate can miss the global basin;
-   then (cost above the noise floor) the equation error is repeated, whitened
-   with the latest optimum (iterative equation error), and polished again;
+   grid polishes it. The equation error is then repeated, whitened with the
+   latest optimum (iterative equation error), and polished again while that
+   lowers the cost (with large noise the first estimate can miss the basin);
 2. ``n_starts`` Latin-hypercube starts within ``+-start_range`` of a centre
    (the polished optimum by default, or the nominal parameters), each
    followed by one full fit. They map the secondary basins (for a posterior
@@ -201,7 +201,6 @@ def global_search(
     cluster_tol: float = 1e-3,
     weights: tuple[float, float] = PAPER_WEIGHTS,
     refine: int = 4,
-    floor_margin: float = 1.25,
 ) -> UpdateResult:
     """Global minimum of Eq. 6 and the distinct local optima around it.
 
@@ -235,13 +234,12 @@ def global_search(
     weights : (float, float)
         ``(a, b)`` of Eq. 6.
     refine : int
-        Iterations of the equation error whitened with the latest optimum (each one
-        more full fit), made while the best cost exceeds ``floor_margin`` times the
-        noise floor (data with ``noise_g``) or, without ``noise_g``, round-off
-        (1e-20 of the data's weighted energy), and the last iteration improved it by 0.1 %.
-    floor_margin : float
-        A cost below ``floor_margin`` times the noise floor is taken as the global
-        minimum: its fluctuation is ~5 % (1568 residual pairs), local minima cost ~1000 times more.
+        At most this many iterations of the equation error whitened with the latest
+        optimum (one full fit each), made while the previous one lowered the cost by
+        more than 0.1 % and the cost is above round-off (1e-20 of the data's weighted
+        energy: noise-free data fitted exactly). At the paper's noise the first one
+        confirms the optimum; with 20-100 times more noise the basins lie within a few
+        tens of % of each other and the iterations move between them.
 
     Returns
     -------
@@ -258,8 +256,6 @@ def global_search(
         raise ParameterError(f"cluster_tol must be a positive number, got {cluster_tol}")
     if not (isinstance(refine, int) and refine >= 0):
         raise ParameterError(f"refine must be an integer >= 0, got {refine!r}")
-    if not floor_margin >= 1:
-        raise ParameterError(f"floor_margin must be >= 1, got {floor_margin}")
     lo_f, hi_f = factor_range
     if not 0 <= lo_f < hi_f:
         raise ParameterError(f"factor_range must satisfy 0 <= lower < upper, got {factor_range}")
@@ -277,12 +273,11 @@ def global_search(
         f = local_fit(cost, x0, max_nfev=max_nfev)
         trials.append(Trial(0, "equation-error", x0, None, None, f))
         fits.append((0, f))
-        floor = noise_floor(cost)
         zero = _NUMERICAL_ZERO * float(np.sum(cost.weights[0] * data.H.real**2 + cost.weights[1] * data.H.imag**2))
         best_ee = f
         for _ in range(refine):
-            if best_ee.cost <= zero or (floor is not None and best_ee.cost <= floor_margin * floor):
-                break  # noise-free data fitted to round-off, or a cost the noise explains
+            if best_ee.cost <= zero:
+                break  # noise-free data fitted to round-off
             est = equation_error_estimate(model, data, version, fixed=cost.fixed, reference=best_ee.theta)
             x0 = cost.clip(cost.x_of(est.theta))
             f = local_fit(cost, x0, max_nfev=max_nfev)

@@ -24,11 +24,11 @@ def test_update_case_json(capsys, model, tmp_path):
     assert code == 0
     obj = json.loads(out)
     assert set(obj) == {"version", "parameters", "cost", "trials", "modes"}
-    assert obj["version"] == "B" and obj["trials"] == 2 and len(obj["modes"]) == 18
+    assert obj["version"] == "B" and obj["trials"] == 3 and len(obj["modes"]) == 18  # start, refinement, 1 LHS
     truth = get_case(7).theta(model)
     assert_allclose([obj["parameters"][n] for n in model.parameters.names], truth, rtol=0.01, atol=0.01)
     full = json.loads(f.read_text())
-    assert full["case"] == 7 and len(full["trial_log"]) == 2 and full["trial_log"][0]["origin"] == "equation-error"
+    assert full["case"] == 7 and len(full["trial_log"]) == 3 and full["trial_log"][0]["origin"] == "equation-error"
     assert max(abs(v) for v in full["parameter_error"].values()) < 0.01
     assert 0 < full["modes"][0]["damping_ratio"] < 0.1  # a fraction, not percent
 

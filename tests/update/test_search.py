@@ -37,7 +37,9 @@ def _noisy(model, case, seed, n_starts=2):
     assert phys <= PHYSICAL_RTOL and fac <= FACTOR_ATOL
     # the global minimum: no better than the noise allows, and not above the truth's cost
     assert result.cost <= result.optima[0].cost * (1 + 1e-9)
-    assert result.n_local_fits == 1 + n_starts <= 20
+    # the equation-error start, its refinement (which confirms it at this noise), the Latin hypercube
+    assert result.n_local_fits == 2 + n_starts <= 20
+    assert result.optima[0].trials[0] == 0 and result.trials[1].origin == "equation-error (refined)"
     return result
 
 
@@ -84,7 +86,7 @@ def test_fit_returns_what_the_sampler_needs(model):
     assert r.parameters["f_k"] == r.theta[18] and set(r.free_parameters) == set(r.names)
     assert r.noise_floor == pytest.approx(data.H.size * 11 * data.noise_g**2 / 2)
     assert r.n_evaluations > 0 and r.n_jacobians > 0 and r.wall_time > 0
-    assert [t.origin for t in r.trials] == ["equation-error", "latin-hypercube"]
+    assert [t.origin for t in r.trials] == ["equation-error", "equation-error (refined)", "latin-hypercube"]
 
 
 def test_without_the_equation_error_start_it_is_a_multistart(model):
@@ -137,6 +139,6 @@ def test_refinement_recovers_the_global_minimum_with_large_noise(model):
     g = 5e-6 * float(np.abs(frf(model, truth, MODAL_GRID.omega)).max())
     data = simulate(model, truth, "updating", noise=True, rng=np.random.default_rng(1), noise_g=g)
     r = global_search(model, data, "B", n_starts=0)
-    assert r.cost <= 1.25 * r.noise_floor
+    assert r.cost <= 1.05 * r.noise_floor
     assert r.trials[0].full.cost > 2 * r.cost  # the equation-error start alone missed the basin
     assert r.trials[-1].origin == "equation-error (refined)"
