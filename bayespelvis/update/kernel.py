@@ -274,7 +274,7 @@ class FRFKernel:
             basis = basis.copy()
             basis[self._row_fk] = b["k"]
             basis[self._row_fc] = self._c.evaluate(t[self._ic])
-        gt = (phi.T @ basis @ phi).transpose(1, 2, 0)  # G[p, n, m] -> (n, m, p)
+        g_mat = np.ascontiguousarray((phi.T @ basis @ phi).transpose(2, 1, 0)).reshape(n, n * npar)  # [m, (n, p)]
         coef = self._coef.copy()
         if self._col_k:
             coef[:, self._col_k] = -(1.0 + t[self._ifk] * self._dk)[:, None]
@@ -283,10 +283,10 @@ class FRFKernel:
         x2 = self._x2
         x2[:nf] = xq.real.T
         x2[nf:] = xq.imag.T
-        v2 = np.matmul(x2, gt, out=buf_r["v2"])  # (n, 2F, p): G_p x', real and imaginary parts
+        v2 = np.matmul(x2, g_mat, out=buf_r["v2"]).reshape(2, nf, n, npar)  # G_p x', (re | im, F, n, p)
         v = buf["v"]
-        v.real = v2[:, :nf]
-        v.imag = v2[:, nf:]
+        v.real = v2[0].transpose(1, 0, 2)
+        v.imag = v2[1].transpose(1, 0, 2)
         v *= coef
         v *= e[:, :, None]  # E V
         uev = buf["uev"]
@@ -306,7 +306,7 @@ class FRFKernel:
         """Work arrays of :meth:`frf_jacobian_ofp` (real, complex), allocated once."""
         if not self._work:
             n, nf, npar, r = self.model.n_dof, self.omega.size, len(self.names), self._factors.shape[0]
-            self._work_r = {"v2": np.empty((n, 2 * nf, npar))}
+            self._work_r = {"v2": np.empty((2 * nf, n * npar))}
             self._work = {
                 "v": np.empty((n, nf, npar), dtype=complex),
                 "uev": np.empty((r, nf, npar), dtype=complex),

@@ -39,9 +39,17 @@ def points():
 
 @pytest.mark.benchmark(group="update-cost-56-lines")
 def test_residuals_and_jacobian_56_lines_20_parameters(benchmark, model, data7, points):
+    """As the optimiser calls it: the Jacobian written into one reused array (local_fit does the same)."""
     cost = UpdateCost(model, data7, "B")
-    r, jac = benchmark(lambda: cost.residuals_jacobian(points()))
-    assert jac.shape == (3136, 20) and r.shape == (3136,)
+    out = np.empty((cost.n_residuals, cost.n_free))
+    r, jac = benchmark(lambda: cost.residuals_jacobian(points(), out=out))
+    assert jac is out and jac.shape == (3136, 20) and r.shape == (3136,)
+
+
+@pytest.mark.benchmark(group="update-cost-56-lines")
+def test_residuals_and_jacobian_56_lines_fresh_arrays(benchmark, model, data7, points):
+    cost = UpdateCost(model, data7, "B")
+    benchmark(lambda: cost.residuals_jacobian(points()))
 
 
 @pytest.mark.benchmark(group="update-cost-56-lines")
@@ -54,7 +62,8 @@ def test_residuals_56_lines(benchmark, model, data7, points):
 @pytest.mark.benchmark(group="update-cost-12-lines")
 def test_residuals_and_jacobian_12_lines(benchmark, model, data7, points):
     cost = UpdateCost(model, on_grid(data7, SCREENING_GRID), "B")
-    benchmark(lambda: cost.residuals_jacobian(points()))
+    out = np.empty((cost.n_residuals, cost.n_free))
+    benchmark(lambda: cost.residuals_jacobian(points(), out=out))
 
 
 @pytest.mark.benchmark(group="update-search")
