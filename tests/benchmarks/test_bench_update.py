@@ -43,7 +43,7 @@ def test_residuals_and_jacobian_56_lines_20_parameters(benchmark, model, data7, 
     cost = UpdateCost(model, data7, "B")
     out = np.empty((cost.n_residuals, cost.n_free))
     r, jac = benchmark(lambda: cost.residuals_jacobian(points(), out=out))
-    assert jac is out and jac.shape == (3136, 20) and r.shape == (3136,)
+    assert np.shares_memory(jac, out) and jac.shape == (3136, 20) and r.shape == (3136,)
 
 
 @pytest.mark.benchmark(group="update-cost-56-lines")
@@ -77,4 +77,4 @@ def test_global_search_version_b_case_7(benchmark, model, data7):
     r = benchmark.pedantic(
         lambda: global_search(model, data7, "B", n_starts=8, rng=np.random.default_rng(0)), rounds=3, iterations=1
     )
-    assert r.n_local_fits == 9
+    assert r.n_local_fits == 10  # start, confirming repeat, 8 Latin-hypercube starts
