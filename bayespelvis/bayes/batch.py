@@ -61,7 +61,6 @@ def study_task(
         model,
         data,
         version,
-        start=truth,
         settings=s,
         checkpoint=out / f"case{case}_{version}.h5",
         netcdf=nc,

@@ -108,7 +108,6 @@ def coverage_study(
             model,
             data,
             "B",
-            start=truth,
             settings=s,
             netcdf=nc,
             truth=truth,

@@ -143,6 +143,40 @@ def _whitened_jacobian(post: Posterior, theta: NDArray[np.float64]) -> NDArray[n
     return jac * post.scale[None, :]
 
 
+def _gauss_newton_polish(
+    posterior: Posterior,
+    x: NDArray[np.float64],
+    cost: float,
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    max_steps: int = 8,
+) -> tuple[NDArray[np.float64], float]:
+    """Full Gauss-Newton steps from the trust-region end point, while they stay inside the box and lower the cost.
+
+    The trust-region solver stops on ``xtol`` once its radius has shrunk, which
+    can leave the end point ~1e-2 posterior SD short of the stationary point
+    along correlated directions; a few undamped steps finish the job to
+    round-off, so that the MAP (and the Laplace evidence built on it) does not
+    depend on the start.
+    """
+    lik = posterior.likelihood
+    for _ in range(max_steps):
+        r = lik.whitened_residuals(posterior.to_theta(x))
+        jac = _whitened_jacobian(posterior, posterior.to_theta(x))
+        step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        trial = x + step
+        if np.any(trial < lo) or np.any(trial > hi):
+            break
+        r_trial = lik.whitened_residuals(posterior.to_theta(trial))
+        cost_trial = 0.5 * float(r_trial @ r_trial)
+        if not cost_trial < cost:
+            break
+        x, cost = trial, cost_trial
+        if np.linalg.norm(jac @ step) < 1e-10:  # the step moved the fit by < 1e-10 noise SD
+            break
+    return x, cost
+
+
 def find_map(posterior: Posterior, start: ArrayLike, max_nfev: int = 200) -> MapResult:
     """Local MAP search (Gauss-Newton trust region) from ``start`` (SI values of the free parameters).
 
@@ -182,14 +216,15 @@ def find_map(posterior: Posterior, start: ArrayLike, max_nfev: int = 200) -> Map
         gtol=1e-14,
         max_nfev=max_nfev,
     )
-    jac = _whitened_jacobian(posterior, posterior.to_theta(sol.x))
+    x_map, cost = _gauss_newton_polish(posterior, sol.x, float(sol.cost), lo, hi)
+    jac = _whitened_jacobian(posterior, posterior.to_theta(x_map))
     cov = np.linalg.pinv(jac.T @ jac)
     if lik.noise in ("jeffreys", "eq6"):
-        cov *= 2.0 * sol.cost / lik.n_real  # plug-in variance of the marginalised scale
+        cov *= 2.0 * cost / lik.n_real  # plug-in variance of the marginalised scale
     return MapResult(
-        x=sol.x,
-        theta=posterior.to_theta(sol.x),
-        log_prob=float(posterior.log_prob(sol.x)),
+        x=x_map,
+        theta=posterior.to_theta(x_map),
+        log_prob=float(posterior.log_prob(x_map)),
         covariance=0.5 * (cov + cov.T),
         success=bool(sol.success),
         message=str(sol.message),

@@ -6,7 +6,7 @@ numerical steps live in the modules it calls.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,42 @@ class StudyResult:
     path: Path | None
 
 
+_START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
+
+
+def _thinned(data: FRFData, max_lines: int) -> FRFData:
+    """Every k-th line of ``data`` so that at most ``max_lines`` remain (the data itself when it is short)."""
+    n = data.frequency_hz.size
+    if n <= max_lines:
+        return data
+    keep = np.arange(0, n, int(np.ceil(n / max_lines)))
+    return replace(data, frequency_hz=data.frequency_hz[keep], H=data.H[:, keep])
+
+
+def _into_prior(post: Posterior, theta: NDArray[np.float64], info: dict[str, Any]) -> NDArray[np.float64]:
+    """Project an updating optimum into the prior box, and say so in ``info`` when it was outside.
+
+    The least-squares optimum knows no prior: for a misspecified model
+    (version A on frequency-dependent data) it sits far outside the +-30 %
+    box (c_s at +300 %, as in the paper's Fig. 11). The posterior lives inside
+    the box, so its MAP search starts from the nearest interior point, and the
+    run records which parameters were clipped -- itself a sign of misfit.
+    """
+    assert post.prior is not None
+    lo, hi = post.prior.lower, post.prior.upper
+    inside = (theta >= lo) & (theta <= hi)
+    if np.all(inside):
+        return theta
+    span = np.where(np.isfinite(hi - lo), hi - lo, np.abs(theta))
+    clipped = np.clip(theta, lo + 1e-6 * span, hi - 1e-6 * span)
+    info["start_outside_prior"] = "; ".join(
+        f"{n}={v:.6g} not in [{a:.6g}, {b:.6g}]"
+        for n, v, a, b, ok in zip(post.names, theta, lo, hi, inside, strict=True)
+        if not ok
+    )
+    return clipped
+
+
 def run_study(
     model: PelvisModel,
     data: FRFData,
@@ -74,8 +110,10 @@ def run_study(
     version : {"A", "B"}
         A: the 18 constant parameters (``f_k = f_c = 0``); B: all 20.
     start : (n_param,) array_like, optional
-        Full parameter vector to start the MAP search from (an updating
-        optimum); default the model's nominal values.
+        Full parameter vector to start the MAP search from. Default: the
+        updating optimum of the data (:func:`bayespelvis.update.search.fit`,
+        the equation-error global search with Latin-hypercube starts), which
+        needs no knowledge of the truth.
     settings : SamplerSettings, optional
     noise : str
         Noise model of the likelihood (:data:`~bayespelvis.bayes.likelihood.NOISE_MODELS`).
@@ -97,17 +135,27 @@ def run_study(
         else rng
     )
     names = free_names(version, model.parameters.names)
-    base = model.parameters.nominal.copy()
-    if start is not None:
+    info: dict[str, Any] = {"version": version, **(meta or {})}
+    if start is None:
+        from bayespelvis.update.search import fit
+
+        upd = fit(model, _thinned(data, _START_LINES), version, rng=np.random.default_rng(settings.seed))
+        base = upd.theta.copy()
+        info.setdefault(
+            "start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)"
+        )
+    else:
         base = model.parameters.check(start).copy()
+        info.setdefault("start", "given")
     if version == "A":
         base[model.parameters.indices(["f_k", "f_c"])] = 0.0
     lik = FRFLikelihood(model, data, names, fixed=base, noise=noise)
     post = Posterior(lik)
     theta0 = base[model.parameters.indices(names)]
+    if start is None:
+        theta0 = _into_prior(post, theta0, info)
     mapres = find_map(post, theta0)
     sampling = sample_posterior(post, mapres, settings, path=checkpoint, progress=progress)
-    info: dict[str, Any] = {"version": version, **(meta or {})}
     truth_full: NDArray[np.float64] | None = None
     if truth is not None:
         truth_full = model.parameters.check(truth)

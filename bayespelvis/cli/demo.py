@@ -81,7 +81,6 @@ def run(args: argparse.Namespace) -> int:
         model,
         data,
         "B",
-        start=theta,
         settings=SamplerSettings(seed=args.seed),
         checkpoint=ckpt,
         netcdf=ckpt.with_suffix(".nc"),

@@ -106,7 +106,6 @@ def run(args: argparse.Namespace) -> int:
                 "f_k": case.f_k,
                 "f_c": case.f_c,
                 "grid": args.grid,
-                "start": "nominal (= truth for the synthetic case)",
             }
         )
     else:
@@ -122,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
         model,
         data,
         version=args.version,
-        start=start if start is not None else truth,
+        start=start,
         settings=settings,
         noise=noise,
         checkpoint=out,

@@ -12,6 +12,7 @@ from bayespelvis.model.cases import get_case
 from bayespelvis.update.landscape import line_crossings, mode_gaps, parameter_sweeps, sweep_minima
 from tests.update.conftest import case_data
 
+FRF_ROUTE_RTOL = 1e-10  # documented agreement of the direct, modal and pole routes (relative to peak |H|)
 PAPER_FIG12 = ("m_ili_L", "m_sac", "k_il_L", "k_ps_L")
 
 
@@ -23,7 +24,9 @@ def sweep(model):
 def test_fig12_parameters_have_local_minima_away_from_the_truth(sweep):
     centre = int(np.argmin(np.abs(sweep.offset)))
     assert np.all(np.argmin(sweep.cost, axis=1) == centre)  # the global minimum of every sweep is the truth
-    assert sweep.cost[:, centre].max() < 1e-30
+    # noise-free data: the cost at the truth is round-off of the FRF routes (agreement ~1e-12 of |H|)
+    scale = float(np.sum(np.abs(case_data(7).H) ** 2))
+    assert sweep.cost[:, centre].max() < FRF_ROUTE_RTOL**2 * scale
     for name in PAPER_FIG12:
         assert name in sweep.spurious
     for name in ("c_s_L", "c_s_R", "c_p", "f_c", "k_as_L", "k_pv"):
