@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bayespelvis.update.search import global_search
 from matplotlib.figure import Figure
 
 from bayespelvis.bayes.likelihood import FRFLikelihood
@@ -27,6 +26,7 @@ from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.frf.data import simulate
 from bayespelvis.model.assembly import default_model
 from bayespelvis.model.cases import get_case
+from bayespelvis.update.search import global_search
 
 
 def main() -> None:
@@ -44,17 +44,25 @@ def main() -> None:
     truth = get_case(args.case).theta(model)
     data = simulate(model, truth, "updating", noise=True, rng=np.random.default_rng(args.seed))
     t0 = time.perf_counter()
-    search = global_search(
-        model, data, "B", n_starts=args.starts, centre="nominal", rng=np.random.default_rng(args.seed)
-    )
-    optima = sorted(search.optima, key=lambda o: o.cost)[: args.max_basins]
-    print(f"updating multistart: {len(search.optima)} distinct optima; costs {[f'{o.cost:.3g}' for o in optima]}")
+    cache = out / f"optima_case{args.case}_seed{args.seed}_starts{args.starts}.npz"
+    if cache.exists():
+        saved = np.load(cache)
+        thetas, costs = saved["theta"], saved["cost"]
+    else:
+        search = global_search(
+            model, data, "B", n_starts=args.starts, centre="nominal", rng=np.random.default_rng(args.seed)
+        )
+        ranked = sorted(search.optima, key=lambda o: o.cost)
+        thetas, costs = np.array([o.theta for o in ranked]), np.array([o.cost for o in ranked])
+        np.savez(cache, theta=thetas, cost=costs)
+    print(f"updating multistart: {len(costs)} distinct optima; costs {[f'{c:.3g}' for c in costs[: args.max_basins]]}")
+    optima_theta = thetas[: args.max_basins]
     factors = [float(f) for f in args.factors.split(",")]
     levels = noise_sweep(
         lambda d: Posterior(FRFLikelihood(model, d, model.parameters.names)),
         data,
         truth,
-        np.array([o.theta for o in optima]),
+        optima_theta,
         factors,
         np.random.default_rng(args.seed),
         settings=SamplerSettings(n_walkers=48, n_ensembles=2, chunk=250, min_steps=500, max_steps=2000, seed=args.seed),

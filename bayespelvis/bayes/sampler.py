@@ -191,7 +191,9 @@ def initial_walkers(
     """Walkers drawn from ``N(x_center, scale^2 covariance)``, kept inside the prior support.
 
     Draws outside the support are reflected at the bounds (a parameter at a bound,
-    like ``f_k = 0`` in case 1, starts on its inside) and redrawn if still outside.
+    like ``f_k = 0`` in case 1, starts on its inside) and clipped if still outside;
+    draws where the log posterior is not finite are redrawn, from a ball shrunk
+    tenfold after every 10 unsuccessful rounds.
 
     Raises
     ------
@@ -209,12 +211,15 @@ def initial_walkers(
     chol = np.linalg.cholesky(0.5 * (cov + cov.T))
     out = np.empty((n_walkers, x_center.size))
     filled = 0
-    for _ in range(100):
+    for attempt in range(100):
         need = n_walkers - filled
         x = x_center + rng.standard_normal((need, x_center.size)) @ chol.T
         x = np.where(x < lo, 2 * lo - x, x)
         x = np.where(x > hi, 2 * hi - x, x)
+        x = np.clip(x, lo, hi)  # a draw more than the box width away (a flat direction of the Laplace covariance)
         ok = np.isfinite(posterior.log_prob(x))
+        if attempt % 10 == 9:
+            chol = 0.1 * chol  # the Laplace ball is too wide for the support: shrink it
         k = int(np.sum(ok))
         out[filled : filled + k] = x[ok]
         filled += k

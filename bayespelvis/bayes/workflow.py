@@ -14,6 +14,7 @@ import numpy as np
 import xarray as xr
 from numpy.typing import ArrayLike, NDArray
 
+from bayespelvis.bayes.checks import PredictiveCheck, predictive_check
 from bayespelvis.bayes.likelihood import FRFLikelihood, free_names
 from bayespelvis.bayes.modal_posterior import ModalPosterior, modal_posterior
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
@@ -40,6 +41,9 @@ class StudyResult:
     datatree : xarray.DataTree
     path : Path or None
         The netCDF file written.
+    check : PredictiveCheck or None
+        The posterior-predictive misfit check (when the noise amplitude is known);
+        also stored in the DataTree's attributes (``ppc_*``) for the report.
     """
 
     posterior: Posterior
@@ -48,6 +52,7 @@ class StudyResult:
     modal: ModalPosterior | None
     datatree: xr.DataTree
     path: Path | None
+    check: PredictiveCheck | None = None
 
 
 _START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
@@ -168,10 +173,22 @@ def run_study(
         thetas = lik.full(sampling.flat())
         modal = modal_posterior(model, thetas, reference, n_draws=min(modal_draws, thetas.shape[0]), rng=rng)
         dt = add_modal_posterior(dt, modal)
+    check = None
+    if lik.g is not None:
+        check = predictive_check(lik, sampling.flat(), rng)
+        dt.attrs.update(
+            {
+                "ppc_p_value": check.p_value,
+                "ppc_chi2_per_dof": check.chi2_per_dof,
+                "ppc_excess_sd": check.excess_sd,
+                "ppc_alpha": check.alpha,
+                "ppc_flagged": int(check.flagged),
+            }
+        )
     path = None
     if netcdf is not None:
         path = save_datatree(dt, netcdf)
-    return StudyResult(post, mapres, sampling, modal, dt, path)
+    return StudyResult(post, mapres, sampling, modal, dt, path, check)
 
 
 def posterior_summary(result: StudyResult) -> dict[str, Any]:
@@ -198,6 +215,12 @@ def posterior_summary(result: StudyResult) -> dict[str, Any]:
         "n_steps": int(s.n_steps),
         "tau_max": float(np.max(s.tau)),
     }
+    if result.check is not None:
+        out["predictive_check"] = {
+            "p_value": result.check.p_value,
+            "chi2_per_dof": result.check.chi2_per_dof,
+            "flagged": bool(result.check.flagged),
+        }
     if result.path is not None:
         out["netcdf"] = str(result.path)
     return out

@@ -75,6 +75,22 @@ def summary_paragraph(run: RunData, modal: ModalPosterior | None) -> str:
             f"Against the known truth: |z| <= {np.max(np.abs(z)):.2f}; {int(np.sum(np.abs(z) > 1.96))} of {z.size} "
             "truths lie outside their central 95 % interval."
         )
+    if "ppc_p_value" in run.attrs:
+        chi2 = float(run.attrs["ppc_chi2_per_dof"])
+        p = float(run.attrs["ppc_p_value"])
+        if int(run.attrs.get("ppc_flagged", 0)):
+            text.append(
+                f"MISFIT: the posterior-predictive check rejects the model (residual chi^2/dof {chi2:.3g} against 1 "
+                f"for noise alone, p = {p:.3g} < {float(run.attrs['ppc_alpha']):g}); the intervals above are those "
+                "of a model that does not explain the data and must not be read as uncertainties of the truth."
+            )
+        else:
+            text.append(f"The posterior-predictive check passes (residual chi^2/dof {chi2:.4f}, p = {p:.3g}).")
+    if "meta_start_outside_prior" in run.attrs:
+        text.append(
+            f"The least-squares optimum lay outside the prior ({run.attrs['meta_start_outside_prior']}): "
+            "the posterior is pressed against the prior bounds."
+        )
     if modal is not None:
         zr = modal.damping_ratio.std(axis=0, ddof=1) / modal.damping_ratio.mean(axis=0)
         text.append(

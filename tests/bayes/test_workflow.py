@@ -1,0 +1,45 @@
+"""run_study end to end: start from the updating optimum, the misfit check, and what the report says about it."""
+
+from __future__ import annotations
+
+import pytest
+
+from bayespelvis.bayes.sampler import SamplerSettings
+from bayespelvis.bayes.workflow import posterior_summary, run_study
+from bayespelvis.io.netcdf import load_run
+from bayespelvis.plots.report import summary_paragraph
+
+SHORT = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=100, seed=5)
+
+
+@pytest.fixture(scope="module")
+def runs(model, case7_screening, tmp_path_factory):
+    data, theta = case7_screening
+    out = tmp_path_factory.mktemp("workflow")
+    return {
+        v: run_study(model, data, v, settings=SHORT, netcdf=out / f"{v}.nc", truth=theta, modal_draws=0)
+        for v in ("A", "B")
+    }
+
+
+def test_version_b_starts_at_the_updating_optimum_without_the_truth(runs, case7_screening):
+    _, theta = case7_screening
+    res = runs["B"]
+    assert "updating optimum" in res.datatree.attrs["meta_start"]
+    assert "meta_start_outside_prior" not in res.datatree.attrs
+    # the MAP from the data-driven start is the truth's basin: every parameter within 5 Laplace SD
+    z = (res.map.theta - theta) / (res.map.sd * abs(theta))
+    assert abs(z).max() < 5
+
+
+def test_version_a_misfit_is_flagged_and_reported(runs):
+    a, b = runs["A"], runs["B"]
+    # version A's least-squares optimum pushes c_s far beyond the +-30 % prior (the paper's Fig. 11)
+    assert "c_s_" in a.datatree.attrs["meta_start_outside_prior"]
+    assert a.check is not None and a.check.flagged and a.check.chi2_per_dof > 10
+    assert b.check is not None and not b.check.flagged
+    text_a = summary_paragraph(load_run(a.path), None)
+    text_b = summary_paragraph(load_run(b.path), None)
+    assert "MISFIT" in text_a and "does not explain the data" in text_a
+    assert "MISFIT" not in text_b and "check passes" in text_b
+    assert posterior_summary(a)["predictive_check"]["flagged"] is True
