@@ -32,7 +32,8 @@ from bayespelvis.update.search import global_search
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", type=int, default=7)
-    parser.add_argument("--factors", default="1,100,1000,3000,10000")
+    parser.add_argument("--factors", default="1,10,100,300,1000,3000")
+    parser.add_argument("--basin-tol", type=float, default=0.5, help="basin clustering tolerance, Laplace SDs")
     parser.add_argument("--starts", type=int, default=20)
     parser.add_argument("--max-basins", type=int, default=4)
     parser.add_argument("--seed", type=int, default=7)
@@ -56,7 +57,11 @@ def main() -> None:
         thetas, costs = np.array([o.theta for o in ranked]), np.array([o.cost for o in ranked])
         np.savez(cache, theta=thetas, cost=costs)
     print(f"updating multistart: {len(costs)} distinct optima; costs {[f'{c:.3g}' for c in costs[: args.max_basins]]}")
-    optima_theta = thetas[: args.max_basins]
+    prior_post = Posterior(FRFLikelihood(model, data, model.parameters.names))
+    assert prior_post.prior is not None
+    inside = np.array([bool(prior_post.prior.contains(t)) for t in thetas])
+    print(f"{int(inside.sum())} of {len(costs)} optima inside the prior box (the others cannot carry posterior mass)")
+    optima_theta = thetas[inside][: args.max_basins]
     factors = [float(f) for f in args.factors.split(",")]
     levels = noise_sweep(
         lambda d: Posterior(FRFLikelihood(model, d, model.parameters.names)),
@@ -66,12 +71,16 @@ def main() -> None:
         factors,
         np.random.default_rng(args.seed),
         settings=SamplerSettings(n_walkers=48, n_ensembles=2, chunk=250, min_steps=500, max_steps=2000, seed=args.seed),
+        basin_tol=args.basin_tol,
     )
     rows = []
     for lev in levels:
         w = lev.weights
+        b0 = w.basins[0].map
         for k, (b, ev, mp) in enumerate(zip(w.basins, w.evidence, lev.modal, strict=True)):
             zr = mp.damping_ratio
+            separation = float(np.max(np.abs(b.map.x - b0.x) / np.maximum(b.map.sd, b0.sd)))
+            damping_bias = zr.mean(axis=0) / mp.reference.damping_ratio - 1
             rows.append(
                 {
                     "factor": lev.factor,
@@ -85,13 +94,21 @@ def main() -> None:
                     "weight_importance": float(w.weights_importance[k]),
                     "stayed": bool(w.stayed[k]),
                     "max_rel_dev_from_truth": float(np.max(np.abs(b.map.theta / np.where(truth == 0, 1, truth) - 1))),
+                    "separation_sd_from_basin0": separation,
+                    "n_chain_steps": int(w.runs[k].n_steps),
+                    "converged": bool(w.runs[k].converged),
+                    "damping_bias_max_abs_rel": float(np.max(np.abs(damping_bias))),
+                    "damping_bias_worst_mode": int(np.argmax(np.abs(damping_bias))) + 1,
                     "damping_mean": zr.mean(axis=0).tolist(),
                     "damping_sd": zr.std(axis=0, ddof=1).tolist(),
                 }
             )
             print(
                 f"factor {lev.factor:>7g}: basin {k} log p(mode) {b.log_prob:14.1f} log Z {ev.log_z:14.1f} "
-                f"(importance {w.importance[k].log_z:14.1f}) weight {w.weights[k]:.3g} stayed {w.stayed[k]}"
+                f"(importance {w.importance[k].log_z:14.1f}) weight {w.weights[k]:.3g} stayed {w.stayed[k]} "
+                f"separation {separation:.3g} SD, max dev from truth {rows[-1]['max_rel_dev_from_truth']:.3g}, "
+                f"damping bias up to {rows[-1]['damping_bias_max_abs_rel']:.3g} "
+                f"(mode {rows[-1]['damping_bias_worst_mode']})"
             )
     (out / "multimodal.json").write_text(json.dumps({"rows": rows, "wall_s": time.perf_counter() - t0}, indent=1))
     fig = Figure(figsize=(10, 4 + 0.0 * len(levels)), layout="constrained")

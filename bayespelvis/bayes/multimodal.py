@@ -169,6 +169,7 @@ def noise_sweep(
     rng: np.random.Generator,
     settings: SamplerSettings | None = None,
     modal_draws: int = 200,
+    basin_tol: float = 5.0,
 ) -> list[SweepLevel]:
     """Weigh the basins at increasing noise (module docstring).
 
@@ -184,6 +185,14 @@ def noise_sweep(
         Starts that reach the basins (e.g. the updating multistart optima).
     factors : sequence of float
         Noise multipliers (1 = the paper's 5e-6).
+    settings : SamplerSettings, optional
+    modal_draws : int
+        Draws of each basin through the fixed-point solver.
+    basin_tol : float
+        Clustering tolerance of :func:`locate_basins`, in Laplace SDs.
+
+    Each level searches from the given ``starts`` and from the previous level's
+    optima, so that a basin is not lost because one level merged it.
     """
     if data.noise_g is None:
         raise ParameterError("the sweep needs data with a known noise amplitude g")
@@ -195,7 +204,7 @@ def noise_sweep(
     for f in factors:
         scaled = replace(data, H=clean + f * noise, noise_g=f * data.noise_g)
         post: Posterior = make_posterior(scaled)  # type: ignore[operator]
-        basins = locate_basins(post, st)
+        basins = locate_basins(post, st, tol=basin_tol)
         weights = weigh_basins(post, basins, rng, settings)
         modal = tuple(
             modal_posterior(
@@ -208,5 +217,6 @@ def noise_sweep(
             for run in weights.runs
         )
         levels.append(SweepLevel(float(f), float(f * data.noise_g), weights, modal))
-        st = np.array([b.map.theta for b in basins])  # the next level starts from these optima
+        # the next level starts from these optima and from the original starts
+        st = np.concatenate([np.array([b.map.theta for b in basins]), np.atleast_2d(np.asarray(starts, dtype=float))])
     return levels

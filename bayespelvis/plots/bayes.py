@@ -229,7 +229,7 @@ def plot_modal_posterior(
             label=f"{name} |damping error|",
         )
         if e.size == 1:
-            ax2.axhline(float(e), color=f"C{k + 3}", ls="--", lw=0.8, label=f"{name} max |damping error|")
+            ax2.axhline(float(e[0]), color=f"C{k + 3}", ls="--", lw=0.8, label=f"{name} max |damping error|")
     ax2.set_ylabel("%")
     ax2.legend(fontsize=7)
     ax3.boxplot([(f[:, r] / modal.reference.frequency_hz[r] - 1) * 1e6 for r in range(n)], showfliers=False)

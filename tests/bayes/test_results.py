@@ -82,6 +82,19 @@ def test_report_writes_every_figure(tmp_path, short_run, posterior7, case7_scree
     assert "NOT converged" in text and "truths lie outside" in text
 
 
+def test_modal_plot_draws_the_tools_errors_beside_the_posterior_spread(short_run, posterior7, case7_screening):
+    from bayespelvis.plots.bayes import plot_modal_posterior
+
+    _, theta = case7_screening
+    modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:8], theta, n_draws=None)
+    errors = {"per-mode tool": np.linspace(0.1, 5.0, 18), "paper tools (max)": np.array([13.0])}
+    fig = plot_modal_posterior(modal, table4_percent=np.full(18, 1.0), tool_errors_percent=errors)
+    labels = fig.axes[1].get_legend_handles_labels()[1]
+    assert "per-mode tool |damping error|" in labels and "paper tools (max) max |damping error|" in labels
+    (line,) = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "per-mode tool |damping error|"]
+    assert_allclose(line.get_ydata(), errors["per-mode tool"])
+
+
 def test_load_run_rejects_other_files(tmp_path):
     f = tmp_path / "x.nc"
     f.write_text("not netcdf")
