@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.bayes.modal_posterior import ModalPosterior
-from bayespelvis.errors import DataError
+from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.io.netcdf import RunData
 
 __all__ = ["deviations", "plot_corner", "plot_modal_posterior", "plot_ppc", "plot_rank", "plot_trace"]
@@ -221,15 +221,12 @@ def plot_modal_posterior(
     )
     for k, (name, err) in enumerate((tool_errors_percent or {}).items()):
         e = np.abs(np.asarray(err, dtype=float))
-        ax2.semilogy(
-            modes if e.size == n else [],
-            e if e.size == n else [],
-            "^--",
-            color=f"C{k + 3}",
-            label=f"{name} |damping error|",
-        )
-        if e.size == 1:
+        if e.size == n:
+            ax2.semilogy(modes, e, "^--", color=f"C{k + 3}", label=f"{name} |damping error|")
+        elif e.size == 1:
             ax2.axhline(float(e[0]), color=f"C{k + 3}", ls="--", lw=0.8, label=f"{name} max |damping error|")
+        else:
+            raise ParameterError(f"tool_errors_percent[{name!r}] has {e.size} values, expected {n} (per mode) or 1")
     ax2.set_ylabel("%")
     ax2.legend(fontsize=7)
     ax3.boxplot([(f[:, r] / modal.reference.frequency_hz[r] - 1) * 1e6 for r in range(n)], showfliers=False)

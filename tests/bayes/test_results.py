@@ -12,7 +12,7 @@ from bayespelvis.bayes.modal_posterior import modal_posterior
 from bayespelvis.bayes.results import add_modal_posterior, to_datatree
 from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
 from bayespelvis.cli.main import main
-from bayespelvis.errors import DataError
+from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.io.netcdf import load_run, save_datatree
 
 FAST = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=100, seed=5)
@@ -93,6 +93,8 @@ def test_modal_plot_draws_the_tools_errors_beside_the_posterior_spread(short_run
     assert "per-mode tool |damping error|" in labels and "paper tools (max) max |damping error|" in labels
     (line,) = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "per-mode tool |damping error|"]
     assert_allclose(line.get_ydata(), errors["per-mode tool"])
+    with pytest.raises(ParameterError, match=r"tool_errors_percent\['bad'\] has 3 values, expected 18"):
+        plot_modal_posterior(modal, tool_errors_percent={"bad": [1.0, 2.0, 3.0]})
 
 
 def test_load_run_rejects_other_files(tmp_path):
