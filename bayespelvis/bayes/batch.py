@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from bayespelvis.bayes.sampler import SamplerSettings
+from bayespelvis.errors import first_line
 
 __all__ = ["format_summary", "run_batch", "study_task"]
 
@@ -146,8 +147,9 @@ def run_batch(
     else:
         client = Client(scheduler)
     rows: list[dict[str, Any]] = []
+    failed: list[dict[str, Any]] = []
     try:
-        futures = [
+        futures = {
             client.submit(
                 study_task,
                 c,
@@ -161,19 +163,27 @@ def run_batch(
                 modal_draws,
                 pure=False,
                 key=f"case{c}-{v}",
-            )
+            ): (c, v)
             for c in cases
             for v in versions
-        ]
-        for fut in as_completed(futures):
-            rows.append(fut.result())
+        }
+        for fut in as_completed(list(futures)):
+            try:
+                rows.append(fut.result())
+            except Exception as exc:  # one failed run must not take the others down
+                c, v = futures[fut]
+                failed.append({"case": c, "version": v, "error": first_line(exc)})
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     rows.sort(key=lambda r: (r["case"], r["version"]))
     comparisons = _compare(rows)
-    summary = {"runs": rows, "comparisons": comparisons}
+    summary = {
+        "runs": rows,
+        "comparisons": comparisons,
+        "failed": sorted(failed, key=lambda r: (r["case"], r["version"])),
+    }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "summary.md").write_text(format_summary(summary) + "\n")
     return summary
@@ -253,4 +263,6 @@ def format_summary(summary: dict[str, Any]) -> str:
             for c in summary["comparisons"]
         ]
         lines += ["", *_table(["case", "elpd_loo B - A", "SE", "log BF B:A", "verdict"], comp)]
+    for f in summary.get("failed", []):
+        lines.append(f"\nFAILED: case {f['case']} version {f['version']}: {f['error']}")
     return "\n".join(lines)

@@ -258,19 +258,58 @@ def _settings_json(settings: SamplerSettings, names: tuple[str, ...]) -> str:
     return json.dumps({"settings": asdict(settings), "names": list(names)}, sort_keys=True)
 
 
+_LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all
+
+
+def _open_h5(path: str | Path, mode: str) -> Any:
+    """``h5py.File(path, mode)``, waiting while another process holds the file's lock.
+
+    HDF5 locks a file while it is open; a reader in another process (a user
+    looking at the checkpoint with h5py) would otherwise crash a running
+    sampler with ``BlockingIOError`` at its next checkpoint.
+    """
+    import h5py
+
+    for wait in (*_LOCK_WAIT_S, None):
+        try:
+            return h5py.File(path, mode)
+        except BlockingIOError:
+            if wait is None:
+                raise ParameterError(
+                    f"checkpoint file {str(path)!r} stays locked by another process (an open reader?); "
+                    f"close it and run the same command again to resume"
+                ) from None
+            time.sleep(wait)
+    raise AssertionError("unreachable")
+
+
+class _PatientHDFBackend(emcee.backends.HDFBackend):
+    """emcee's HDF5 backend, opening its file through :func:`_open_h5`."""
+
+    def open(self, mode: str = "r") -> Any:
+        if self.read_only and mode != "r":
+            return super().open(mode)  # emcee's own error
+        f = _open_h5(self.filename, mode)
+        if not self.dtype_set and self.name in f:  # type: ignore[has-type]
+            g = f[self.name]
+            if "chain" in g:
+                self.dtype = g["chain"].dtype
+                self.dtype_set = True
+        return f
+
+
 def _backend(path: Path | None, k: int) -> emcee.backends.Backend:
     if path is None:
         return emcee.backends.Backend()
-    return emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}")
+    return _PatientHDFBackend(str(path), name=f"ensemble_{k}")
 
 
 def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> bool:
-    import h5py
 
     if not path.exists():
         return False
     try:
-        with h5py.File(path, "r") as f:
+        with _open_h5(path, "r") as f:
             stored = f.attrs.get("bayespelvis_settings")
     except OSError as exc:
         raise ParameterError(f"checkpoint file {str(path)!r} cannot be read: {exc}") from None
@@ -284,9 +323,8 @@ def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...])
 
 
 def _mark(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> None:
-    import h5py
 
-    with h5py.File(path, "a") as f:
+    with _open_h5(path, "a") as f:
         f.attrs["bayespelvis_settings"] = _settings_json(settings, names)
 
 
@@ -294,18 +332,16 @@ def _save_history(path: Path | None, history: list[dict[str, Any]]) -> None:
     """The round records go with the checkpoint, so that a resumed run takes the same decisions."""
     if path is None:
         return
-    import h5py
 
-    with h5py.File(path, "a") as f:
+    with _open_h5(path, "a") as f:
         f.attrs["bayespelvis_history"] = json.dumps(history)
 
 
 def _load_history(path: Path | None) -> list[dict[str, Any]]:
     if path is None or not path.exists():
         return []
-    import h5py
 
-    with h5py.File(path, "r") as f:
+    with _open_h5(path, "r") as f:
         text = f.attrs.get("bayespelvis_history")
     return list(json.loads(text)) if text else []
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.errors import ParameterError
@@ -80,4 +81,10 @@ def run(args: argparse.Namespace) -> int:
     )
     print(format_summary(summary))
     print(f"\nsummary: {args.out}/summary.md, runs and reports in {args.out}/")
+    if summary["failed"]:
+        print(
+            f"{len(summary['failed'])} run(s) failed (listed above); the same command resumes them from checkpoints",
+            file=sys.stderr,
+        )
+        return 1
     return 0

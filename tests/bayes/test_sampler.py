@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 
 import emcee
 import numpy as np
@@ -94,6 +96,48 @@ def test_resume_after_interruption_gives_the_uninterrupted_chain(tmp_path, poste
         assert_array_equal(a, b)
     assert_array_equal(whole.draws, second.draws)
     assert [r["steps"] for r in second.history] == [50, 100, 150]
+
+
+def _hold_open(path, seconds):
+    """Another process that keeps ``path`` open for reading (and so HDF5-locked) for ``seconds``."""
+    code = (
+        "import sys, time, h5py\n"
+        "f = h5py.File(sys.argv[1], 'r')\n"
+        "print('open', flush=True)\n"
+        "time.sleep(float(sys.argv[2]))\n"
+        "f.close()\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code, str(path), str(seconds)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "open"
+    return proc
+
+
+def test_a_reader_holding_the_checkpoint_delays_the_sampler_instead_of_crashing_it(tmp_path, posterior7, map7):
+    from dataclasses import replace
+
+    path = tmp_path / "locked.h5"
+    settings = replace(FAST, max_steps=100)
+    whole = sample_posterior(posterior7, map7, settings, path=path)
+    reader = _hold_open(path, 1.5)  # a user looks at the file with h5py while the run resumes
+    again = sample_posterior(posterior7, map7, settings, path=path)
+    reader.communicate(timeout=30)
+    assert_array_equal(again.draws, whole.draws)
+
+
+def test_a_checkpoint_that_stays_locked_is_a_clear_error(tmp_path, posterior7, map7, monkeypatch):
+    from dataclasses import replace
+
+    import bayespelvis.bayes.sampler as sampler
+
+    path = tmp_path / "locked.h5"
+    sample_posterior(posterior7, map7, replace(FAST, max_steps=100), path=path)
+    monkeypatch.setattr(sampler, "_LOCK_WAIT_S", (0.05,))
+    reader = _hold_open(path, 3.0)
+    try:
+        with pytest.raises(ParameterError, match=r"stays locked by another process .* run the same command again"):
+            sample_posterior(posterior7, map7, replace(FAST, max_steps=100), path=path)
+    finally:
+        reader.communicate(timeout=30)
 
 
 def test_resume_with_other_settings_is_refused(tmp_path, posterior7, map7):

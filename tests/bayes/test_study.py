@@ -51,3 +51,19 @@ def test_study_runs_both_versions_on_a_local_cluster(tmp_path, capsys):
     (comp,) = summary["comparisons"]
     assert comp["verdict"] == "B" and comp["ppc_decided"]
     assert (tmp_path / "case7_A.nc").exists() and (tmp_path / "summary.md").exists()
+
+
+def test_one_failed_run_does_not_take_the_study_down(tmp_path, capsys):
+    import h5py
+
+    h5py.File(tmp_path / "case7_A.h5", "w").close()  # a foreign checkpoint where run 7-A wants to write
+    args = ["study", "--cases", "7", "--versions", "A,B", "--grid", "screening", "--walkers", "40"]
+    args += ["--max-steps", "100", "--modal-draws", "0", "--no-report", "--workers", "2", "--out", str(tmp_path)]
+    assert main(args) == 1
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [(r["case"], r["version"]) for r in summary["runs"]] == [(7, "B")]
+    (failed,) = summary["failed"]
+    assert (failed["case"], failed["version"]) == (7, "A")
+    assert "was not written by bayespelvis sample" in failed["error"]
+    captured = capsys.readouterr()
+    assert "FAILED: case 7 version A" in captured.out and "1 run(s) failed" in captured.err
