@@ -115,6 +115,7 @@ def study_task(
             out / f"report_case{case}_{version}",
             modal=res.modal,
             table4_percent=table4_percent()[:, case - 1],
+            prior_check=res.prior_check,
         )
     return row
 

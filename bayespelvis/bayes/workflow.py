@@ -18,6 +18,7 @@ from bayespelvis.bayes.checks import PredictiveCheck, predictive_check
 from bayespelvis.bayes.likelihood import FRFLikelihood, free_names
 from bayespelvis.bayes.modal_posterior import ModalPosterior, modal_posterior
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
+from bayespelvis.bayes.prior_predictive import PriorPredictive, prior_predictive
 from bayespelvis.bayes.results import add_modal_posterior, to_datatree
 from bayespelvis.bayes.sampler import SamplerSettings, SamplingResult, sample_posterior
 from bayespelvis.errors import ParameterError
@@ -44,6 +45,9 @@ class StudyResult:
     check : PredictiveCheck or None
         The posterior-predictive misfit check (when the noise amplitude is known);
         also stored in the DataTree's attributes (``ppc_*``) for the report.
+    prior_check : PriorPredictive or None
+        Prior predictive bands on the data's grid, with the data placed in them
+        (``prior_predictive_inside`` in the attributes).
     """
 
     posterior: Posterior
@@ -53,6 +57,7 @@ class StudyResult:
     datatree: xr.DataTree
     path: Path | None
     check: PredictiveCheck | None = None
+    prior_check: PriorPredictive | None = None
 
 
 _START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
@@ -173,6 +178,8 @@ def run_study(
         thetas = lik.full(sampling.flat())
         modal = modal_posterior(model, thetas, reference, n_draws=min(modal_draws, thetas.shape[0]), rng=rng)
         dt = add_modal_posterior(dt, modal)
+    prior_check = prior_predictive(model, data, rng, n_draws=300, names=names)
+    dt.attrs["prior_predictive_inside"] = prior_check.inside
     check = None
     if lik.g is not None:
         check = predictive_check(lik, sampling.flat(), rng)
@@ -188,7 +195,7 @@ def run_study(
     path = None
     if netcdf is not None:
         path = save_datatree(dt, netcdf)
-    return StudyResult(post, mapres, sampling, modal, dt, path, check)
+    return StudyResult(post, mapres, sampling, modal, dt, path, check, prior_check)
 
 
 def posterior_summary(result: StudyResult) -> dict[str, Any]:

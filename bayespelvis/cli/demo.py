@@ -96,7 +96,11 @@ def run(args: argparse.Namespace) -> int:
     )
     assert result.path is not None
     index = write_report(
-        load_run(result.path), out / "report", modal=result.modal, table4_percent=table4_percent()[:, case.number - 1]
+        load_run(result.path),
+        out / "report",
+        modal=result.modal,
+        table4_percent=table4_percent()[:, case.number - 1],
+        prior_check=result.prior_check,
     )
     print(f"         {result.path} (posterior, netCDF)")
     print(f"         {index} (report)")

@@ -21,10 +21,19 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.bayes.modal_posterior import ModalPosterior
+from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.io.netcdf import RunData
 
-__all__ = ["deviations", "plot_corner", "plot_modal_posterior", "plot_ppc", "plot_rank", "plot_trace"]
+__all__ = [
+    "deviations",
+    "plot_corner",
+    "plot_modal_posterior",
+    "plot_ppc",
+    "plot_prior_predictive",
+    "plot_rank",
+    "plot_trace",
+]
 
 _FACTORS = ("f_k", "f_c")
 
@@ -173,6 +182,39 @@ def plot_ppc(run: RunData, outputs: Sequence[str] = ("drive",), noise_g: float |
         ax.axhline(0, color="k", lw=0.5)
         ax.set_ylabel("residual / (g/sqrt2)")
         ax.legend(fontsize=7, ncol=2)
+    axes[-1].set_xlabel("frequency (Hz)")
+    return fig
+
+
+def plot_prior_predictive(pp: PriorPredictive, outputs: Sequence[str] = ("drive",)) -> Figure:
+    """Prior predictive bands of ``|H|`` per output, with the data when the result carries them."""
+    missing = [o for o in outputs if o not in pp.outputs]
+    if missing:
+        raise DataError(f"outputs {missing} are not in the prior predictive result (have {list(pp.outputs)[:3]} ...)")
+    fig = Figure(figsize=(9, 3.0 * len(outputs)), layout="constrained")
+    axes = fig.subplots(len(outputs), 1, squeeze=False)[:, 0]
+    n = pp.levels.size
+    for ax, name in zip(axes, outputs, strict=True):
+        o = pp.outputs.index(name)
+        for k in range(n // 2):
+            lo, hi = pp.bands[k, o], pp.bands[n - 1 - k, o]
+            ax.fill_between(
+                pp.frequency_hz,
+                lo,
+                hi,
+                color="C0",
+                alpha=0.15 + 0.15 * k,
+                label=f"prior predictive {100 * pp.levels[k]:g}-{100 * pp.levels[n - 1 - k]:g} %",
+            )
+        ax.set_yscale("log")
+        if pp.observed is not None:
+            ax.plot(pp.frequency_hz, np.abs(pp.observed[o]), "k.", ms=3, label="data")
+        ax.set_ylabel(f"|{name}|")
+        ax.legend(fontsize=7)
+    title = f"{pp.n_draws} prior draws"
+    if np.isfinite(pp.inside):
+        title += f"; {100 * pp.inside:.1f} % of the data inside the outer band"
+    axes[0].set_title(title, fontsize=9)
     axes[-1].set_xlabel("frequency (Hz)")
     return fig
 

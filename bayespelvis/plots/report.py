@@ -9,8 +9,16 @@ from pathlib import Path
 import numpy as np
 
 from bayespelvis.bayes.modal_posterior import ModalPosterior
+from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.io.netcdf import RunData
-from bayespelvis.plots.bayes import plot_corner, plot_modal_posterior, plot_ppc, plot_rank, plot_trace
+from bayespelvis.plots.bayes import (
+    plot_corner,
+    plot_modal_posterior,
+    plot_ppc,
+    plot_prior_predictive,
+    plot_rank,
+    plot_trace,
+)
 
 __all__ = ["parameter_table", "summary_paragraph", "write_report"]
 
@@ -86,6 +94,13 @@ def summary_paragraph(run: RunData, modal: ModalPosterior | None) -> str:
             )
         else:
             text.append(f"The posterior-predictive check passes (residual chi^2/dof {chi2:.4f}, p = {p:.3g}).")
+    if "prior_predictive_inside" in run.attrs:
+        inside = float(run.attrs["prior_predictive_inside"])
+        text.append(
+            f"Before the data, {100 * inside:.1f} % of the measured points lie inside the prior predictive "
+            "99.7 % band"
+            + (" (the priors admit the data)." if inside >= 0.9 else ": the priors exclude much of the data.")
+        )
     if "meta_start_outside_prior" in run.attrs:
         text.append(
             f"The least-squares optimum lay outside the prior ({run.attrs['meta_start_outside_prior']}): "
@@ -107,6 +122,7 @@ def write_report(
     modal: ModalPosterior | None = None,
     outputs: Sequence[str] = ("drive",),
     table4_percent: np.ndarray | None = None,
+    prior_check: PriorPredictive | None = None,
 ) -> Path:
     """Write the figures, ``diagnostics.md`` and ``index.html`` / ``index.md`` into ``out``; returns the index."""
     d = Path(out)
@@ -117,6 +133,8 @@ def write_report(
         "rank.png": ("Rank plots", plot_rank(run)),
         "ppc.png": ("Posterior predictive", plot_ppc(run, outputs)),
     }
+    if prior_check is not None:
+        figures["prior_predictive.png"] = ("Prior predictive", plot_prior_predictive(prior_check, outputs))
     if modal is not None:
         figures["modal.png"] = ("Modal posteriors", plot_modal_posterior(modal, table4_percent=table4_percent))
     for name, (_, fig) in figures.items():

@@ -7,7 +7,7 @@ import pytest
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.bayes.workflow import posterior_summary, run_study
 from bayespelvis.io.netcdf import load_run
-from bayespelvis.plots.report import summary_paragraph
+from bayespelvis.plots.report import summary_paragraph, write_report
 
 SHORT = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=100, seed=5)
 
@@ -43,3 +43,12 @@ def test_version_a_misfit_is_flagged_and_reported(runs):
     assert "MISFIT" in text_a and "does not explain the data" in text_a
     assert "MISFIT" not in text_b and "check passes" in text_b
     assert posterior_summary(a)["predictive_check"]["flagged"] is True
+    assert "lie inside the prior predictive 99.7 % band (the priors admit the data)" in text_b
+
+
+def test_report_draws_the_prior_predictive_bands(runs, tmp_path):
+    b = runs["B"]
+    assert b.prior_check is not None and b.prior_check.inside >= 0.9
+    index = write_report(load_run(b.path), tmp_path / "report", prior_check=b.prior_check)
+    assert (tmp_path / "report" / "prior_predictive.png").stat().st_size > 0
+    assert "prior_predictive.png" in index.read_text()
