@@ -15,6 +15,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -29,6 +30,43 @@ from bayespelvis.model.cases import get_case
 from bayespelvis.update.search import global_search
 
 
+def plot_sweep(rows: list[dict[str, Any]]) -> Figure:
+    """Weights, evidence gaps (with the 1/f^2 law) and the mixture's damping spread, from the JSON rows."""
+    factors = sorted({r["factor"] for r in rows})
+    fig = Figure(figsize=(15, 4.2), layout="constrained")
+    ax1, ax2, ax3 = fig.subplots(1, 3)
+    second = []
+    for f in factors:
+        lev = sorted((r for r in rows if r["factor"] == f), key=lambda r: -r["log_z"])
+        ax1.semilogy([f] * len(lev), [max(r["weight"], 1e-300) for r in lev], "o", color="C0", ms=4)
+        if len(lev) > 1:
+            second.append((f, lev[0]["log_z"] - lev[1]["log_z"], lev[1]["separation_sd_from_basin0"]))
+    ax1.set_xscale("log")
+    ax1.set_ylim(1e-12, 2)
+    ax1.set_xlabel("noise factor (x paper's g)")
+    ax1.set_ylabel("posterior weight of each basin")
+    fs, gap, sep = (np.array(v) for v in zip(*second, strict=True))
+    ax2.loglog(fs, gap, "o-", label="log Z(best) - log Z(second basin)")
+    ax2.loglog(fs, gap[0] * (fs / fs[0]) ** -2.0, "k--", lw=0.8, label="1/f^2 (a fixed cost gap over g^2)")
+    ax2.loglog(fs, sep, "s-", label="separation of the two basins (Laplace SDs)")
+    ax2.axhline(1.0, color="gray", lw=0.5)
+    ax2.set_xlabel("noise factor (x paper's g)")
+    ax2.set_ylabel("nats / SDs")
+    ax2.legend(fontsize=7)
+    for f in factors:
+        lev = [r for r in rows if r["factor"] == f]
+        w = np.array([r["weight"] for r in lev])
+        m = np.array([r["damping_mean"] for r in lev])
+        sd = np.array([r["damping_sd"] for r in lev])
+        mean = w @ m
+        var = w @ (sd**2 + m**2) - mean**2  # law of total variance over the basins
+        ax3.semilogy(np.arange(1, m.shape[1] + 1), np.sqrt(np.maximum(var, 0)) / mean, "o-", ms=3, label=f"x{f:g}")
+    ax3.set_xlabel("mode")
+    ax3.set_ylabel("relative SD of the damping ratio (mixture of basins)")
+    ax3.legend(fontsize=7)
+    return fig
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", type=int, default=7)
@@ -38,9 +76,13 @@ def main() -> None:
     parser.add_argument("--max-basins", type=int, default=4)
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--out", default="out/multimodal")
+    parser.add_argument("--replot", action="store_true", help="redraw the figure from DIR/multimodal.json")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        plot_sweep(json.loads((out / "multimodal.json").read_text())["rows"]).savefig(out / "multimodal.png", dpi=120)
+        return
     model = default_model()
     truth = get_case(args.case).theta(model)
     data = simulate(model, truth, "updating", noise=True, rng=np.random.default_rng(args.seed))
@@ -111,28 +153,7 @@ def main() -> None:
                 f"(mode {rows[-1]['damping_bias_worst_mode']})"
             )
     (out / "multimodal.json").write_text(json.dumps({"rows": rows, "wall_s": time.perf_counter() - t0}, indent=1))
-    fig = Figure(figsize=(10, 4 + 0.0 * len(levels)), layout="constrained")
-    ax1, ax2 = fig.subplots(1, 2)
-    for k in range(max(r["basin"] for r in rows) + 1):
-        xs = [r["factor"] for r in rows if r["basin"] == k]
-        ax1.loglog(xs, [max(r["weight"], 1e-300) for r in rows if r["basin"] == k], "o-", label=f"basin {k}")
-    ax1.set_xlabel("noise factor (x paper's g)")
-    ax1.set_ylabel("posterior weight")
-    ax1.set_ylim(1e-12, 2)
-    ax1.legend(fontsize=7)
-    # damping-ratio spread: mixture of the basins at each factor, relative SD per mode
-    for lev in levels:
-        z = np.concatenate([mp.damping_ratio for mp in lev.modal])
-        wts = np.concatenate(
-            [np.full(mp.n_draws, w / mp.n_draws) for mp, w in zip(lev.modal, lev.weights.weights, strict=True)]
-        )
-        mean = np.average(z, axis=0, weights=wts)
-        sd = np.sqrt(np.average((z - mean) ** 2, axis=0, weights=wts))
-        ax2.semilogy(np.arange(1, 19), sd / mean, "o-", ms=3, label=f"x{lev.factor:g}")
-    ax2.set_xlabel("mode")
-    ax2.set_ylabel("relative SD of damping ratio (mixture)")
-    ax2.legend(fontsize=7)
-    fig.savefig(out / "multimodal.png", dpi=120)
+    plot_sweep(rows).savefig(out / "multimodal.png", dpi=120)
     print(f"wall time {time.perf_counter() - t0:.0f} s; results in {out}/")
 
 
