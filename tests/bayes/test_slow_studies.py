@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 
-from bayespelvis.bayes.checks import predictive_check
 from bayespelvis.bayes.coverage import coverage_study, format_coverage
 from bayespelvis.bayes.sbc import sbc
 from bayespelvis.bayes.workflow import run_study
@@ -45,8 +44,10 @@ def test_simulation_based_calibration_of_version_b(capsys):
 def test_version_a_posterior_is_flagged_and_its_bias_reported(model, capsys):
     theta = CASES[7].theta(model)
     data = simulate(model, theta, "updating", noise=True, rng=np.random.default_rng(1007))
-    res = run_study(model, data, "A", start=theta, truth=theta, modal_draws=0)
-    check = predictive_check(res.posterior.likelihood, res.sampling.flat(), np.random.default_rng(0))
+    res = run_study(model, data, "A", truth=theta, modal_draws=0)  # from the updating optimum, as the study
+    check = res.check
+    assert check is not None
+    assert "c_s_" in res.datatree.attrs["meta_start_outside_prior"]  # A's least-squares optimum lies outside the prior
     flat = res.sampling.flat()
     bias = (flat.mean(axis=0) - theta[:18]) / flat.std(axis=0, ddof=1)
     with capsys.disabled():
