@@ -24,7 +24,7 @@ __all__ = ["parameter_table", "summary_paragraph", "write_report"]
 
 
 def parameter_table(run: RunData) -> list[dict[str, object]]:
-    """Posterior mean, SD, 99.7 % interval, truth and z-score, R-hat and ESS per parameter."""
+    """Posterior mean, SD, 99.7 % interval, truth and z-score ``(truth - mean) / sd``, R-hat and ESS per parameter."""
     flat = run.flat()
     diag = {row["parameter"]: row for row in run.attrs.get("diagnostics", [])}
     truth = run.truth
@@ -45,7 +45,8 @@ def parameter_table(run: RunData) -> list[dict[str, object]]:
         }
         if truth is not None:
             row["truth"] = float(truth[i])
-            row["z"] = float((x.mean() - truth[i]) / x.std(ddof=1)) if x.std() > 0 else float("nan")
+            # the same sign as bayespelvis.bayes.checks.coverage: (truth - mean) / sd
+            row["z"] = float((truth[i] - x.mean()) / x.std(ddof=1)) if x.std() > 0 else float("nan")
         rows.append(row)
     return rows
 
