@@ -40,7 +40,7 @@ def study_task(
     import os
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from bayespelvis.bayes.checks import coverage, predictive_check
+    from bayespelvis.bayes.checks import coverage
     from bayespelvis.bayes.evidence import importance_log_evidence, laplace_log_evidence
     from bayespelvis.bayes.workflow import run_study
     from bayespelvis.frf.data import simulate
@@ -88,7 +88,8 @@ def study_task(
     cov = coverage(flat, truth[model.parameters.indices(names)], names, post.prior.lower, post.prior.upper)
     row.update({"mahalanobis2": cov.mahalanobis2, "coverage_p": cov.p_value, "n_outside95": int(cov.outside95.sum())})
     row["z"] = dict(zip(names, cov.z.tolist(), strict=True))
-    ppc = res.check if res.check is not None else predictive_check(post.likelihood, flat, rng)
+    ppc = res.check
+    assert ppc is not None  # simulated data carry their noise amplitude g
     row.update({"ppc_p": ppc.p_value, "ppc_chi2_per_dof": ppc.chi2_per_dof, "ppc_flagged": bool(ppc.flagged)})
     lap = laplace_log_evidence(post, res.map)
     imp = importance_log_evidence(post, flat[rng.choice(flat.shape[0], min(5000, flat.shape[0]), replace=False)], rng)

@@ -261,8 +261,8 @@ def _settings_json(settings: SamplerSettings, names: tuple[str, ...]) -> str:
 _LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all
 
 
-def _open_h5(path: str | Path, mode: str) -> Any:
-    """``h5py.File(path, mode)``, waiting while another process holds the file's lock.
+def _open_h5(path: str | Path, mode: str, opener: Callable[[], Any] | None = None) -> Any:
+    """``h5py.File(path, mode)`` (or ``opener()``), waiting while another process holds the file's lock.
 
     HDF5 locks a file while it is open; a reader in another process (a user
     looking at the checkpoint with h5py) would otherwise crash a running
@@ -272,7 +272,7 @@ def _open_h5(path: str | Path, mode: str) -> Any:
 
     for wait in (*_LOCK_WAIT_S, None):
         try:
-            return h5py.File(path, mode)
+            return opener() if opener is not None else h5py.File(path, mode)
         except BlockingIOError:
             if wait is None:
                 raise ParameterError(
@@ -287,15 +287,7 @@ class _PatientHDFBackend(emcee.backends.HDFBackend):
     """emcee's HDF5 backend, opening its file through :func:`_open_h5`."""
 
     def open(self, mode: str = "r") -> Any:
-        if self.read_only and mode != "r":
-            return super().open(mode)  # emcee's own error
-        f = _open_h5(self.filename, mode)
-        if not self.dtype_set and self.name in f:  # type: ignore[has-type]
-            g = f[self.name]
-            if "chain" in g:
-                self.dtype = g["chain"].dtype
-                self.dtype_set = True
-        return f
+        return _open_h5(self.filename, mode, opener=lambda: super(_PatientHDFBackend, self).open(mode))
 
 
 def _backend(path: Path | None, k: int) -> emcee.backends.Backend:

@@ -178,7 +178,7 @@ def run_study(
         thetas = lik.full(sampling.flat())
         modal = modal_posterior(model, thetas, reference, n_draws=min(modal_draws, thetas.shape[0]), rng=rng)
         dt = add_modal_posterior(dt, modal)
-    prior_check = prior_predictive(model, data, rng, n_draws=300, names=names)
+    prior_check = prior_predictive(lik, rng, n_draws=300)
     dt.attrs["prior_predictive_inside"] = prior_check.inside
     check = None
     if lik.g is not None:

@@ -19,12 +19,33 @@ from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["FRF_KINDS", "KIND_POWER", "FRFData", "simulate"]
+__all__ = ["FRF_KINDS", "KIND_POWER", "FRFData", "check_frequency_axis", "simulate"]
 
 #: FRF types (as UFF 58 declares them by the ordinate's data type).
 FRF_KINDS = ("receptance", "mobility", "accelerance", "unknown")
 #: Power of ``s`` relating each FRF type to receptance (``H = (j omega)^p alpha``).
 KIND_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
+
+
+def check_frequency_axis(frequency_hz: ArrayLike) -> NDArray[np.float64]:
+    """The frequency axis as a float array, Hz, after checking it is 1-d, non-empty, finite, increasing, >= 0.
+
+    Raises
+    ------
+    DataError
+        Naming the first violated condition.
+    """
+    f = np.asarray(frequency_hz, dtype=float)
+    if f.ndim != 1 or f.size == 0:
+        raise DataError(f"frequency axis must be a non-empty 1-d array, got shape {f.shape}")
+    if not np.all(np.isfinite(f)):
+        raise DataError(f"frequency axis has {int(np.sum(~np.isfinite(f)))} non-finite values")
+    if np.any(np.diff(f) <= 0):
+        i = int(np.argmax(np.diff(f) <= 0))
+        raise DataError(f"frequency axis is not strictly increasing: {f[i]} Hz then {f[i + 1]} Hz")
+    if f[0] < 0:
+        raise DataError(f"frequency axis starts below 0 Hz: {f[0]}")
+    return f
 
 
 @dataclass(frozen=True)
@@ -71,17 +92,8 @@ class FRFData:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        f = np.asarray(self.frequency_hz, dtype=float)
+        f = check_frequency_axis(self.frequency_hz)
         h = np.asarray(self.H)
-        if f.ndim != 1 or f.size == 0:
-            raise DataError(f"frequency axis must be a non-empty 1-d array, got shape {f.shape}")
-        if not np.all(np.isfinite(f)):
-            raise DataError(f"frequency axis has {int(np.sum(~np.isfinite(f)))} non-finite values")
-        if np.any(np.diff(f) <= 0):
-            i = int(np.argmax(np.diff(f) <= 0))
-            raise DataError(f"frequency axis is not strictly increasing: {f[i]} Hz then {f[i + 1]} Hz")
-        if f[0] < 0:
-            raise DataError(f"frequency axis starts below 0 Hz: {f[0]}")
         if h.ndim == 1:
             h = h[None, :]
         if h.ndim != 2 or h.shape[1] != f.size:

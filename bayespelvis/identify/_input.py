@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.data import KIND_POWER, FRFData
+from bayespelvis.frf.data import KIND_POWER, FRFData, check_frequency_axis
 
 __all__ = ["KIND_POWER", "BandData", "check_orders", "prepare"]
 
@@ -100,17 +100,8 @@ def prepare(
     else:
         if not isinstance(data, tuple) or len(data) != 2:
             raise DataError("data must be an FRFData or a (frequency_hz, H) pair")
-        f = np.asarray(data[0], dtype=float)
+        f = check_frequency_axis(data[0])
         h = np.asarray(data[1])
-        if f.ndim != 1 or f.size == 0:
-            raise DataError(f"frequency axis must be a non-empty 1-d array, got shape {f.shape}")
-        if not np.all(np.isfinite(f)):
-            raise DataError(f"frequency axis has {int(np.sum(~np.isfinite(f)))} non-finite values")
-        if np.any(np.diff(f) <= 0):
-            i = int(np.argmax(np.diff(f) <= 0))
-            raise DataError(f"frequency axis is not strictly increasing: {f[i]} Hz then {f[i + 1]} Hz")
-        if f[0] < 0:
-            raise DataError(f"frequency axis starts below 0 Hz: {f[0]}")
         shape = h.shape
         if h.ndim == 2:
             h = h[:, None, :]
