@@ -35,7 +35,8 @@ from scipy.special import gammaln
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
-from bayespelvis.frf.synthesis import frf
+from bayespelvis.frf.modal_route import ModalEvaluator
+from bayespelvis.frf.synthesis import auto_method, frf
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.parameters import ParameterSpace
 
@@ -114,6 +115,9 @@ class FRFLikelihood:
     rows: NDArray[np.intp] = field(init=False, repr=False)
     observed: NDArray[np.complex128] = field(init=False, repr=False)
     omega: NDArray[np.float64] = field(init=False, repr=False)
+    _free_index: NDArray[np.intp] = field(init=False, repr=False)
+    _evaluator: ModalEvaluator | None = field(init=False, repr=False)
+    _observed_planes: NDArray[np.float64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.noise not in NOISE_MODELS:
@@ -142,6 +146,12 @@ class FRFLikelihood:
         object.__setattr__(self, "observed", data.H.copy())
         object.__setattr__(self, "omega", data.omega.copy())
         object.__setattr__(self, "data", data)
+        object.__setattr__(self, "_free_index", self.model.parameters.indices(free))
+        # the hot path: the modal route precomputed on the data's grid and outputs (when frf would take it)
+        route = auto_method(self.model, self.omega.size)
+        ev = ModalEvaluator(self.model, self.omega, self.rows.tolist()) if route == "modal" else None
+        object.__setattr__(self, "_evaluator", ev)
+        object.__setattr__(self, "_observed_planes", np.stack([self.observed.real, self.observed.imag], axis=1))
 
     @property
     def n_real(self) -> int:
@@ -154,11 +164,25 @@ class FRFLikelihood:
         return int(self.observed.shape[1])
 
     def full(self, theta: ArrayLike) -> NDArray[np.float64]:
-        """Full parameter vector(s) from the free values (..., n_free)."""
-        return self.model.parameters.expand(self.space, theta, fixed=self.fixed)
+        """Full parameter vector(s) from the free values (..., n_free).
+
+        Raises
+        ------
+        ParameterError
+            If the last axis does not have one entry per free parameter or a value is not finite.
+        """
+        t = np.asarray(theta, dtype=float)
+        if t.ndim not in (1, 2) or t.shape[-1] != self._free_index.size or not np.isfinite(t).all():
+            self.space.check(t)  # raises, naming the shape or the parameter
+        out = np.empty((*t.shape[:-1], self.fixed.size))  # type: ignore[union-attr]
+        out[...] = self.fixed
+        out[..., self._free_index] = t
+        return out
 
     def predict(self, theta: ArrayLike) -> NDArray[np.complex128]:
         """Model FRFs at the data's lines and outputs, (n_out, n_freq) or (n_batch, n_out, n_freq)."""
+        if self._evaluator is not None:
+            return self._evaluator(self.full(theta))
         h = frf(self.model, self.full(theta), self.omega)
         return h[..., self.rows, :]
 
@@ -193,8 +217,15 @@ class FRFLikelihood:
 
     def __call__(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Log-likelihood, () for one vector (n_free,), (n_batch,) for a batch."""
-        ll = self._from_residuals(self.residuals(theta))
-        return np.asarray(ll)
+        if self.noise == "gaussian" and self._evaluator is not None:
+            # hot path of the sampler: residual planes (real, imaginary) in real arithmetic
+            r = self._evaluator.planes(self.full(theta))
+            r -= self._observed_planes
+            flat = r.reshape(*r.shape[:-3], -1)
+            s = np.einsum("...i,...i->...", flat, flat)
+            var = 0.5 * self.g**2  # type: ignore[operator]
+            return np.asarray(-0.5 * s / var - 0.5 * self.n_real * np.log(2 * np.pi * var))
+        return np.asarray(self._from_residuals(self.residuals(theta)))
 
     def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Log-likelihood per frequency line (all outputs of a line together), (..., n_freq).

@@ -16,14 +16,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ParameterError
-from bayespelvis.frf.synthesis import (
-    _check_omega,
-    dynamic_stiffness,
-    modal_applicable,
-    modal_basis,
-    modal_resolvent,
-    term_coefficients,
-)
+from bayespelvis.frf.modal_route import modal_applicable, modal_basis, modal_resolvent
+from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["frf_jacobian"]
@@ -59,7 +53,7 @@ def frf_jacobian(
     t = model.parameters.check(theta)
     if t.ndim != 1:
         raise ParameterError(f"frf_jacobian takes one parameter vector, got shape {t.shape}")
-    w = _check_omega(omega)
+    w = check_omega(omega)
     names = tuple(model.parameters.names if parameters is None else parameters)
     model.parameters.indices(names)
     use_modal = method == "modal" or (method == "auto" and modal_applicable(model))

@@ -8,7 +8,8 @@ Three exact routes, all taking a full parameter vector (n_param,) or a batch
 * :func:`frf_modal` -- the fast path for few lines: in the undamped modal basis
   of ``(K, M)`` the terms on ``K`` and ``M`` are diagonal and ``C`` has rank 8
   (8 dashpots), so Woodbury's identity leaves one 8 x 8 complex solve per line;
-  valid for any frequency laws on ``M``, ``K``, ``C``;
+  valid for any frequency laws on ``M``, ``K``, ``C`` (``bayespelvis.frf.modal_route``,
+  whose :class:`~bayespelvis.frf.modal_route.ModalEvaluator` precomputes a grid);
 * :func:`frf_poles` -- the fast path for many lines: the 36 exact poles and
   residues of the constant complex quadratic (``bayespelvis.modal.exact``),
   ``H = sum_k R_k / (j omega - lambda_k)``; valid when every term is polynomial in ``s``.
@@ -18,18 +19,25 @@ Three exact routes, all taking a full parameter vector (n_param,) or a batch
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import DataError, ModelError, ParameterError
+from bayespelvis.errors import ParameterError
+from bayespelvis.frf.modal_route import (
+    ModalBasis,
+    frf_modal,
+    modal_applicable,
+    modal_basis,
+    modal_resolvent,
+)
+from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = [
     "FRF_METHODS",
     "ModalBasis",
+    "auto_method",
     "dynamic_stiffness",
     "frf",
     "frf_direct",
@@ -48,50 +56,6 @@ _POLES_ABOVE = 600
 _CHUNK = 2048
 # Lines per block of the pole-residue sum (fits the cache; measured fastest on 11001 lines).
 _POLE_CHUNK = 1024
-
-
-def _check_omega(omega: ArrayLike) -> NDArray[np.float64]:
-    w = np.asarray(omega, dtype=float)
-    if w.ndim != 1 or w.size == 0:
-        raise DataError(f"omega must be a non-empty 1-d array of rad/s, got shape {w.shape}")
-    if not np.all(np.isfinite(w)):
-        raise DataError("omega must be finite")
-    if np.any(w < 0):
-        raise DataError(f"omega must be >= 0 rad/s, got {w.min()}")
-    return w
-
-
-def term_coefficients(
-    model: PelvisModel, theta: NDArray[np.float64], omega: NDArray[np.float64]
-) -> dict[str, NDArray[np.complex128]]:
-    """Summed coefficient of each matrix: ``Z = sum_A c_A(omega) A``.
-
-    Returns
-    -------
-    dict of str to (n_freq,) or (n_batch, n_freq) complex ndarray
-    """
-    law = model.law_values(theta)
-    out: dict[str, NDArray[np.complex128]] = {}
-    for term in model.terms:
-        c = term.coefficient(omega, law)
-        out[term.matrix] = out[term.matrix] + c if term.matrix in out else c
-    if theta.ndim == 2:
-        out = {k: np.broadcast_to(v, (theta.shape[0], omega.size)) for k, v in out.items()}
-    return out
-
-
-def dynamic_stiffness(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray[np.complex128]:
-    """``Z(omega)`` of Eq. 1, (n_freq, 18, 18) or (n_batch, n_freq, 18, 18), N/m."""
-    t = model.parameters.check(theta)
-    w = _check_omega(omega)
-    coef = term_coefficients(model, t, w)
-    z: NDArray[np.complex128] | None = None
-    for name, c in coef.items():
-        a = model.matrix(name, t)
-        part = c[..., None, None] * a[..., None, :, :]
-        z = part if z is None else z + part
-    assert z is not None
-    return z
 
 
 def frf_direct(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, refine: bool = False) -> NDArray[np.complex128]:
@@ -113,7 +77,7 @@ def frf_direct(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, refine: b
     (n_out, n_freq) or (n_batch, n_out, n_freq) complex ndarray, m/N
     """
     t = model.parameters.check(theta)
-    w = _check_omega(omega)
+    w = check_omega(omega)
     tb = np.atleast_2d(t)
     out = np.empty((tb.shape[0], model.n_out, w.size), dtype=complex)
     b = model.input_vector.astype(complex)
@@ -130,168 +94,6 @@ def frf_direct(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, refine: b
     return out if t.ndim == 2 else out[0]
 
 
-def modal_applicable(model: PelvisModel) -> bool:
-    """Whether :func:`frf_modal` applies: only ``M``, ``K`` and a factored ``C``."""
-    ok = model.cache.get("modal_applicable")
-    if ok is None:
-        names = {m.name for m in model.matrices}
-        ok = names == {"M", "K", "C"} and model.matrix_spec("C").factors is not None
-        model.cache["modal_applicable"] = ok
-    return bool(ok)
-
-
-@dataclass(frozen=True)
-class ModalBasis:
-    """Undamped modal basis of ``(K, M)`` for a batch of parameter vectors.
-
-    Attributes
-    ----------
-    lam : (n_batch, n_dof) ndarray, rad^2/s^2
-        Eigenvalues ``omega_i^2`` of ``K phi = omega^2 M phi``.
-    p : (n_batch, n_dof, n_dof) ndarray
-        Mass-normalised modes ``Phi`` (``Phi^T M Phi = I``).
-    u : (n_batch, n_rank, n_dof) ndarray
-        Dashpot vectors in modal coordinates, ``U = F Phi``.
-    tq : (n_batch, n_out, n_dof) ndarray
-        Output map in modal coordinates ``T Phi``.
-    bq : (n_batch, n_dof) ndarray
-        Input in modal coordinates ``Phi^T b``.
-    w : (n_batch, n_rank) ndarray, N s/m
-        Dashpot coefficients, ``C = F^T diag(w) F``.
-    """
-
-    lam: NDArray[np.float64]
-    p: NDArray[np.float64]
-    u: NDArray[np.float64]
-    tq: NDArray[np.float64]
-    bq: NDArray[np.float64]
-    w: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class _ModalKernel:
-    """Constants of the modal route for one model (cached on the model)."""
-
-    m_index: NDArray[np.intp]
-    k_index: NDArray[np.intp]
-    c_index: NDArray[np.intp]
-    m_diag_basis: NDArray[np.float64] | None  # (n_m, n) when M is diagonal
-    m_flat: NDArray[np.float64]  # (n_m, n*n)
-    k_flat: NDArray[np.float64]  # (n_k, n*n)
-    c_weights: NDArray[np.float64]  # (n_c, r)
-    stacked: NDArray[np.float64]  # (r + n_out + 1, n): dashpots, outputs, input
-    rank: int
-
-
-def _kernel(model: PelvisModel) -> _ModalKernel:
-    kern = model.cache.get("modal")
-    if isinstance(kern, _ModalKernel):
-        return kern
-    ms, ks, cs = model.matrix_spec("M"), model.matrix_spec("K"), model.matrix_spec("C")
-    assert cs.factors is not None and cs.weights is not None
-    n = model.n_dof
-    kern = _ModalKernel(
-        m_index=model.matrix_index("M"),
-        k_index=model.matrix_index("K"),
-        c_index=model.matrix_index("C"),
-        m_diag_basis=np.diagonal(ms.basis, axis1=1, axis2=2).copy() if ms.diagonal else None,
-        m_flat=ms.basis.reshape(len(ms.parameters), n * n),
-        k_flat=ks.basis.reshape(len(ks.parameters), n * n),
-        c_weights=cs.weights,
-        stacked=np.vstack([cs.factors, model.output_map, model.input_vector[None, :]]),
-        rank=cs.factors.shape[0],
-    )
-    model.cache["modal"] = kern
-    return kern
-
-
-def modal_basis(model: PelvisModel, theta: NDArray[np.float64]) -> ModalBasis:
-    """:class:`ModalBasis` of a (validated) batch of parameter vectors (n_batch, n_param)."""
-    kern = _kernel(model)
-    n = model.n_dof
-    k = (theta[:, kern.k_index] @ kern.k_flat).reshape(-1, n, n)
-    if kern.m_diag_basis is not None:
-        s = 1.0 / np.sqrt(theta[:, kern.m_index] @ kern.m_diag_basis)
-        lam, q = np.linalg.eigh(k * (s[:, :, None] * s[:, None, :]))
-        p = s[:, :, None] * q
-    else:
-        m = (theta[:, kern.m_index] @ kern.m_flat).reshape(-1, n, n)
-        li = np.linalg.inv(np.linalg.cholesky(m))
-        lam, q = np.linalg.eigh(li @ k @ np.swapaxes(li, -1, -2))
-        p = np.swapaxes(li, -1, -2) @ q
-    r = kern.rank
-    rq = kern.stacked @ p
-    return ModalBasis(lam, p, rq[:, :r], rq[:, r:-1], rq[:, -1], theta[:, kern.c_index] @ kern.c_weights)
-
-
-def modal_resolvent(
-    basis: ModalBasis, coef: dict[str, NDArray[np.complex128]], rhs: NDArray[np.float64]
-) -> NDArray[np.complex128]:
-    """``Z'(omega)^-1 rhs`` in modal coordinates by Woodbury's identity.
-
-    With ``Z' = D + U^T Wt U``, ``D = c_K Lambda + c_M I`` (diagonal) and
-    ``Wt = c_C diag(w)``: ``Z'^-1 = D^-1 - D^-1 U^T Wt (I + U D^-1 U^T Wt)^-1 U D^-1``
-    (no inverse of ``w``, so zero dashpots are allowed).
-
-    Parameters
-    ----------
-    basis : ModalBasis
-    coef : dict
-        Summed coefficients ``c_M, c_K, c_C`` (n_batch, n_freq) (:func:`term_coefficients`).
-    rhs : (n_batch, n_dof, k) ndarray
-        Right-hand sides in modal coordinates.
-
-    Returns
-    -------
-    (n_batch, n_freq, n_dof, k) complex ndarray
-    """
-    dd = 1.0 / (coef["K"][:, :, None] * basis.lam[:, None, :] + coef["M"][:, :, None])  # (B, F, n)
-    wt = coef["C"][:, :, None] * basis.w[:, None, :]  # (B, F, r)
-    u = basis.u
-    r = u.shape[1]
-    uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(u.shape[0], r * r, -1)  # (B, r*r, n)
-    a = (dd @ np.swapaxes(uu, -1, -2)).reshape(*dd.shape[:2], r, r) * wt[:, :, None, :]
-    a[..., np.arange(r), np.arange(r)] += 1.0
-    dr = dd[..., None] * rhs[:, None]  # (B, F, n, k)
-    z = np.linalg.solve(a, u[:, None] @ dr)  # (B, F, r, k)
-    return dr - dd[..., None] * (np.swapaxes(u, -1, -2)[:, None] @ (wt[..., None] * z))
-
-
-def frf_modal(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray[np.complex128]:
-    """Receptances by Woodbury's identity in the undamped modal basis (fast for few lines).
-
-    With ``K Phi = M Phi Lambda``, ``Phi^T M Phi = I`` and ``C = F^T W F`` (8
-    dashpots), ``Phi^T Z Phi = c_K Lambda + c_M I + c_C U^T W U`` with ``U = F Phi``:
-    a diagonal plus a rank-8 term, inverted with one 8 x 8 solve per line
-    (:func:`modal_resolvent`). Parameters and returns as :func:`frf_direct`.
-
-    Raises
-    ------
-    ModelError
-        If the model has matrices other than ``M``, ``K``, ``C`` (:func:`modal_applicable`).
-    """
-    if not modal_applicable(model):
-        raise ModelError("frf_modal needs a model with only M, K and a factored C; use method='direct'")
-    t = model.parameters.check(theta)
-    w = _check_omega(omega)
-    tb = np.atleast_2d(t)
-    basis = modal_basis(model, tb)
-    coef = term_coefficients(model, tb, w)
-    # one right-hand side: the Woodbury steps of modal_resolvent without its trailing axis
-    dd = 1.0 / (coef["K"][:, :, None] * basis.lam[:, None, :] + coef["M"][:, :, None])  # (B, F, n)
-    wt = coef["C"][:, :, None] * basis.w[:, None, :]  # (B, F, r)
-    u = basis.u
-    r = u.shape[1]
-    uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(u.shape[0], r * r, -1)
-    a = (dd @ np.swapaxes(uu, -1, -2)).reshape(*dd.shape[:2], r, r) * wt[:, :, None, :]
-    a[..., np.arange(r), np.arange(r)] += 1.0
-    db = dd * basis.bq[:, None, :]  # (B, F, n)
-    z = np.linalg.solve(a, (db @ np.swapaxes(u, -1, -2))[..., None])[..., 0]  # (B, F, r)
-    x = db - dd * ((wt * z) @ u)
-    h = basis.tq @ np.swapaxes(x, -1, -2)  # (B, n_out, F)
-    return h if t.ndim == 2 else h[0]
-
-
 def frf_poles(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray[np.complex128]:
     """Receptances from the 36 exact poles and residues (fast for many lines).
 
@@ -300,7 +102,7 @@ def frf_poles(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray
     Parameters and returns as :func:`frf_direct`.
     """
     t = model.parameters.check(theta)
-    w = _check_omega(omega)
+    w = check_omega(omega)
     tb = np.atleast_2d(t)
     out = np.empty((tb.shape[0], w.size, model.n_out), dtype=complex)
     jw = 1j * w
@@ -312,6 +114,19 @@ def frf_poles(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray
             np.matmul(1.0 / (jw[sl, None] - ep.poles), res_t, out=out[i, sl])
     out = np.swapaxes(out, -1, -2)
     return out if t.ndim == 2 else out[0]
+
+
+def auto_method(model: PelvisModel, n_freq: int) -> str:
+    """The route :func:`frf` takes with ``method="auto"`` for ``n_freq`` lines.
+
+    ``"poles"`` above 600 lines when every term is polynomial in ``s``, else
+    ``"modal"`` when it applies (:func:`modal_applicable`), else ``"direct"``.
+    """
+    if n_freq > _POLES_ABOVE and model.polynomial:
+        return "poles"
+    if modal_applicable(model):
+        return "modal"
+    return "direct"
 
 
 def frf(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, method: str = "auto") -> NDArray[np.complex128]:
@@ -334,13 +149,7 @@ def frf(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, method: str = "a
     if method not in FRF_METHODS:
         raise ParameterError(f"method {method!r} must be one of {FRF_METHODS}")
     if method == "auto":
-        n = np.size(omega)
-        if n > _POLES_ABOVE and model.polynomial:
-            method = "poles"
-        elif modal_applicable(model):
-            method = "modal"
-        else:
-            method = "direct"
+        method = auto_method(model, int(np.size(omega)))
     if method == "modal":
         return frf_modal(model, theta, omega)
     if method == "poles":

@@ -34,6 +34,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,6 +69,11 @@ class Term(ABC):
     name: str
     matrix: str
     parameters: tuple[str, ...]
+    #: Whether :meth:`coefficient` is affine in the law's own parameters,
+    #: ``c(omega; q) = c(omega; 0) + sum_p q_p dc/dq_p(omega)``; solvers on a fixed
+    #: grid then precompute it (``bayespelvis.frf.modal_route``). A term without
+    #: parameters is constant, whatever this says.
+    affine: ClassVar[bool] = False
 
     @abstractmethod
     def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
@@ -174,6 +180,7 @@ class FrequencyStiffness(Term):
     name: str = "frequency_stiffness"
     matrix: str = "K"
     parameters: tuple[str, ...] = ("f_k",)
+    affine: ClassVar[bool] = True
 
     def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
         return np.asarray(law["f_k"] * omega / (4.0 * self.omega_max), dtype=complex)
@@ -223,6 +230,7 @@ class Hysteretic(Term):
     name: str = "hysteretic"
     matrix: str = "C"
     parameters: tuple[str, ...] = ("f_c",)
+    affine: ClassVar[bool] = True
 
     def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
         return np.asarray(1j * (law["f_c"] * self.omega_max / 4.0) * np.ones_like(omega))

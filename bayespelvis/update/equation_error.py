@@ -397,6 +397,6 @@ def equation_error_estimate(
 def _dynamic_stiffness(
     model: PelvisModel, theta: NDArray[np.float64], omega: NDArray[np.float64]
 ) -> NDArray[np.complex128]:
-    from bayespelvis.frf.synthesis import dynamic_stiffness
+    from bayespelvis.frf.stiffness import dynamic_stiffness
 
     return dynamic_stiffness(model, theta, omega)

@@ -13,6 +13,8 @@ from bayespelvis.frf.data import simulate
 from bayespelvis.model.cases import CASES
 
 LOGL_RTOL = 1e-12
+# Two exact FRF routes agree to ~1e-12 of the peak; against residuals of noise size that is ~1e-7 nats.
+LOGL_ROUTES_ATOL = 1e-5
 
 
 def test_gaussian_is_the_formula(model, case7_screening):
@@ -23,6 +25,37 @@ def test_gaussian_is_the_formula(model, case7_screening):
     expect = -0.5 * np.sum(np.abs(r) ** 2) / var - r.size * np.log(2 * np.pi * var)
     assert_allclose(lik(theta), expect, rtol=LOGL_RTOL)
     assert_allclose(lik.pointwise(theta).sum(), expect, rtol=LOGL_RTOL)
+
+
+def test_fast_path_on_reordered_subset_of_outputs_is_the_formula(model, case7_screening):
+    """The precomputed modal route with the data's own outputs (a subset, shuffled) against a direct solve."""
+    from bayespelvis.frf.synthesis import frf_direct
+
+    data, theta = case7_screening
+    rows = [27, 3, 14, 0, 9]
+    sub = data.select(rows)
+    lik = FRFLikelihood(model, sub, model.parameters.names, require_all_outputs=False)
+    assert lik._evaluator is not None and lik._evaluator.fast
+    r = frf_direct(model, theta, sub.omega)[lik.rows] - sub.H
+    var = data.noise_g**2 / 2
+    expect = -0.5 * np.sum(np.abs(r) ** 2) / var - r.size * np.log(2 * np.pi * var)
+    assert_allclose(lik(theta), expect, rtol=0, atol=LOGL_ROUTES_ATOL)
+    assert_allclose(lik.predict(theta), frf_direct(model, theta, sub.omega)[lik.rows], rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize(
+    ("theta", "message"),
+    [
+        (np.ones(19), r"parameter vector has shape \(19,\), expected \(20,\) or \(n_batch, 20\)"),
+        (np.ones((2, 3, 20)), r"parameter vector has shape \(2, 3, 20\)"),
+        (np.r_[np.ones(2), np.nan, np.ones(17)], r"parameter 'm_sac' is not finite: nan"),
+    ],
+)
+def test_bad_parameter_vectors(model, case7_screening, theta, message):
+    data, _ = case7_screening
+    lik = FRFLikelihood(model, data, model.parameters.names)
+    with pytest.raises(ParameterError, match=message):
+        lik(theta)
 
 
 def test_at_the_truth_the_standardised_residuals_are_chi_square(model, case7_screening):

@@ -1,0 +1,159 @@
+"""The precomputed modal route (ModalEvaluator): fast and general paths against the direct solve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+from numpy.testing import assert_allclose, assert_array_equal
+
+from bayespelvis.errors import DataError, ModelError, ParameterError
+from bayespelvis.frf.grids import SCREENING_GRID, UPDATING_GRID
+from bayespelvis.frf.modal_route import ModalEvaluator, modal_evaluator
+from bayespelvis.frf.synthesis import frf_direct
+from bayespelvis.model.assembly import LinearMatrix
+from bayespelvis.model.cases import CASES
+from bayespelvis.model.terms import Elastic, Term
+from tests.frf.test_synthesis import ROUTES_RTOL, peak_relative_error
+
+
+class _LossFactorStiffness(Term):
+    """Structural damping on K, ``j eta K`` (constant, complex): takes the general path."""
+
+    name = "loss_factor"
+    matrix = "K"
+    parameters = ()
+
+    def coefficient(self, omega, law):
+        return np.full(np.shape(omega), 0.01j)
+
+    def coefficient_derivative(self, omega, law, name):
+        raise KeyError(name)
+
+
+class _FalselyAffine(Term):
+    """Claims to be affine in f_k but is quadratic: the evaluator must notice and take the general path."""
+
+    name = "falsely_affine"
+    matrix = "K"
+    parameters = ("f_k",)
+    affine = True
+
+    def coefficient(self, omega, law):
+        return np.asarray(0.01 * law["f_k"] ** 2 * omega / omega.max(), dtype=complex)
+
+    def coefficient_derivative(self, omega, law, name):
+        return np.asarray(0.02 * law["f_k"] * omega / omega.max(), dtype=complex)
+
+
+def test_paper_model_takes_the_fast_path(model):
+    ev = modal_evaluator(model, UPDATING_GRID.omega)
+    assert ev.fast
+    assert "fast=True" in repr(ev)
+
+
+@pytest.mark.parametrize("case", range(1, 8))
+@pytest.mark.parametrize("grid", [SCREENING_GRID, UPDATING_GRID], ids=lambda g: g.name)
+def test_fast_path_matches_direct_solve(model, case, grid):
+    theta = CASES[case].theta(model)
+    h = modal_evaluator(model, grid.omega)(theta)
+    assert peak_relative_error(h, frf_direct(model, theta, grid.omega)) < ROUTES_RTOL
+
+
+def test_selected_outputs_in_their_order(model):
+    theta = CASES[7].theta(model)
+    rows = [27, 0, 13, 5]
+    h = ModalEvaluator(model, UPDATING_GRID.omega, outputs=rows)(theta)
+    assert h.shape == (4, UPDATING_GRID.size)
+    assert peak_relative_error(h, frf_direct(model, theta, UPDATING_GRID.omega)[rows]) < ROUTES_RTOL
+
+
+def test_planes_are_real_and_imaginary_parts(model, rng):
+    thetas = CASES[7].theta(model) * rng.uniform(0.9, 1.1, (3, model.parameters.size))
+    ev = modal_evaluator(model, UPDATING_GRID.omega)
+    h, p = ev(thetas), ev.planes(thetas)
+    assert p.shape == (3, 28, 2, UPDATING_GRID.size)
+    assert_array_equal(p[:, :, 0], h.real)
+    assert_array_equal(p[:, :, 1], h.imag)
+
+
+def test_batches_longer_than_a_block_match_single_vectors(model, rng):
+    """19 vectors cross the 8-vector blocks of the fast path; each equals its own single call."""
+    thetas = CASES[5].theta(model) * rng.uniform(0.8, 1.2, (19, model.parameters.size))
+    ev = modal_evaluator(model, UPDATING_GRID.omega)
+    batch = ev(thetas)
+    single = np.array([ev(t) for t in thetas])
+    # equal up to the rounding of differently blocked products (a vector mixed up would be O(1) off)
+    assert peak_relative_error(batch, single) < ROUTES_RTOL
+
+
+def _undamped_frequencies(model, theta):
+    sm = model.system_matrices(theta)
+    return np.sqrt(scipy.linalg.eigh(sm.K, sm.M, eigvals_only=True))
+
+
+def test_line_on_an_undamped_natural_frequency_is_solved_directly(model):
+    """Woodbury divides by c_K lambda_i - omega^2: a line exactly there goes to the direct solve."""
+    theta = CASES[1].theta(model)  # f_k = 0: c_K = 1, the undamped frequencies are the poles of D^-1
+    w_nat = _undamped_frequencies(model, theta)
+    omega = np.sort(np.r_[UPDATING_GRID.omega[1:20], w_nat[3], w_nat[10]])
+    ev = ModalEvaluator(model, omega)
+    with np.errstate(divide="ignore"):
+        d = 1.0 - (omega[:, None] / w_nat[None, :]) ** 2
+    assert np.min(np.abs(d)) < 1e-12  # the grid really hits them
+    other = CASES[3].theta(model)  # a second vector in the batch whose lines are all safe
+    h = ev(np.array([theta, other]))
+    assert np.all(np.isfinite(h))
+    assert peak_relative_error(h[0], frf_direct(model, theta, omega)) < ROUTES_RTOL
+    assert peak_relative_error(h[1], frf_direct(model, other, omega)) < ROUTES_RTOL
+
+
+@pytest.mark.parametrize("term", [_LossFactorStiffness(), _FalselyAffine()], ids=lambda t: t.name)
+def test_other_frequency_laws_take_the_general_path(model, term):
+    other = model.with_terms(term)
+    theta = CASES[7].theta(other)
+    ev = ModalEvaluator(other, UPDATING_GRID.omega)
+    assert not ev.fast
+    h = ev(theta)
+    assert peak_relative_error(h, frf_direct(other, theta, UPDATING_GRID.omega)) < ROUTES_RTOL
+    assert_allclose(ev.planes(theta)[:, 1], h.imag, rtol=0, atol=0)
+
+
+def test_evaluators_are_cached_per_grid_by_value(model):
+    a = modal_evaluator(model, UPDATING_GRID.omega)
+    assert modal_evaluator(model, UPDATING_GRID.omega.copy()) is a
+    assert modal_evaluator(model, SCREENING_GRID.omega) is not a
+
+
+def test_evaluator_grid_is_read_only_copy(model):
+    w = UPDATING_GRID.omega.copy()
+    ev = ModalEvaluator(model, w)
+    w[3] = 0.0
+    assert ev.omega[3] == UPDATING_GRID.omega[3]
+    with pytest.raises(ValueError, match="read-only"):
+        ev.omega[0] = 1.0
+
+
+@pytest.mark.parametrize(
+    ("outputs", "message"),
+    [
+        ([28], r"outputs must be indices in \[0, 28\), got \[28\]"),
+        ([-1, 2], r"outputs must be indices in \[0, 28\), got \[-1, 2\]"),
+        ([], r"outputs must be indices in \[0, 28\), got \[\]"),
+    ],
+)
+def test_bad_outputs(model, outputs, message):
+    with pytest.raises(ParameterError, match=message):
+        ModalEvaluator(model, UPDATING_GRID.omega, outputs=outputs)
+
+
+def test_bad_grid(model):
+    with pytest.raises(DataError, match=r"omega must be >= 0 rad/s, got -1\.0"):
+        ModalEvaluator(model, [-1.0, 2.0])
+
+
+def test_refuses_models_with_extra_matrices(model):
+    extra = LinearMatrix("K_support", ("k_ph",), np.eye(18)[None] * 0.0)
+    other = model.with_terms(Elastic(name="support", matrix="K_support"), matrices=[extra])
+    with pytest.raises(ModelError, match=r"the modal route needs a model with only M, K and a factored C"):
+        ModalEvaluator(other, UPDATING_GRID.omega)
