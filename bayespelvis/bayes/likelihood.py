@@ -115,9 +115,9 @@ class FRFLikelihood:
     rows: NDArray[np.intp] = field(init=False, repr=False)
     observed: NDArray[np.complex128] = field(init=False, repr=False)
     omega: NDArray[np.float64] = field(init=False, repr=False)
-    _free_index: NDArray[np.intp] = field(init=False, repr=False)
-    _evaluator: ModalEvaluator | None = field(init=False, repr=False)
-    _observed_planes: NDArray[np.float64] = field(init=False, repr=False)
+    _free_index: NDArray[np.intp] = field(init=False, repr=False, compare=False)
+    _evaluator: ModalEvaluator | None = field(init=False, repr=False, compare=False)
+    _observed_planes: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.noise not in NOISE_MODELS:

@@ -26,11 +26,13 @@ that and solves those parameter vectors directly.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 from bayespelvis.errors import ModelError, ParameterError
 from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
@@ -134,6 +136,28 @@ class ModalBasis:
     w: NDArray[np.float64]
 
 
+@functools.cache
+def _dsyevd_work(n: int) -> tuple[int, int]:
+    lwork, liwork, _ = lapack.dsyevd_lwork(n)
+    return int(lwork), int(liwork)
+
+
+def _eigh(k: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``numpy.linalg.eigh`` of a stack of symmetric matrices; one matrix straight through LAPACK ``dsyevd``.
+
+    ``numpy.linalg.eigh`` calls the same routine; for a single 18 x 18 matrix the
+    direct call saves its ~5 us of array handling (the transpose of the symmetric
+    C-ordered matrix is the Fortran-ordered matrix, so nothing is copied).
+    """
+    if k.shape[0] != 1:
+        return np.linalg.eigh(k)
+    lwork, liwork = _dsyevd_work(k.shape[1])
+    lam, q, info = lapack.dsyevd(k[0].T, compute_v=1, lower=1, lwork=lwork, liwork=liwork, overwrite_a=1)
+    if info != 0:  # pragma: no cover - dsyevd fails only on NaN/inf, which numpy reports the same way
+        return np.linalg.eigh(k)
+    return lam[None], q[None]
+
+
 def _eigenbasis(kern: _ModalKernel, theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eigenvalues (n_batch, n) and mass-normalised modes (n_batch, n, n) of ``(K, M)``."""
     n = kern.factors.shape[1]
@@ -142,7 +166,7 @@ def _eigenbasis(kern: _ModalKernel, theta: NDArray[np.float64]) -> tuple[NDArray
         s = 1.0 / np.sqrt(theta[:, kern.m_index] @ kern.m_diag_basis)
         k *= s[:, :, None]
         k *= s[:, None, :]
-        lam, q = np.linalg.eigh(k)
+        lam, q = _eigh(k)
         q *= s[:, :, None]
         return lam, q
     m = (theta[:, kern.m_index] @ kern.m_flat).reshape(-1, n, n)
@@ -304,6 +328,8 @@ class ModalEvaluator:
             self._coef_base = np.stack([parts[0].base.real, parts[1].base.real, parts[2].base.imag])
             self._coef_law = law
             self._coef_slope = slope.reshape(law.size, 3 * w.size)
+            # |c_M| bound of the guard, constant when no law parameter enters M (the paper: c_M = -omega^2)
+            self._cm_absmax = None if np.any(slope[:, 1]) else float(np.abs(self._coef_base[1]).max())
             self._eye = np.eye(r)
 
     def __repr__(self) -> str:
@@ -385,26 +411,28 @@ class ModalEvaluator:
         d += cm[:, None, :]  # D, (B, n, F)
         dd = np.reciprocal(d, out=d)
         if guard:
-            # necessary condition for a line within WOODBURY_MARGIN of an undamped natural frequency
-            cmax = np.abs(coef[:, :2]).max(axis=(0, 2))
-            scale = float(cmax[0]) * float(np.abs(lam[:, :: n - 1]).max()) + float(cmax[1])
-            if float(np.abs(dd).max()) * WOODBURY_MARGIN * scale >= 1.0:
+            # necessary condition for a line within WOODBURY_MARGIN of an undamped natural frequency:
+            # |D^-1| >= 1 / (margin max(|c_K| |lambda| + |c_M|))
+            cm_max = self._cm_absmax if self._cm_absmax is not None else float(np.abs(cm).max())
+            lam_max = max(float(lam[:, -1].max()), -float(lam[:, 0].min()))
+            scale = float(np.abs(ck).max()) * lam_max + cm_max
+            if max(float(dd.max()), -float(dd.min())) * WOODBURY_MARGIN * scale >= 1.0:
                 return self._guarded(t, lam, ck, cm)
         uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(nb, r * r, n)
         g = np.swapaxes(dd, 1, 2) @ np.swapaxes(uu, 1, 2)  # U D^-1 U^T per line, (B, F, r*r), real
         a = np.empty((nb, nf, r, r), dtype=complex)  # I + U D^-1 U^T Wt
         np.multiply(g.reshape(nb, nf, r, r), np.swapaxes(wti, 1, 2)[:, :, None, :], out=a.imag)
         a.real[...] = self._eye
-        db = dd * bq[:, :, None]  # D^-1 Phi^T b, (B, n, F), real
-        z = np.linalg.solve(a, np.swapaxes(u @ db, 1, 2)[..., None])[..., 0]  # (B, F, r)
+        y = (u * bq[:, None, :]) @ dd  # U D^-1 Phi^T b, (B, r, F), real
+        z = np.linalg.solve(a, np.swapaxes(y, 1, 2)[..., None])[..., 0]  # (B, F, r)
         v = np.empty((nb, r, 2, nf))  # Wt z as real / imaginary planes, frequency last
         zt = np.swapaxes(z, 1, 2)
         np.multiply(zt.imag, wti, out=v[:, :, 0])
         np.negative(v[:, :, 0], out=v[:, :, 0])
         np.multiply(zt.real, wti, out=v[:, :, 1])
         x = (np.swapaxes(u, 1, 2) @ v.reshape(nb, r, 2 * nf)).reshape(nb, n, 2, nf)  # U^T Wt z
-        x *= -dd[:, :, None, :]
-        x[:, :, 0] += db  # x' = D^-1 b' - D^-1 U^T Wt z
+        x[:, :, 0] -= bq[:, :, None]
+        x *= -dd[:, :, None, :]  # x' = D^-1 (Phi^T b - U^T Wt z)
         return (tq @ x.reshape(nb, n, 2 * nf)).reshape(nb, -1, 2, nf)
 
     def _guarded(

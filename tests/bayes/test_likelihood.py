@@ -43,6 +43,17 @@ def test_fast_path_on_reordered_subset_of_outputs_is_the_formula(model, case7_sc
     assert_allclose(lik.predict(theta), frf_direct(model, theta, sub.omega)[lik.rows], rtol=1e-9, atol=0)
 
 
+def test_fine_grids_use_the_pole_residue_route(model):
+    """Above 600 lines the likelihood evaluates as frf(method='auto') does: poles, not the modal evaluator."""
+    from bayespelvis.frf.synthesis import frf
+
+    theta = CASES[7].theta(model)
+    data = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(3))
+    lik = FRFLikelihood(model, data, model.parameters.names)
+    assert lik._evaluator is None
+    assert_allclose(lik.predict(theta), frf(model, theta, data.omega, method="poles"), rtol=0, atol=0)
+
+
 @pytest.mark.parametrize(
     ("theta", "message"),
     [

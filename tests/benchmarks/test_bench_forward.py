@@ -12,6 +12,7 @@ import pytest
 
 from bayespelvis.frf.derivatives import frf_jacobian
 from bayespelvis.frf.grids import MODAL_GRID, UPDATING_GRID
+from bayespelvis.frf.modal_route import modal_evaluator
 from bayespelvis.frf.synthesis import frf, frf_direct, frf_modal, frf_poles
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import fixed_point_modes
@@ -41,16 +42,24 @@ def test_frf_updating_grid_new_parameters(benchmark, model, thetas):
 
 
 @pytest.mark.benchmark(group="frf-56-lines")
-def test_frf_updating_grid_direct(benchmark, model, thetas):
-    w = UPDATING_GRID.omega
-    benchmark(lambda: frf_direct(model, thetas(), w))
+def test_modal_evaluator_updating_grid_new_parameters(benchmark, model, thetas):
+    """The precomputed kernel alone (no argument validation, no grid lookup): what frf() costs beyond it."""
+    ev = modal_evaluator(model, UPDATING_GRID.omega)
+    h = benchmark(lambda: ev(thetas()))
+    assert h.shape == (28, 56)
 
 
 @pytest.mark.benchmark(group="frf-56-lines")
-def test_frf_updating_grid_batch_of_32(benchmark, model):
-    thetas = CASES[7].theta(model) * np.random.default_rng(1).uniform(0.95, 1.05, (32, 20))
+def test_frf_updating_grid_batch_of_64(benchmark, model):
+    thetas = CASES[7].theta(model) * np.random.default_rng(1).uniform(0.95, 1.05, (64, 20))
     h = benchmark(lambda: frf_modal(model, thetas, UPDATING_GRID.omega))
-    assert h.shape == (32, 28, 56)
+    assert h.shape == (64, 28, 56)
+
+
+@pytest.mark.benchmark(group="frf-56-lines")
+def test_frf_updating_grid_direct(benchmark, model, thetas):
+    w = UPDATING_GRID.omega
+    benchmark(lambda: frf_direct(model, thetas(), w))
 
 
 @pytest.mark.benchmark(group="jacobian-56-lines")
