@@ -143,6 +143,10 @@ def _whitened_jacobian(post: Posterior, theta: NDArray[np.float64]) -> NDArray[n
     return jac * post.scale[None, :]
 
 
+# Relative round-off of the Gaussian cost near its minimum (measured ~2e-10 on the screening grid, case 7).
+_COST_ROUNDOFF = 1e-8
+
+
 def _gauss_newton_polish(
     posterior: Posterior,
     x: NDArray[np.float64],
@@ -158,21 +162,30 @@ def _gauss_newton_polish(
     along correlated directions; a few undamped steps finish the job to
     round-off, so that the MAP (and the Laplace evidence built on it) does not
     depend on the start.
+
+    Close to the optimum the cost itself is known only to its round-off (the FRFs
+    to ~1e-12 of their peak, i.e. ~1e-7 of the noise SD per residual, ~1e-7 in a
+    cost of ~300), while the Gauss-Newton step is known far better. A step whose
+    predicted decrease lies below that level is therefore accepted without the
+    cost test as long as the steps keep shrinking (the iteration contracts).
     """
     lik = posterior.likelihood
+    previous = np.inf
     for _ in range(max_steps):
         r = lik.whitened_residuals(posterior.to_theta(x))
         jac = _whitened_jacobian(posterior, posterior.to_theta(x))
         step = np.linalg.lstsq(jac, -r, rcond=None)[0]
+        moved = float(np.linalg.norm(jac @ step))  # change of the fit, in noise SDs
         trial = x + step
         if np.any(trial < lo) or np.any(trial > hi):
             break
         r_trial = lik.whitened_residuals(posterior.to_theta(trial))
         cost_trial = 0.5 * float(r_trial @ r_trial)
-        if not cost_trial < cost:
+        below_roundoff = 0.5 * moved**2 < _COST_ROUNDOFF * max(1.0, cost) and moved < previous
+        if not (cost_trial < cost or below_roundoff):
             break
-        x, cost = trial, cost_trial
-        if np.linalg.norm(jac @ step) < 1e-10:  # the step moved the fit by < 1e-10 noise SD
+        x, cost, previous = trial, cost_trial, moved
+        if moved < 1e-8:  # the step moved the fit by < 1e-8 noise SD
             break
     return x, cost
 
