@@ -117,7 +117,6 @@ class FRFLikelihood:
     omega: NDArray[np.float64] = field(init=False, repr=False)
     _free_index: NDArray[np.intp] = field(init=False, repr=False, compare=False)
     _evaluator: ModalEvaluator | None = field(init=False, repr=False, compare=False)
-    _observed_planes: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.noise not in NOISE_MODELS:
@@ -151,7 +150,6 @@ class FRFLikelihood:
         route = auto_method(self.model, self.omega.size)
         ev = ModalEvaluator(self.model, self.omega, self.rows.tolist()) if route == "modal" else None
         object.__setattr__(self, "_evaluator", ev)
-        object.__setattr__(self, "_observed_planes", np.stack([self.observed.real, self.observed.imag], axis=1))
 
     @property
     def n_real(self) -> int:
@@ -218,10 +216,10 @@ class FRFLikelihood:
     def __call__(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Log-likelihood, () for one vector (n_free,), (n_batch,) for a batch."""
         if self.noise == "gaussian" and self._evaluator is not None:
-            # hot path of the sampler: residual planes (real, imaginary) in real arithmetic
-            r = self._evaluator.planes(self.full(theta))
-            r -= self._observed_planes
-            flat = r.reshape(*r.shape[:-3], -1)
+            # hot path of the sampler: the precomputed modal route, the sum of squares on the float64 view
+            r = self._evaluator(self.full(theta))
+            r -= self.observed
+            flat = r.view(np.float64).reshape(*r.shape[:-2], -1)
             s = np.einsum("...i,...i->...", flat, flat)
             var = 0.5 * self.g**2  # type: ignore[operator]
             return np.asarray(-0.5 * s / var - 0.5 * self.n_real * np.log(2 * np.pi * var))

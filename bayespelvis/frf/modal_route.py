@@ -27,6 +27,7 @@ that and solves those parameter vectors directly.
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -317,7 +318,7 @@ class ModalEvaluator:
             and not np.any(plan["C"].slope.real)
         )
         self.fast = bool(fast)
-        if plan is not None and fast:
+        if plan is not None and fast and kern.m_diag_basis is not None:
             # c_K, c_M and c_C / j stacked: (3, F) = base + theta[law] @ slope, one product per call
             parts = (plan["K"], plan["M"], plan["C"])
             law = np.array(sorted({int(i) for a in parts for i in a.index}), dtype=np.intp)
@@ -331,6 +332,12 @@ class ModalEvaluator:
             # |c_M| bound of the guard, constant when no law parameter enters M (the paper: c_M = -omega^2)
             self._cm_absmax = None if np.any(slope[:, 1]) else float(np.abs(self._coef_base[1]).max())
             self._eye = np.eye(r)
+            # one gather of the parameters the call needs: stiffnesses, masses, dashpots, laws
+            parts_idx = (kern.k_index, kern.m_index, kern.c_index, law)
+            self._gather = np.concatenate(parts_idx).astype(np.intp)
+            ends = np.cumsum([0, *(x.size for x in parts_idx)])
+            self._slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
+            self._m_diag = kern.m_diag_basis  # M is diagonal on the fast path
 
     def __repr__(self) -> str:
         return (
@@ -352,61 +359,46 @@ class ModalEvaluator:
         (n_outputs, n_freq) or (n_batch, n_outputs, n_freq) complex ndarray, m/N
         """
         t = theta if theta.ndim == 2 else theta[None, :]
-        if self.fast:
-            p = self._fast_chunked(t)
-            h = np.empty((t.shape[0], self.outputs.size, self.omega.size), dtype=complex)
-            h.real = p[:, :, 0]
-            h.imag = p[:, :, 1]
-        else:
-            h = self._general(t)
+        h = self._fast_chunked(t) if self.fast else self._general(t)
         return h if theta.ndim == 2 else h[0]
 
-    def planes(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Real and imaginary parts of the receptances as planes (the likelihood's layout).
-
-        Parameters
-        ----------
-        theta : (n_param,) or (n_batch, n_param) ndarray
-            Validated full parameter vector(s), SI units.
-
-        Returns
-        -------
-        (n_outputs, 2, n_freq) or (n_batch, n_outputs, 2, n_freq) ndarray, m/N
-            ``[..., 0, :]`` real, ``[..., 1, :]`` imaginary parts.
-        """
-        t = theta if theta.ndim == 2 else theta[None, :]
-        if self.fast:
-            p = self._fast_chunked(t)
-        else:
-            h = self._general(t)
-            p = np.stack([h.real, h.imag], axis=2)
-        return p if theta.ndim == 2 else p[0]
-
     # ------------------------------------------------------------------ paths
-    def _fast_chunked(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _fast_chunked(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
         """:meth:`_fast` over blocks of ``_BATCH_CHUNK`` vectors (the work arrays then stay in cache)."""
         nb = t.shape[0]
         if nb <= _BATCH_CHUNK:
             return self._fast(t)
-        out = np.empty((nb, self.outputs.size, 2, self.omega.size))
+        out = np.empty((nb, self.outputs.size, self.omega.size), dtype=complex)
         for i0 in range(0, nb, _BATCH_CHUNK):
             out[i0 : i0 + _BATCH_CHUNK] = self._fast(t[i0 : i0 + _BATCH_CHUNK])
         return out
 
-    def _fast(self, t: NDArray[np.float64], guard: bool = True) -> NDArray[np.float64]:
-        """Real-arithmetic path; returns planes (B, n_sel, 2, F)."""
+    def _fast(self, t: NDArray[np.float64], guard: bool = True) -> NDArray[np.complex128]:
+        """Real-arithmetic path, (B, n_sel, F) complex.
+
+        Complex arrays keep frequency last, so every product with a real matrix runs
+        on their ``float64`` view (real and imaginary parts interleaved) in real BLAS.
+        """
         kern, r = self._kern, self._rank
         nb, nf = t.shape[0], self.omega.size
-        lam, phi = _eigenbasis(kern, t)
-        n = lam.shape[1]
+        tt = t[:, self._gather]
+        tk, tm, tc, tl = (tt[:, sl] for sl in self._slices)
+        n = kern.factors.shape[1]
+        k = (tk @ kern.k_flat).reshape(nb, n, n)
+        s = np.power(tm @ self._m_diag, -0.5)  # M^-1/2, M diagonal
+        k *= s[:, :, None]
+        k *= s[:, None, :]
+        lam, phi = _eigh(k)
+        phi *= s[:, :, None]  # Phi, Phi^T M Phi = I
         rq = self._stacked @ phi  # (B, r + n_sel + 1, n)
         u, tq, bq = rq[:, :r], rq[:, r:-1], rq[:, -1]
-        if self._coef_law.size:
-            coef = (self._coef_base.reshape(-1) + t[:, self._coef_law] @ self._coef_slope).reshape(nb, 3, nf)
-        else:
-            coef = self._coef_base[None]
+        coef = (
+            (self._coef_base.reshape(-1) + tl @ self._coef_slope).reshape(nb, 3, nf)
+            if tl.size
+            else self._coef_base[None]
+        )
         ck, cm, cc = coef[:, 0], coef[:, 1], coef[:, 2]  # c_K, c_M (real), c_C = j cc
-        wti = (t[:, kern.c_index] @ kern.c_weights)[:, :, None] * cc[:, None, :]  # Wt = j wti, (B, r, F)
+        wti = (tc @ kern.c_weights)[:, :, None] * cc[:, None, :]  # Wt = j wti, (B, r, F)
         d = lam[:, :, None] * ck[:, None, :]
         d += cm[:, None, :]  # D, (B, n, F)
         dd = np.reciprocal(d, out=d)
@@ -425,31 +417,26 @@ class ModalEvaluator:
         a.real[...] = self._eye
         y = (u * bq[:, None, :]) @ dd  # U D^-1 Phi^T b, (B, r, F), real
         z = np.linalg.solve(a, np.swapaxes(y, 1, 2)[..., None])[..., 0]  # (B, F, r)
-        v = np.empty((nb, r, 2, nf))  # Wt z as real / imaginary planes, frequency last
-        zt = np.swapaxes(z, 1, 2)
-        np.multiply(zt.imag, wti, out=v[:, :, 0])
-        np.negative(v[:, :, 0], out=v[:, :, 0])
-        np.multiply(zt.real, wti, out=v[:, :, 1])
-        x = (np.swapaxes(u, 1, 2) @ v.reshape(nb, r, 2 * nf)).reshape(nb, n, 2, nf)  # U^T Wt z
-        x[:, :, 0] -= bq[:, :, None]
-        x *= -dd[:, :, None, :]  # x' = D^-1 (Phi^T b - U^T Wt z)
-        return (tq @ x.reshape(nb, n, 2 * nf)).reshape(nb, -1, 2, nf)
+        v = np.multiply(np.swapaxes(z, 1, 2), -1j * wti, out=np.empty((nb, r, nf), dtype=complex))  # -Wt z
+        x = (np.swapaxes(u, 1, 2) @ v.view(np.float64)).view(np.complex128)  # -U^T Wt z, (B, n, F)
+        x.real += bq[:, :, None]
+        x *= dd  # x' = D^-1 (Phi^T b - U^T Wt z)
+        return (tq @ x.view(np.float64)).view(np.complex128)  # (B, n_sel, F)
 
     def _guarded(
         self, t: NDArray[np.float64], lam: NDArray[np.float64], ck: NDArray[np.float64], cm: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
+    ) -> NDArray[np.complex128]:
         """The fast path per vector, with a direct solve for the vectors whose lines hit a natural frequency."""
         cl = lam[:, :, None] * ck[:, None, :]
         close = np.abs(cl + cm[:, None, :]) <= WOODBURY_MARGIN * (np.abs(cl) + np.abs(cm)[:, None, :])
         bad = np.any(close, axis=(1, 2))
-        out = np.empty((t.shape[0], self.outputs.size, 2, self.omega.size))
+        out = np.empty((t.shape[0], self.outputs.size, self.omega.size), dtype=complex)
         if np.any(~bad):
             out[~bad] = self._fast(t[~bad], guard=False)
         for i in np.flatnonzero(bad):
             z = dynamic_stiffness(self.model, t[i], self.omega)
             x = np.linalg.solve(z, np.broadcast_to(self.model.input_vector.astype(complex), z.shape[:-1])[..., None])
-            h = self.model.output_map[self.outputs] @ x[..., 0].T
-            out[i, :, 0], out[i, :, 1] = h.real, h.imag
+            out[i] = self.model.output_map[self.outputs] @ x[..., 0].T
         return out
 
     def _general(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:

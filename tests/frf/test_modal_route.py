@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
-from numpy.testing import assert_allclose, assert_array_equal
 
 from bayespelvis.errors import DataError, ModelError, ParameterError
 from bayespelvis.frf.grids import SCREENING_GRID, UPDATING_GRID
@@ -68,15 +67,6 @@ def test_selected_outputs_in_their_order(model):
     assert peak_relative_error(h, frf_direct(model, theta, UPDATING_GRID.omega)[rows]) < ROUTES_RTOL
 
 
-def test_planes_are_real_and_imaginary_parts(model, rng):
-    thetas = CASES[7].theta(model) * rng.uniform(0.9, 1.1, (3, model.parameters.size))
-    ev = modal_evaluator(model, UPDATING_GRID.omega)
-    h, p = ev(thetas), ev.planes(thetas)
-    assert p.shape == (3, 28, 2, UPDATING_GRID.size)
-    assert_array_equal(p[:, :, 0], h.real)
-    assert_array_equal(p[:, :, 1], h.imag)
-
-
 def test_batches_longer_than_a_block_match_single_vectors(model, rng):
     """19 vectors cross the 8-vector blocks of the fast path; each equals its own single call."""
     thetas = CASES[5].theta(model) * rng.uniform(0.8, 1.2, (19, model.parameters.size))
@@ -116,7 +106,6 @@ def test_other_frequency_laws_take_the_general_path(model, term):
     assert not ev.fast
     h = ev(theta)
     assert peak_relative_error(h, frf_direct(other, theta, UPDATING_GRID.omega)) < ROUTES_RTOL
-    assert_allclose(ev.planes(theta)[:, 1], h.imag, rtol=0, atol=0)
 
 
 def test_evaluators_are_cached_per_grid_by_value(model):
