@@ -117,6 +117,7 @@ class FRFLikelihood:
     omega: NDArray[np.float64] = field(init=False, repr=False)
     _free_index: NDArray[np.intp] = field(init=False, repr=False, compare=False)
     _evaluator: ModalEvaluator | None = field(init=False, repr=False, compare=False)
+    _gauss_const: float = field(init=False, repr=False, compare=False)  # -(n/2) log(2 pi g^2/2)
 
     def __post_init__(self) -> None:
         if self.noise not in NOISE_MODELS:
@@ -150,6 +151,8 @@ class FRFLikelihood:
         route = auto_method(self.model, self.omega.size)
         ev = ModalEvaluator(self.model, self.omega, self.rows.tolist()) if route == "modal" else None
         object.__setattr__(self, "_evaluator", ev)
+        var = 0.5 * self.g**2 if self.g is not None else np.nan
+        object.__setattr__(self, "_gauss_const", float(-0.5 * self.n_real * np.log(2 * np.pi * var)))
 
     @property
     def n_real(self) -> int:
@@ -220,9 +223,9 @@ class FRFLikelihood:
             r = self._evaluator(self.full(theta))
             r -= self.observed
             flat = r.view(np.float64).reshape(*r.shape[:-2], -1)
-            s = np.einsum("...i,...i->...", flat, flat)
+            s = flat @ flat if flat.ndim == 1 else np.einsum("ij,ij->i", flat, flat)
             var = 0.5 * self.g**2  # type: ignore[operator]
-            return np.asarray(-0.5 * s / var - 0.5 * self.n_real * np.log(2 * np.pi * var))
+            return np.asarray(-0.5 / var * s + self._gauss_const)
         return np.asarray(self._from_residuals(self.residuals(theta)))
 
     def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:
