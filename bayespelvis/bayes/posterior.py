@@ -167,7 +167,8 @@ def _gauss_newton_polish(
     to ~1e-12 of their peak, i.e. ~1e-7 of the noise SD per residual, ~1e-7 in a
     cost of ~300), while the Gauss-Newton step is known far better. A step whose
     predicted decrease lies below that level is therefore accepted without the
-    cost test as long as the steps keep shrinking (the iteration contracts).
+    cost test as long as the steps keep shrinking (the iteration contracts) and
+    the cost does not rise by more than that round-off.
     """
     lik = posterior.likelihood
     previous = np.inf
@@ -181,11 +182,12 @@ def _gauss_newton_polish(
             break
         r_trial = lik.whitened_residuals(posterior.to_theta(trial))
         cost_trial = 0.5 * float(r_trial @ r_trial)
-        below_roundoff = 0.5 * moved**2 < _COST_ROUNDOFF * max(1.0, cost) and moved < previous
+        roundoff = _COST_ROUNDOFF * max(1.0, cost)
+        below_roundoff = 0.5 * moved**2 < roundoff and moved < previous and cost_trial <= cost + roundoff
         if not (cost_trial < cost or below_roundoff):
             break
         x, cost, previous = trial, cost_trial, moved
-        if moved < 1e-8:  # the step moved the fit by < 1e-8 noise SD
+        if moved < 1e-6:  # the step moved the fit by < 1e-6 noise SD (round-off leaves ~4e-7)
             break
     return x, cost
 

@@ -19,9 +19,11 @@ paper's Eq. 1: ``c_K = 1 + f_k omega / (4 omega_max)``, ``c_M = -omega^2``,
 real matrix runs in real arithmetic on the ``float64`` view of the complex
 arrays, frequency last. Other models take the general complex path.
 
-Woodbury's identity cancels large ``D^-1`` terms when a line falls within
-``~1e-9`` (relative) of an undamped natural frequency; the evaluator detects
-that and solves those parameter vectors directly.
+Woodbury's identity cancels large ``D^-1`` terms when a line falls close to an
+undamped natural frequency: when ``|D|`` on some line is below ``1e-9`` of the
+scale of its rounding error, ``max|c_K| max|lambda| + max|c_M|`` (the eigenvalues
+are exact to ``eps lambda_max``, not to ``eps lambda_i``), the evaluator solves
+that parameter vector directly.
 """
 
 from __future__ import annotations
@@ -241,8 +243,9 @@ def _affine_coefficients(model: PelvisModel, omega: NDArray[np.float64]) -> dict
             p: np.asarray(term.coefficient_derivative(omega, zero, p) * np.ones(omega.size), dtype=complex)
             for p in term.parameters
         }
-        # the claim is checked at the nominal values and 1 above them (the nominal f_k = 0 alone proves nothing)
-        for shift in (0.0, 1.0):
+        # the claim is spot-checked at the nominal values and at two shifts (the nominal f_k = 0 alone proves
+        # nothing; no finite set of points proves affinity, a term that lies deliberately can pass)
+        for shift in (0.0, 1.0, 0.37):
             law = {p: float(space.nominal[space.index(p)]) + shift for p in term.parameters}
             exact = np.asarray(term.coefficient(omega, law), dtype=complex)
             affine = c0 + sum((law[p] * dcs[p] for p in term.parameters), np.zeros(omega.size, dtype=complex))
@@ -339,6 +342,10 @@ class ModalEvaluator:
             self._slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
             self._m_diag = kern.m_diag_basis  # M is diagonal on the fast path
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self.omega.setflags(write=False)  # a pickled copy stays read-only
+
     def __repr__(self) -> str:
         return (
             f"ModalEvaluator(model={self.model.spec.name!r}, n_freq={self.omega.size}, "
@@ -403,13 +410,13 @@ class ModalEvaluator:
         d += cm[:, None, :]  # D, (B, n, F)
         dd = np.reciprocal(d, out=d)
         if guard:
-            # necessary condition for a line within WOODBURY_MARGIN of an undamped natural frequency:
-            # |D^-1| >= 1 / (margin max(|c_K| |lambda| + |c_M|))
+            # a line with |D| <= margin (max|c_K| max|lambda| + max|c_M|) somewhere in the block? (the absolute
+            # error of D, from the eigenvalues and the sum, scales with lambda_max, not with the mode's own lambda)
             cm_max = self._cm_absmax if self._cm_absmax is not None else float(np.abs(cm).max())
             lam_max = max(float(lam[:, -1].max()), -float(lam[:, 0].min()))
             scale = float(np.abs(ck).max()) * lam_max + cm_max
             if max(float(dd.max()), -float(dd.min())) * WOODBURY_MARGIN * scale >= 1.0:
-                return self._guarded(t, lam, ck, cm)
+                return self._guarded(t, lam, ck, cm, dd)
         uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(nb, r * r, n)
         g = np.swapaxes(dd, 1, 2) @ np.swapaxes(uu, 1, 2)  # U D^-1 U^T per line, (B, F, r*r), real
         a = np.empty((nb, nf, r, r), dtype=complex)  # I + U D^-1 U^T Wt
@@ -424,12 +431,20 @@ class ModalEvaluator:
         return (tq @ x.view(np.float64)).view(np.complex128)  # (B, n_sel, F)
 
     def _guarded(
-        self, t: NDArray[np.float64], lam: NDArray[np.float64], ck: NDArray[np.float64], cm: NDArray[np.float64]
+        self,
+        t: NDArray[np.float64],
+        lam: NDArray[np.float64],
+        ck: NDArray[np.float64],
+        cm: NDArray[np.float64],
+        dd: NDArray[np.float64],
     ) -> NDArray[np.complex128]:
-        """The fast path per vector, with a direct solve for the vectors whose lines hit a natural frequency."""
-        cl = lam[:, :, None] * ck[:, None, :]
-        close = np.abs(cl + cm[:, None, :]) <= WOODBURY_MARGIN * (np.abs(cl) + np.abs(cm)[:, None, :])
-        bad = np.any(close, axis=(1, 2))
+        """The fast path per vector, with a direct solve for the vectors whose lines hit a natural frequency.
+
+        A vector is solved directly when ``|D| <= WOODBURY_MARGIN (max|c_K| max|lambda| + max|c_M|)``
+        on one of its lines: ``D`` then has fewer than ~7 correct digits.
+        """
+        scale = np.abs(ck).max(axis=-1) * np.abs(lam).max(axis=-1) + np.abs(cm).max(axis=-1)  # (B,)
+        bad = np.abs(dd).max(axis=(1, 2)) * WOODBURY_MARGIN * scale >= 1.0
         out = np.empty((t.shape[0], self.outputs.size, self.omega.size), dtype=complex)
         if np.any(~bad):
             out[~bad] = self._fast(t[~bad], guard=False)

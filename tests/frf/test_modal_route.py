@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+from numpy.testing import assert_array_equal
 
 from bayespelvis.errors import DataError, ModelError, ParameterError
 from bayespelvis.frf.grids import SCREENING_GRID, UPDATING_GRID
@@ -43,6 +44,23 @@ class _FalselyAffine(Term):
 
     def coefficient_derivative(self, omega, law, name):
         return np.asarray(0.02 * law["f_k"] * omega / omega.max(), dtype=complex)
+
+
+class _CubicClaimsAffine(Term):
+    """``0.05 f_k^2 (f_k - 1) omega / omega_max``, affine-looking at f_k = 0 and 1: the third spot check catches it."""
+
+    name = "cubic_claims_affine"
+    matrix = "K"
+    parameters = ("f_k",)
+    affine = True
+
+    def coefficient(self, omega, law):
+        f = law["f_k"]
+        return np.asarray(0.05 * f**2 * (f - 1.0) * omega / omega.max(), dtype=complex)
+
+    def coefficient_derivative(self, omega, law, name):
+        f = law["f_k"]
+        return np.asarray(0.05 * (3 * f**2 - 2 * f) * omega / omega.max(), dtype=complex)
 
 
 def test_paper_model_takes_the_fast_path(model):
@@ -98,7 +116,36 @@ def test_line_on_an_undamped_natural_frequency_is_solved_directly(model):
     assert peak_relative_error(h[1], frf_direct(model, other, omega)) < ROUTES_RTOL
 
 
-@pytest.mark.parametrize("term", [_LossFactorStiffness(), _FalselyAffine()], ids=lambda t: t.name)
+@pytest.mark.parametrize("delta", [1.01e-9, 1e-8, 1e-7])
+def test_lines_near_a_natural_frequency_of_a_low_mode(model, delta):
+    """The rounding error of D scales with lambda_max: a line 1e-9..1e-7 off a low mode's frequency is guarded too."""
+    theta = CASES[7].theta(model).copy()
+    theta[model.parameters.index("f_k")] = 0.0
+    omega = np.array([_undamped_frequencies(model, theta)[6] * (1 + delta)])
+    h = ModalEvaluator(model, omega)(theta)
+    assert peak_relative_error(h, frf_direct(model, theta, omega, refine=True)) < ROUTES_RTOL
+
+
+def test_zero_spring_at_zero_frequency(model):
+    """A mechanism (one spring at 0) makes lambda_min pure round-off; the 0 Hz line must not trust D there."""
+    theta = CASES[7].theta(model).copy()
+    theta[model.parameters.index("k_ss_L")] = 0.0
+    omega = np.array([0.0, 1e-3, 1.0, 10.0])
+    h = ModalEvaluator(model, omega)(theta)
+    assert peak_relative_error(h, frf_direct(model, theta, omega, refine=True)) < ROUTES_RTOL
+
+
+def test_pickled_evaluator_is_the_same(model):
+    import pickle
+
+    ev = modal_evaluator(model, UPDATING_GRID.omega)
+    back = pickle.loads(pickle.dumps(ev))
+    theta = CASES[7].theta(model)
+    assert_array_equal(back(theta), ev(theta))
+    assert not back.omega.flags.writeable
+
+
+@pytest.mark.parametrize("term", [_LossFactorStiffness(), _FalselyAffine(), _CubicClaimsAffine()], ids=lambda t: t.name)
 def test_other_frequency_laws_take_the_general_path(model, term):
     other = model.with_terms(term)
     theta = CASES[7].theta(other)
