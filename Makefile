@@ -31,7 +31,7 @@ sbc: $(STAMP)
 	$(PY) analysis/bayes_sbc.py --replications 100 --workers 2 --out $(OUT)/sbc
 
 bench: $(STAMP)
-	$(PY) -m pytest -q tests/benchmarks --benchmark-enable --benchmark-columns=min,median,max,rounds
+	$(PY) -m pytest -q tests/benchmarks --benchmark-enable --benchmark-warmup=on --benchmark-columns=min,median,max,rounds
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
