@@ -60,6 +60,17 @@ def test_version_a_posterior_is_flagged_and_its_bias_reported(model, capsys):
     assert check.flagged and np.max(np.abs(bias)) > 100
 
 
+def _checkpoint_steps(path) -> int:
+    """Steps of the first ensemble in an emcee HDF5 checkpoint (0 while it does not exist); reads without locking."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f["ensemble_0"].attrs["iteration"])
+    except (OSError, KeyError):
+        return 0
+
+
 def test_sample_command_interrupted_by_sigint_resumes_to_the_same_chain(tmp_path):
     import emcee
 
@@ -82,11 +93,19 @@ def test_sample_command_interrupted_by_sigint_resumes_to_the_same_chain(tmp_path
         "0",
     ]
     subprocess.run([*args, "--out", str(tmp_path / "whole.h5")], check=True, capture_output=True)
-    proc = subprocess.Popen([*args, "--out", str(tmp_path / "cut.h5")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(12)
-    proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=120)
-    subprocess.run([*args, "--out", str(tmp_path / "cut.h5")], check=True, capture_output=True)
+    n_whole = _checkpoint_steps(tmp_path / "whole.h5")
+    cut = tmp_path / "cut.h5"
+    with subprocess.Popen([*args, "--out", str(cut)], stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+        # interrupt once the first chunk is on disk (a fixed sleep would miss a run that has become faster)
+        deadline = time.monotonic() + 300
+        while _checkpoint_steps(cut) < 100 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=120)
+    n_cut = _checkpoint_steps(cut)
+    assert 100 <= n_cut < n_whole  # really cut half-way
+    subprocess.run([*args, "--out", str(cut)], check=True, capture_output=True)
     for k in range(2):
         a = emcee.backends.HDFBackend(str(tmp_path / "whole.h5"), name=f"ensemble_{k}", read_only=True).get_chain()
         b = emcee.backends.HDFBackend(str(tmp_path / "cut.h5"), name=f"ensemble_{k}", read_only=True).get_chain()
