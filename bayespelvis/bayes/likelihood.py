@@ -188,8 +188,10 @@ class FRFLikelihood:
         return h[..., self.rows, :]
 
     def residuals(self, theta: ArrayLike) -> NDArray[np.complex128]:
-        """``H(theta) - D``, same shape as :meth:`predict`."""
-        return self.predict(theta) - self.observed
+        """``H(theta) - D``, same shape as :meth:`predict` (a fresh C-contiguous array)."""
+        r = self.predict(theta)  # always a fresh array: the evaluator's result or a fancy-indexed copy
+        r -= self.observed
+        return r
 
     def _line_terms(self, r: NDArray[np.complex128]) -> NDArray[np.float64]:
         """Per-line sums of the noise model's squared (or log) terms, (..., n_freq)."""
@@ -199,10 +201,10 @@ class FRFLikelihood:
 
     def _from_residuals(self, r: NDArray[np.complex128]) -> NDArray[np.float64]:
         n = self.n_real
-        if self.noise == "gaussian":
-            var = 0.5 * self.g**2  # type: ignore[operator]
-            s = np.sum(r.real**2 + r.imag**2, axis=(-2, -1))
-            return -0.5 * s / var - 0.5 * n * np.log(2 * np.pi * var)
+        if self.noise == "gaussian":  # the sampler's hot path: sum of squares on the float64 view
+            flat = r.view(np.float64).reshape(*r.shape[:-2], -1)  # r from residuals(): C-contiguous
+            ss = flat @ flat if flat.ndim == 1 else np.einsum("ij,ij->i", flat, flat)
+            return -ss / self.g**2 + self._gauss_const  # type: ignore[operator]  # var = g^2 / 2
         if self.noise in ("jeffreys", "eq6"):
             s = np.sum(self._line_terms(r), axis=-1)
             const = gammaln(0.5 * n) - 0.5 * n * np.log(np.pi) - np.log(2.0)
@@ -218,14 +220,6 @@ class FRFLikelihood:
 
     def __call__(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Log-likelihood, () for one vector (n_free,), (n_batch,) for a batch."""
-        if self.noise == "gaussian" and self._evaluator is not None:
-            # hot path of the sampler: the precomputed modal route, the sum of squares on the float64 view
-            r = self._evaluator(self.full(theta))
-            r -= self.observed
-            flat = r.view(np.float64).reshape(*r.shape[:-2], -1)
-            s = flat @ flat if flat.ndim == 1 else np.einsum("ij,ij->i", flat, flat)
-            var = 0.5 * self.g**2  # type: ignore[operator]
-            return np.asarray(-0.5 / var * s + self._gauss_const)
         return np.asarray(self._from_residuals(self.residuals(theta)))
 
     def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:

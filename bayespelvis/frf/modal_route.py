@@ -51,7 +51,7 @@ __all__ = [
     "modal_resolvent",
 ]
 
-# Woodbury is trusted when every |c_K lambda_i + c_M| exceeds this fraction of |c_K lambda_i| + |c_M|.
+# Woodbury is trusted when every |c_K lambda_i + c_M| exceeds this fraction of max|c_K| max|lambda| + max|c_M|.
 WOODBURY_MARGIN = 1e-9
 # Evaluators kept per model (one per grid; the sampler and the optimizers use one or two grids).
 _CACHE_SIZE = 8
@@ -457,16 +457,7 @@ class ModalEvaluator:
         """Any frequency laws: complex coefficients from the terms at every call."""
         basis = modal_basis(self.model, t)
         coef = term_coefficients(self.model, t, self.omega)
-        dd = 1.0 / (coef["K"][:, :, None] * basis.lam[:, None, :] + coef["M"][:, :, None])  # (B, F, n)
-        wt = coef["C"][:, :, None] * basis.w[:, None, :]  # (B, F, r)
-        u = basis.u
-        r = u.shape[1]
-        uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(u.shape[0], r * r, -1)
-        a = (dd @ np.swapaxes(uu, -1, -2)).reshape(*dd.shape[:2], r, r) * wt[:, :, None, :]
-        a[..., np.arange(r), np.arange(r)] += 1.0
-        db = dd * basis.bq[:, None, :]  # (B, F, n)
-        z = np.linalg.solve(a, (db @ np.swapaxes(u, -1, -2))[..., None])[..., 0]  # (B, F, r)
-        x = db - dd * ((wt * z) @ u)
+        x = modal_resolvent(basis, coef, basis.bq[:, :, None])[..., 0]  # (B, F, n)
         return basis.tq[:, self.outputs] @ np.swapaxes(x, -1, -2)  # (B, n_sel, F)
 
 
