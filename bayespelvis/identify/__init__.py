@@ -9,14 +9,17 @@ could not vouch for.
 
 from bayespelvis.identify.indicators import cmif, cmif_peaks, mmif
 from bayespelvis.identify.lsfd import lsfd, modal_synthesis
+from bayespelvis.identify.options import RationalOptions
 from bayespelvis.identify.poleres import poleres
 from bayespelvis.identify.polymax import polymax
-from bayespelvis.identify.results import IdentifiedModes, StabilizationDiagram
+from bayespelvis.identify.results import IdentifiedModes, ModeWarning, StabilizationDiagram
 from bayespelvis.identify.rfp import rfp
 from bayespelvis.identify.stabilization import SelectionCriteria, StabilityCriteria
 
 __all__ = [
     "IdentifiedModes",
+    "ModeWarning",
+    "RationalOptions",
     "SelectionCriteria",
     "StabilityCriteria",
     "StabilizationDiagram",

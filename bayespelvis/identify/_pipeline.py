@@ -1,37 +1,55 @@
 """The common path of the rational-fraction estimators (PolyMAX, RFP).
 
-poles per order (reduced normal equations) -> stabilization diagram -> selection
-of physical poles (clustering) -> check against the CMIF peaks -> LSFD (mode
-shapes, residual terms) -> linearized standard deviations.
+sub-bands (:func:`analysis_bands`) -> poles per order (reduced normal equations) ->
+stabilization diagram -> selection of physical poles (clustering) per sub-band
+(:func:`_subband_poles`) -> output-error refinement of the selected poles and modes
+added where the fit error exceeds the noise (:mod:`bayespelvis.identify._refine`) ->
+check against the CMIF peaks (:func:`missing_peaks`) -> LSFD (mode shapes, residual
+terms), linearized standard deviations and fit-error warnings (:func:`modes_from_poles`).
 """
 
 from __future__ import annotations
 
 import itertools
 import time
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ParameterError
-from bayespelvis.identify._input import BandData
+from bayespelvis.identify._input import BandData, check_orders
 from bayespelvis.identify._rational import RationalLS
+from bayespelvis.identify._refine import add_modes, global_fit_error, half_bandwidth_hz, noise_sigma, refine_poles
+from bayespelvis.identify.diagnostics import unexplained_regions
 from bayespelvis.identify.indicators import cmif_peaks
 from bayespelvis.identify.lsfd import lsfd
-from bayespelvis.identify.results import IdentifiedModes, StabilizationDiagram, damping_of, frequency_of
-from bayespelvis.identify.stabilization import SelectionCriteria, StabilityCriteria, build_diagram, select_poles
+from bayespelvis.identify.options import RationalOptions
+from bayespelvis.identify.results import (
+    IdentifiedModes,
+    ModeWarning,
+    StabilizationDiagram,
+    damping_of,
+    frequency_of,
+)
+from bayespelvis.identify.stabilization import StabilityCriteria, build_diagram, select_poles
 from bayespelvis.identify.uncertainty import pole_covariance
 
-__all__ = ["LSFD_PARTNERS", "WEIGHTINGS", "identify_rational", "missing_peaks", "output_weights", "split_band"]
+__all__ = [
+    "WEIGHTINGS",
+    "analysis_bands",
+    "fit_error_warnings",
+    "identify_rational",
+    "missing_peaks",
+    "modes_from_poles",
+    "output_weights",
+    "split_band",
+]
 
 #: Named weightings of the outputs: ``uniform`` (w = 1, right for equal noise on every FRF, as Eq. 8)
 #: and ``rms`` (w_o = 1 / rms|H_o|, every FRF counts alike whatever its level).
 WEIGHTINGS = ("uniform", "rms")
-#: Partner residues of the LSFD step: ``conjugate`` (a real system, ``R^*`` at ``lambda^*``) or
-#: ``independent`` (a free complex residue at ``lambda^*``, for systems without conjugate symmetry
-#: such as hysteretic damping).
-LSFD_PARTNERS = ("conjugate", "independent")
 
 
 def output_weights(band: BandData, weighting: str | ArrayLike) -> NDArray[np.float64]:
@@ -55,7 +73,7 @@ def output_weights(band: BandData, weighting: str | ArrayLike) -> NDArray[np.flo
     return w
 
 
-def missing_peaks(band: BandData, poles: NDArray[np.complex128], method: str, span: str) -> list[str]:
+def missing_peaks(band: BandData, poles: NDArray[np.complex128], method: str, span: str) -> list[ModeWarning]:
     """Warnings for CMIF peaks with no selected pole near them."""
     floor = 20.0 * band.noise_g * np.sqrt(band.n_out) if band.noise_g else None
     peaks = cmif_peaks(band, noise_floor=floor)
@@ -63,17 +81,18 @@ def missing_peaks(band: BandData, poles: NDArray[np.complex128], method: str, sp
         return []
     f = frequency_of(poles)
     df = float(np.median(np.diff(band.frequency_hz)))
-    out = []
+    out: list[ModeWarning] = []
     for fp in peaks:
         if f.size:
             j = int(np.argmin(np.abs(f - fp)))
             tol = max(3 * df, 2.0 * f[j] * max(float(damping_of(poles[j : j + 1])[0]), 1e-3), 0.005 * fp)
             if abs(f[j] - fp) <= tol:
                 continue
-        out.append(
+        msg = (
             f"{method}: the CMIF peaks at {fp:.4g} Hz but no pole was selected there "
             f"(band {band.band_hz[0]:g}-{band.band_hz[1]:g} Hz, {span}): missing mode?"
         )
+        out.append(ModeWarning(msg, "missing", frequencies_hz=(float(fp),), band_hz=(float(fp), float(fp))))
     return out
 
 
@@ -134,115 +153,166 @@ def _boundaries(bands: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 def _sub(band: BandData, lo: float, hi: float) -> BandData:
-    from dataclasses import replace
-
     sel = (band.frequency_hz >= lo) & (band.frequency_hz <= hi)
     return replace(band, frequency_hz=band.frequency_hz[sel], H=band.H[:, :, sel], band_hz=np.array([lo, hi]))
 
 
-def identify_rational(
-    method: str,
-    basis: str,
-    band: BandData,
-    orders: NDArray[np.int_],
-    weighting: str | ArrayLike,
-    stability: StabilityCriteria,
-    selection: SelectionCriteria,
-    residuals: tuple[str, ...],
-    uncertainty: bool,
-    sigma: float | None,
-    subbands: str | list[tuple[float, float]] | None = "auto",
-    subband_ratio: float = 4.0,
-    noise_compensation: bool | float = True,
-    lsfd_partner: str = "conjugate",
-) -> IdentifiedModes:
-    """Run the common path; see :func:`~bayespelvis.identify.polymax.polymax`."""
-    if lsfd_partner not in LSFD_PARTNERS:
-        raise ParameterError(f"lsfd_partner {lsfd_partner!r} must be one of {LSFD_PARTNERS}")
-    from dataclasses import replace
+@dataclass(frozen=True)
+class _SubbandPoles:
+    """Poles selected in one sub-band: its diagram, the chosen indices (its own part) and warnings."""
 
+    diagram: StabilizationDiagram | None
+    index: NDArray[np.intp]
+    warnings: list[ModeWarning]
+
+
+def identify_rational(method: str, basis: str, band: BandData, opts: RationalOptions) -> IdentifiedModes:
+    """Run the common path (module docstring); see :func:`~bayespelvis.identify.polymax.polymax`.
+
+    Parameters
+    ----------
+    method : str
+        Name of the estimator for the result and its warnings.
+    basis : {"z", "chebyshev"}
+        Polynomial basis of :class:`~bayespelvis.identify._rational.RationalLS`.
+    band : BandData
+    opts : RationalOptions
+    """
     t0 = time.perf_counter()
-    if subbands is None:
-        bands = [(float(band.band_hz[0]), float(band.band_hz[1]))]
-    elif isinstance(subbands, str):
-        if subbands != "auto":
-            raise ParameterError(f"subbands {subbands!r} must be 'auto', None or a list of (f_min, f_max)")
-        bands, auto_cores = split_band(band, ratio=subband_ratio, whole_top=basis == "z")
-    else:
-        bands = [(float(a), float(b)) for a, b in subbands]
-        for a, b in bands:
-            if not (band.band_hz[0] <= a < b <= band.band_hz[1]):
-                raise ParameterError(f"sub-band [{a}, {b}] Hz must lie inside the band {band.band_hz.tolist()} Hz")
-    cores = auto_cores if isinstance(subbands, str) else _boundaries(bands)
-    if isinstance(noise_compensation, bool):
-        noise_power = float(band.noise_g) ** 2 if (noise_compensation and band.noise_g) else 0.0
-    else:
-        if not noise_compensation >= 0:
-            raise ParameterError(f"noise_compensation {noise_compensation}: must be a bool or a noise g >= 0")
-        noise_power = float(noise_compensation) ** 2
+    orders = check_orders(opts.order_max if opts.order_min is None else opts.order_min, opts.order_max, opts.order_step)
+    bands, cores = analysis_bands(band, opts, basis)
+    noise_power = _noise_power(band, opts.noise_compensation)
     span = f"orders {orders.min()}-{orders.max()}"
-    warnings: list[str] = []
-    parts = []
+    warnings: list[ModeWarning] = []
+    parts: list[StabilizationDiagram] = []
     chosen: list[NDArray[np.intp]] = []
     offset = 0
-    for (lo, hi), (c_lo, c_hi) in zip(bands, cores, strict=True):
-        sb = _sub(band, lo, hi)
-        n_ok = orders[orders <= sb.frequency_hz.size - 2]
-        if n_ok.size < min(3, orders.size):
-            warnings.append(
-                f"{method}: sub-band {lo:g}-{hi:g} Hz holds {sb.frequency_hz.size} lines, too few for orders "
-                f"{orders.min()}-{orders.max()}: skipped"
-            )
+    for (lo, hi), core in zip(bands, cores, strict=True):
+        sub = _subband_poles(method, basis, _sub(band, lo, hi), orders, opts, noise_power, core)
+        warnings += sub.warnings
+        if sub.diagram is None:
             continue
-        if n_ok.size < orders.size:
-            warnings.append(
-                f"{method}: sub-band {lo:g}-{hi:g} Hz holds {sb.frequency_hz.size} lines: "
-                f"orders above {n_ok.max()} skipped"
-            )
-        w = output_weights(sb, weighting)
-        rls = RationalLS(sb.omega, sb.H, w, int(n_ok.max()), basis)
-        fits = [(int(n), *_poles_shapes(rls, int(n), noise_power)) for n in n_ok]
-        diagram = build_diagram(fits, sb.band_hz, stability)
-        if n_ok.size == 1:
-            idx = np.flatnonzero(diagram.poles.real < 0)
-            sel = np.zeros(diagram.poles.size, dtype=bool)
-            sel[idx] = True
-            diagram = replace(diagram, selected=sel)
-            warnings.append(
-                f"{method}: single order {orders[0]} in band {lo:g}-{hi:g} Hz: {idx.size} poles returned "
-                "without a stabilization check (some may be computational)"
-            )
-        else:
-            diagram, idx, warn = select_poles(diagram, selection, method)
-            # edge poles of a sub-band belong to its neighbour: keep the warnings about its own part
-            warnings += [msg for f_w, msg in warn if not np.isfinite(f_w) or c_lo <= f_w < c_hi]
-        f_sel = frequency_of(diagram.poles[idx])
-        inside = (f_sel >= c_lo) & (f_sel < c_hi)
-        dropped = idx[~inside]
-        sel_mask = diagram.selected.copy()
-        sel_mask[dropped] = False
-        diagram = replace(diagram, selected=sel_mask)
-        chosen.append(idx[inside] + offset)
-        parts.append(diagram)
-        offset += diagram.poles.size
-    t_poles = time.perf_counter() - t0
-    diagram = _merge(parts, bands, band.band_hz, stability)
+        chosen.append(sub.index + offset)
+        parts.append(sub.diagram)
+        offset += sub.diagram.poles.size
+    diagram = _merge(parts, bands, band.band_hz, opts.stability)
     idx = np.concatenate(chosen) if chosen else np.zeros(0, dtype=np.intp)
     idx = idx[np.argsort(diagram.poles[idx].imag)]
-    poles = diagram.poles[idx]
-    order_of = int(diagram.order[idx].max()) if idx.size else int(orders.max())
-    warnings += missing_peaks(band, poles, method, span)
     info: dict[str, Any] = {
-        "time_poles_s": t_poles,
+        "time_poles_s": time.perf_counter() - t0,
         "orders": orders.tolist(),
         "basis": basis,
         "subbands_hz": [list(b) for b in bands],
-        "weighting": weighting if isinstance(weighting, str) else "array",
+        "weighting": opts.weighting if isinstance(opts.weighting, str) else "array",
         "noise_power": noise_power,
+        "selected_poles": diagram.poles[idx],
     }
-    n_out, n_in = band.n_out, band.n_in
+    poles, more = _output_error_steps(band, diagram.poles[idx], opts, method, span)
+    warnings += more
+    info["time_refine_s"] = time.perf_counter() - t0 - info["time_poles_s"]
+    warnings += missing_peaks(band, poles, method, span)
+    order_of = int(diagram.order[idx].max()) if idx.size else int(orders.max())
+    result = modes_from_poles(method, band, poles, opts, span, info)
+    info["time_total_s"] = time.perf_counter() - t0
+    every = tuple(ModeWarning.of(w).with_modes(result.poles) for w in [*warnings, *result.warnings])
+    return replace(result, order=order_of, warnings=every, diagram=diagram)
+
+
+def analysis_bands(
+    band: BandData, opts: RationalOptions, basis: str
+) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """Sub-bands to analyse and the part of the axis each answers for (``opts.subbands``)."""
+    if opts.subbands is None:
+        bands = [(float(band.band_hz[0]), float(band.band_hz[1]))]
+    elif isinstance(opts.subbands, str):
+        return split_band(band, ratio=opts.subband_ratio, whole_top=basis == "z")
+    else:
+        bands = [(float(a), float(b)) for a, b in opts.subbands]
+        for a, b in bands:
+            if not (band.band_hz[0] <= a < b <= band.band_hz[1]):
+                raise ParameterError(f"sub-band [{a}, {b}] Hz must lie inside the band {band.band_hz.tolist()} Hz")
+    return bands, _boundaries(bands)
+
+
+def _noise_power(band: BandData, noise_compensation: bool | float) -> float:
+    """``E|e|^2`` subtracted by the bias compensation (FRF units squared)."""
+    if isinstance(noise_compensation, bool):
+        return float(band.noise_g) ** 2 if (noise_compensation and band.noise_g) else 0.0
+    return float(noise_compensation) ** 2
+
+
+def _subband_poles(
+    method: str,
+    basis: str,
+    sb: BandData,
+    orders: NDArray[np.int_],
+    opts: RationalOptions,
+    noise_power: float,
+    core: tuple[float, float],
+) -> _SubbandPoles:
+    """Stabilization diagram of one sub-band and the poles selected in the part ``core`` it answers for."""
+    lo, hi = float(sb.band_hz[0]), float(sb.band_hz[1])
+    where = (lo, hi)
+    n_ok = orders[orders <= sb.frequency_hz.size - 2]
+    if n_ok.size < min(3, orders.size):
+        msg = (
+            f"{method}: sub-band {lo:g}-{hi:g} Hz holds {sb.frequency_hz.size} lines, too few for orders "
+            f"{orders.min()}-{orders.max()}: skipped"
+        )
+        return _SubbandPoles(None, np.zeros(0, dtype=np.intp), [ModeWarning(msg, "numerics", band_hz=where)])
+    warnings = []
+    if n_ok.size < orders.size:
+        msg = f"{method}: sub-band {lo:g}-{hi:g} Hz holds {sb.frequency_hz.size} lines: orders above {n_ok.max()} "
+        msg += "skipped"
+        warnings.append(ModeWarning(msg, "numerics", band_hz=where))
+    rls = RationalLS(sb.omega, sb.H, output_weights(sb, opts.weighting), int(n_ok.max()), basis)
+    fits = [(int(n), *_poles_shapes(rls, int(n), noise_power)) for n in n_ok]
+    diagram = build_diagram(fits, sb.band_hz, opts.stability)
+    if n_ok.size == 1:
+        idx = np.flatnonzero(diagram.poles.real < 0)
+        diagram = replace(diagram, selected=diagram.poles.real < 0)
+        msg = (
+            f"{method}: single order {orders[0]} in band {lo:g}-{hi:g} Hz: {idx.size} poles returned "
+            "without a stabilization check (some may be computational)"
+        )
+        warnings.append(ModeWarning(msg, "unchecked", band_hz=where))
+    else:
+        diagram, idx, warn = select_poles(diagram, opts.selection, method)
+        # edge poles of a sub-band belong to its neighbour: keep the warnings about its own part
+        warnings += [w for w in warn if not w.frequencies_hz or core[0] <= w.frequencies_hz[0] < core[1]]
+    f_sel = frequency_of(diagram.poles[idx])
+    inside = (f_sel >= core[0]) & (f_sel < core[1])
+    sel_mask = diagram.selected.copy()
+    sel_mask[idx[~inside]] = False
+    return _SubbandPoles(replace(diagram, selected=sel_mask), idx[inside], warnings)
+
+
+def _output_error_steps(
+    band: BandData, poles: NDArray[np.complex128], opts: RationalOptions, method: str, span: str
+) -> tuple[NDArray[np.complex128], list[ModeWarning]]:
+    """Refine the selected poles and add modes where the fit error exceeds the noise (``opts``)."""
     if poles.size == 0:
-        empty = np.zeros((n_out, n_in), dtype=complex)
+        return poles, []
+    if opts.refine:
+        poles = refine_poles(band, poles, opts.residuals)
+    if opts.add_modes == 0:
+        return poles, []
+    poles, warnings = add_modes(band, poles, opts.residuals, opts.sigma, opts.add_modes, method, span)
+    if warnings and opts.refine:
+        poles = refine_poles(band, poles, opts.residuals)
+    return poles, warnings
+
+
+def modes_from_poles(
+    method: str, band: BandData, poles: NDArray[np.complex128], opts: RationalOptions, span: str, info: dict[str, Any]
+) -> IdentifiedModes:
+    """Mode shapes and residual terms (LSFD), standard deviations and fit-error warnings of given poles.
+
+    ``info`` is completed (noise level, LSFD error) and attached.
+    """
+    n_out, n_in = band.n_out, band.n_in
+    empty = np.zeros((n_out, n_in), dtype=complex)
+    if poles.size == 0:
         return IdentifiedModes(
             method=method,
             poles=poles,
@@ -253,31 +323,29 @@ def identify_rational(
             upper_residual=empty,
             kind=band.kind,
             band_hz=band.band_hz,
-            order=order_of,
+            order=0,
             std_frequency_hz=np.zeros(0),
             std_damping_ratio=np.zeros(0),
-            warnings=tuple(warnings),
-            diagram=diagram,
             labels=band.labels,
             info=info,
         )
-    sym = lsfd_partner == "conjugate"
+    sym = opts.lsfd_partner == "conjugate"
     n_m = poles.size
-    fit = lsfd(band, poles if sym else np.r_[poles, poles.conj()], residuals=residuals, symmetric=sym)
+    pole_list = poles if sym else np.r_[poles, poles.conj()]
+    fit = lsfd(band, pole_list, residuals=opts.residuals, symmetric=sym)
+    warnings: list[ModeWarning] = []
     if not fit.rank_ok:
-        warnings.append(f"{method}: LSFD basis is rank deficient (coincident poles) in band, {span}")
-    std_f = np.full(poles.size, np.nan)
-    std_z = np.full(poles.size, np.nan)
-    if uncertainty:
-        cov = pole_covariance(
-            band, poles if sym else np.r_[poles, poles.conj()], residuals=residuals, symmetric=sym, sigma=sigma
-        )
+        msg = f"{method}: LSFD basis is rank deficient (coincident poles) in band, {span}"
+        warnings.append(ModeWarning(msg, "numerics", band_hz=(float(band.band_hz[0]), float(band.band_hz[1]))))
+    std_f = np.full(n_m, np.nan)
+    std_z = np.full(n_m, np.nan)
+    if opts.uncertainty:
+        cov = pole_covariance(band, pole_list, residuals=opts.residuals, symmetric=sym, sigma=opts.sigma)
         std_f, std_z = cov.std_frequency_hz[:n_m], cov.std_damping_ratio[:n_m]
         info["sigma"] = cov.sigma
         info["sigma_source"] = cov.sigma_source
     info["lsfd_rms_error"] = fit.rms_error
-    warnings += fit_error_warnings(band, poles, residuals, method, span, sigma)
-    info["time_total_s"] = time.perf_counter() - t0
+    warnings += fit_error_warnings(band, poles, opts.residuals, method, span, opts.sigma)
     return IdentifiedModes(
         method=method,
         poles=poles,
@@ -288,11 +356,10 @@ def identify_rational(
         upper_residual=fit.upper_residual,
         kind=band.kind,
         band_hz=band.band_hz,
-        order=order_of,
+        order=0,
         std_frequency_hz=std_f,
         std_damping_ratio=std_z,
         warnings=tuple(warnings),
-        diagram=diagram,
         labels=band.labels,
         info=info,
     )
@@ -342,45 +409,35 @@ def fit_error_warnings(
     method: str,
     span: str,
     sigma: float | None = None,
-) -> list[str]:
+) -> list[ModeWarning]:
     """Warnings for regions where an LSFD fit of the poles leaves more than noise.
 
     The test fit gives every pole and its conjugate partner independent complex
     residues (so that a system without conjugate symmetry, such as hysteretic
     damping, is not flagged everywhere); what it leaves is a mode missing from the
     pole set or a biased pole (:func:`~bayespelvis.identify.diagnostics.unexplained_regions`).
+    Each warning (kind ``"fit_error"``) names the region and, when the region lies
+    within three half bandwidths of a pole, that pole's frequency (its mode).
     """
-    from bayespelvis.identify._varpro import VarPro
-    from bayespelvis.identify.diagnostics import unexplained_regions
-
     if poles.size == 0:
         return []
-    s = sigma if sigma is not None else (band.noise_g / np.sqrt(2.0) if band.noise_g else None)
-    vp = VarPro(band, residuals, symmetric=False)
-    _d, _c, res = vp.solve(np.r_[poles, poles.conj()])
-    n = res.shape[0] // 2
-    r_c = (res[:n] + 1j * res[n:]).T
-    if s is None:
-        # estimated from the fit error itself; never below 1e-5 of the largest FRF value, the
-        # relative precision a rational model of a measured structure can be asked for
-        from scipy.stats import chi2
-
-        med = float(np.median(np.sum(np.abs(r_c) ** 2, axis=0)))
-        s = max(float(np.sqrt(med / chi2.median(2 * r_c.shape[0]))), 1e-5 * float(np.max(np.abs(band.H))))
-    regions = unexplained_regions(band.frequency_hz[vp.keep], r_c, sigma=s)
-    f = frequency_of(poles)
+    fit = global_fit_error(band, poles, residuals)
+    s = noise_sigma(band, np.sum(np.abs(fit.error) ** 2, axis=0), fit.error.shape[0], sigma)
+    regions = unexplained_regions(fit.frequency_hz, fit.error, sigma=s)
+    f, hb = frequency_of(poles), half_bandwidth_hz(poles)
     out = []
+    where = f"band {band.band_hz[0]:g}-{band.band_hz[1]:g} Hz, {span}"
     strongest = sorted(regions, key=lambda r: -r[3])
     if len(strongest) > 8:
-        out.append(
-            f"{method}: the fit error exceeds the noise in {len(strongest)} regions of band "
-            f"{band.band_hz[0]:g}-{band.band_hz[1]:g} Hz ({span}); the 8 strongest follow"
-        )
+        msg = f"{method}: the fit error exceeds the noise in {len(strongest)} regions of {where}; "
+        msg += "the 8 strongest follow"
+        out.append(ModeWarning(msg, "fit_error", band_hz=(float(band.band_hz[0]), float(band.band_hz[1]))))
     for lo, hi, fp, excess in sorted(strongest[:8]):
         j = int(np.argmin(np.abs(f - fp)))
-        out.append(
+        near = lo - 3 * hb[j] <= f[j] <= hi + 3 * hb[j]
+        msg = (
             f"{method}: the fit error exceeds the noise {excess:.2g} times the threshold at {fp:.4g} Hz "
-            f"(region {lo:.4g}-{hi:.4g} Hz, nearest pole {f[j]:.4g} Hz; band "
-            f"{band.band_hz[0]:g}-{band.band_hz[1]:g} Hz, {span}): a missing mode or a biased pole"
+            f"(region {lo:.4g}-{hi:.4g} Hz, nearest pole {f[j]:.4g} Hz; {where}): a missing mode or a biased pole"
         )
+        out.append(ModeWarning(msg, "fit_error", frequencies_hz=(float(f[j]),) if near else (), band_hz=(lo, hi)))
     return out

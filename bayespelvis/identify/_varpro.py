@@ -13,14 +13,29 @@ Jacobian (n_rhs 2 n_freq x 2 n_poles) is never formed.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
 from scipy.sparse.linalg import LinearOperator
 
 from bayespelvis.identify._basis import Design, PoleResidueBasis, stack
 from bayespelvis.identify._input import BandData
+from bayespelvis.identify.results import damping_of
 
-__all__ = ["VarPro"]
+__all__ = ["FTOL", "XTOL", "VarPro", "fit_poles"]
+
+#: Relative decrease of the cost below which the pole fit stops. With noise the cost is ``~ sigma^2 N / 2``
+#: (``N`` ~ 6e5 real data for 28 FRFs x 11001 lines), so 1e-10 of it is ~1e-4 ``sigma^2``: a change of the
+#: likelihood nobody can see, reached after a fraction of the evaluations of a fit to round-off; on
+#: noise-free data the cost falls by orders of magnitude per step and the fit still ends at round-off.
+FTOL = 1e-10
+#: Relative step (in half bandwidths) below which the pole fit stops. At the optimum every trial step is
+#: rejected by round-off and the trust region shrinks by 4 per evaluation: 1e-15 cost ~25 wasted evaluations
+#: (0.25 s each on 28 x 11001 lines), 1e-9 about ten; a step of 1e-9 of the poles' distance from the start
+#: (itself a fraction of a half bandwidth) is far below any standard deviation and below 1e-9 of the pole.
+XTOL = 1e-9
 
 
 class VarPro:
@@ -109,3 +124,78 @@ class VarPro:
             return np.asarray(out.ravel() * scale)
 
         return LinearOperator((n_rhs * n_rows, 2 * n_p), matvec=matvec, rmatvec=rmatvec, dtype=float)
+
+
+def fit_poles(
+    vp: VarPro,
+    lam0: NDArray[np.complex128],
+    symmetric: bool,
+    max_nfev: int,
+    partners: NDArray[np.complex128] | None = None,
+    free: NDArray[np.intp] | None = None,
+) -> tuple[Any, NDArray[np.complex128]]:
+    """Output-error least-squares fit of the poles of ``vp`` from ``lam0`` (upper half-plane).
+
+    Each pole moves in units of its half bandwidth ``|lambda| max(zeta, 1e-4)`` (rad/s), so that
+    all parameters have the same scale; :func:`scipy.optimize.least_squares` (trust region,
+    LSMR inner solver) with Kaufman's Jacobian.
+
+    Parameters
+    ----------
+    vp : VarPro
+    lam0 : (n,) complex ndarray, rad/s
+        Starting poles.
+    symmetric : bool
+        True: the pole list is ``lam0`` (conjugate partners are in ``vp``'s basis, or none are
+        wanted). False: the partners (default ``conj(lam0)``) follow ``lam0`` in the pole list.
+    max_nfev : int
+        Most function evaluations.
+    partners : (n,) complex ndarray, optional
+        Starting partner poles (``symmetric=False``).
+    free : (n_free,) ndarray of int, optional
+        The poles (indices into the pole list) that move; default all.
+
+    Returns
+    -------
+    opt : scipy.optimize.OptimizeResult
+    poles : complex ndarray, rad/s
+        The whole pole list at the optimum.
+    """
+    if symmetric:
+        full0 = np.asarray(lam0, dtype=complex)
+    else:
+        full0 = np.concatenate([lam0, np.conj(lam0) if partners is None else partners])
+    idx = np.arange(full0.size) if free is None else np.asarray(free, dtype=np.intp)
+    h = np.abs(full0[idx]) * np.maximum(np.abs(damping_of(full0[idx])), 1e-4)  # half bandwidths, rad/s
+    scale = np.repeat(h, 2)
+
+    def poles_of(x: NDArray[np.float64]) -> NDArray[np.complex128]:
+        d = x.reshape(-1, 2) * h[:, None]
+        out = full0.copy()
+        out[idx] = full0[idx] + d[:, 0] + 1j * d[:, 1]
+        return out
+
+    cache: dict[str, Any] = {}
+
+    def evaluate(x: NDArray[np.float64]) -> Any:
+        key = x.tobytes()
+        if cache.get("key") != key:
+            cache["key"] = key
+            cache["value"] = vp.solve(poles_of(x))
+        return cache["value"]
+
+    def fun(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        _d, _c, resid = evaluate(x)
+        return np.asarray(resid.T.ravel())
+
+    def jac(x: NDArray[np.float64]) -> Any:
+        design, coef, _r = evaluate(x)
+        p = poles_of(x)
+        vp.basis_poles = p.size
+        g = vp.projected_derivatives(p, design, idx)
+        return vp.jacobian_operator(g, coef, scale, idx)
+
+    tol = {"ftol": FTOL, "xtol": XTOL, "gtol": 1e-15}
+    x0 = np.zeros(2 * idx.size)
+    opt = least_squares(fun, x0, jac=jac, method="trf", tr_solver="lsmr", max_nfev=max_nfev, x_scale=1.0, **tol)
+    return opt, poles_of(opt.x)

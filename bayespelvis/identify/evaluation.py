@@ -35,7 +35,7 @@ in units of the estimator's own standard deviations, and the MAC.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -93,6 +93,11 @@ class ModeComparison:
         MAC of every true against every identified shape.
     extra : (n_extra,) ndarray of int
         Identified modes paired with no true mode.
+
+    nearest : (n_true,) ndarray of int
+        Identified mode nearest to each true pole, within ``max_frequency_error`` (-1: none).
+
+    ``switched`` lists the true modes whose identified shape belongs to another true mode.
     """
 
     truth: str
@@ -105,10 +110,26 @@ class ModeComparison:
     mac: NDArray[np.float64]
     mac_matrix: NDArray[np.float64]
     extra: NDArray[np.intp]
+    nearest: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
 
     @property
     def n_found(self) -> int:
+        """Number of true modes paired with an identified one."""
         return int(np.sum(self.found))
+
+    @property
+    def switched(self) -> tuple[int, ...]:
+        """1-based true modes whose identified mode has the shape of another true mode (a mode switch).
+
+        A true mode ``k`` is switched when the identified mode nearest to its pole (``nearest``) has its
+        largest MAC with a different true mode: two modes exchanged (e.g. 15/16), or one identified pole
+        whose shape is that of its neighbour.
+        """
+        k = np.flatnonzero(self.nearest >= 0)
+        if k.size == 0:
+            return ()
+        best = np.argmax(self.mac_matrix[:, self.nearest[k]], axis=0)
+        return tuple(int(t) + 1 for t, b in zip(k, best, strict=True) if b != t)
 
 
 def compare(identified: IdentifiedModes, truth: Truth, max_frequency_error: float = 0.02) -> ModeComparison:
@@ -145,6 +166,12 @@ def compare(identified: IdentifiedModes, truth: Truth, max_frequency_error: floa
         zsd[found] = (z_id - z_t) / identified.std_damping_ratio[k]
     macs[found] = m[np.flatnonzero(found), k]
     extra = np.setdiff1d(np.arange(n_i), k).astype(np.intp)
+    nearest = np.full(n_t, -1, dtype=np.intp)
+    if n_i:
+        j = np.argmin(np.abs(lt[:, None] - li[None, :]), axis=1)
+        ft, fi = frequency_of(lt), frequency_of(li)
+        ok = np.abs(fi[j] - ft) <= max_frequency_error * ft
+        nearest[ok] = j[ok]
     return ModeComparison(
         truth=truth.name,
         found=found,
@@ -156,6 +183,7 @@ def compare(identified: IdentifiedModes, truth: Truth, max_frequency_error: floa
         mac=macs,
         mac_matrix=m,
         extra=extra,
+        nearest=nearest,
     )
 
 

@@ -13,11 +13,17 @@ white noise on every FRF (Eq. 8) with ``w_o = 1`` it is the maximum-likelihood
 estimator and its linearized covariance is the Cramer-Rao bound
 (:mod:`bayespelvis.identify.uncertainty`).
 
-``partner="conjugate"`` fits a real system (each pole with its conjugate, real
-``E``, ``F``). ``partner="free"`` also fits the 18 partner poles of the lower
-half-plane with independent complex residues: the exact structure of a system
-with complex coefficients such as Eq. 1 with hysteretic damping, whose FRF is a
-rational function with 36 poles that are not conjugate pairs.
+``partner="free"`` (default) also fits the partner poles of the lower half-plane
+with independent complex residues: the exact structure of a system with complex
+coefficients such as Eq. 1 with hysteretic damping, whose FRF is a rational
+function with 36 poles that are not conjugate pairs (a real system loses only the
+degrees of freedom of its partners). ``partner="conjugate"`` fits a real system
+(each pole with its conjugate, real ``E``, ``F``).
+
+Steps: starting poles (default PolyMAX at its defaults, :func:`_start_poles`) ->
+joint fit -> modes added where the fit error exceeds the noise (:func:`_add_modes`)
+-> checks of the final poles (:func:`_pole_warnings`) -> linearized covariance
+(:func:`_pole_std`) and LSFD shapes.
 """
 
 from __future__ import annotations
@@ -28,35 +34,36 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
 from scipy.stats import chi2
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
-from bayespelvis.identify._input import prepare
+from bayespelvis.identify._input import BandData, prepare
 from bayespelvis.identify._pipeline import missing_peaks
-from bayespelvis.identify._varpro import VarPro
+from bayespelvis.identify._varpro import VarPro, fit_poles
 from bayespelvis.identify.diagnostics import residual_peaks
-from bayespelvis.identify.lsfd import lsfd
-from bayespelvis.identify.results import IdentifiedModes, damping_of, frequency_of
+from bayespelvis.identify.lsfd import LSFDResult, lsfd
+from bayespelvis.identify.results import IdentifiedModes, ModeWarning, StabilizationDiagram, damping_of, frequency_of
 from bayespelvis.identify.uncertainty import delta_method
 
 __all__ = ["PARTNERS", "poleres"]
 
 PARTNERS = ("conjugate", "free")
+#: False-alarm probability of the likelihood-ratio test of an added mode.
+ADD_P_VALUE = 1e-6
 
 
 def poleres(
     data: FRFData | tuple[ArrayLike, ArrayLike],
     start: IdentifiedModes | ArrayLike | None = None,
     band: tuple[float, float] | None = None,
-    partner: str = "conjugate",
+    partner: str = "free",
     residuals: tuple[str, ...] = ("lower", "upper"),
     sigma: float | None = None,
     max_nfev: int = 50,
     kind: str | None = None,
     start_options: dict[str, Any] | None = None,
-    add_modes: int = 0,
+    add_modes: int = 2,
 ) -> IdentifiedModes:
     """Output-error fit of poles, residues and residual terms to all FRFs of a band.
 
@@ -64,11 +71,11 @@ def poleres(
     ----------
     data : FRFData or (frequency_hz, H)
     start : IdentifiedModes or (n_modes,) complex array_like, optional
-        Starting poles (rad/s, upper half-plane). Default: PolyMAX on the band
-        (:func:`~bayespelvis.identify.polymax.polymax` with ``start_options``).
+        Starting poles (rad/s, upper half-plane). Default: PolyMAX on the band at its
+        defaults (:func:`~bayespelvis.identify.polymax.polymax`, options ``start_options``).
     band : (f_min, f_max), Hz, optional
-    partner : {"conjugate", "free"}
-        Conjugate partner poles (a real system) or free lower-half-plane partners.
+    partner : {"free", "conjugate"}
+        Free lower-half-plane partner poles (default) or conjugate partners (a real system).
     residuals : tuple of {"lower", "upper"}
     sigma : float, optional
         Noise standard deviation per real part for the standard deviations
@@ -78,9 +85,10 @@ def poleres(
     kind : str, optional
         FRF type of a ``(frequency_hz, H)`` pair.
     start_options : dict, optional
-        Options of the default PolyMAX start.
+        Options of the default PolyMAX start (fields of
+        :class:`~bayespelvis.identify.options.RationalOptions`).
     add_modes : int
-        Up to this many modes may be added where the fit error holds more than
+        Up to this many modes (default 2) may be added where the fit error holds more than
         noise (:func:`~bayespelvis.identify.diagnostics.residual_peaks`): a pole is
         started at the strongest such peak and kept when the likelihood-ratio
         gain ``Delta RSS / sigma^2`` passes the chi-square test (p = 1e-6) with the
@@ -92,113 +100,24 @@ def poleres(
         ``info`` holds the optimizer's status, message, cost, evaluations and,
         for ``partner="free"``, the partner poles.
     """
-    if partner not in PARTNERS:
-        raise ParameterError(f"partner {partner!r} must be one of {PARTNERS}")
-    if max_nfev < 1:
-        raise ParameterError(f"max_nfev {max_nfev}: must be >= 1")
+    _check_options(partner, max_nfev, add_modes)
     b = prepare(data, band, kind=kind)
     t0 = time.perf_counter()
-    warnings: list[str] = []
-    if start is None:
-        from bayespelvis.identify.polymax import polymax
-
-        st = polymax(data, band=band, kind=kind, uncertainty=False, **(start_options or {}))
-        lam0 = st.poles
-        warnings += list(st.warnings)
-    elif isinstance(start, IdentifiedModes):
-        lam0 = start.poles
-        warnings += list(start.warnings)
-    else:
-        lam0 = np.atleast_1d(np.asarray(start, dtype=complex))
-    lam0 = lam0[np.argsort(lam0.imag)]
-    if lam0.size > 1:
-        hb = np.abs(lam0) * np.maximum(damping_of(lam0), 2e-3)
-        dup = np.r_[False, np.abs(np.diff(lam0)) < 0.2 * np.maximum(hb[1:], hb[:-1])]
-        for k in np.flatnonzero(dup):
-            warnings.append(
-                f"poleres: starting poles at {frequency_of(lam0[k - 1 : k + 1])[0]:.5g} and "
-                f"{frequency_of(lam0[k : k + 1])[0]:.5g} Hz coincide: duplicated pole, one kept"
-            )
-        lam0 = lam0[~dup]
-    if lam0.size == 0:
-        raise DataError(f"no starting poles in band {b.band_hz[0]:g}-{b.band_hz[1]:g} Hz")
-    if np.any(lam0.imag <= 0) or np.any(lam0.real >= 0):
-        raise DataError("starting poles must be stable (Re < 0) and in the upper half-plane (Im > 0)")
+    lam0, warnings, diagram = _start_poles(data, start, band, kind, start_options)
+    lam0, dup = _drop_duplicate_starts(lam0)
+    warnings += dup
+    _check_start(lam0, b)
     symmetric = partner == "conjugate"
     vp = VarPro(b, residuals, symmetric)
-    band_txt = f"band {b.band_hz[0]:g}-{b.band_hz[1]:g} Hz"
-    opt, full = _optimize(vp, lam0, symmetric, max_nfev)
-    design, coef, resid = vp.solve(full)
-    s_known = sigma if sigma is not None else (float(b.noise_g) / np.sqrt(2.0) if b.noise_g else None)
-    if s_known is None:
-        # the noise level of the mode-addition test, estimated from the fit error; never below 1e-5 of
-        # the largest FRF value (what a modal model of a measured structure can be asked for)
-        _f, _x, s_est = residual_peaks(
-            b.frequency_hz[vp.keep], (resid[: int(vp.keep.sum())] + 1j * resid[int(vp.keep.sum()) :]).T
-        )
-        s_known = max(s_est, 1e-5 * float(np.max(np.abs(b.H))))
-    added: list[float] = []
-    for _ in range(int(add_modes)):
-        f_res = b.frequency_hz[vp.keep]
-        r_c = (resid[: f_res.size] + 1j * resid[f_res.size :]).T
-        peaks, excess, s_used = residual_peaks(f_res, r_c, sigma=s_known)
-        if peaks.size == 0:
-            break
-        n_now = full.size if symmetric else full.size // 2
-        lam_now = full[:n_now]
-        fp = float(peaks[np.argmax(excess)])
-        near = np.argsort(np.abs(frequency_of(lam_now) - fp))[:2]
-        zeta0 = float(np.median(damping_of(lam_now[near]))) if lam_now.size else 0.01
-        w0 = 2 * np.pi * fp
-        new = -zeta0 * w0 + 1j * w0 * np.sqrt(1 - zeta0**2)
-        partners = None if symmetric else full[n_now:]
-        opt_c, full_c = _insert_mode(vp, lam_now, partners, new, symmetric, max_nfev)
-        cand = full_c[: n_now + 1]
-        _d, _coef_c, resid_c = vp.solve(full_c)
-        gain = (np.sum(resid**2) - np.sum(resid_c**2)) / s_used**2
-        dof = (2 + 2 * vp.n_rhs) * (1 if symmetric else 2)
-        lam_c = full_c[: cand.size]
-        ok = gain > chi2.isf(1e-6, dof) and np.all(lam_c.real < 0) and np.all(np.diff(np.sort(lam_c.imag)) > 0)
-        if not ok:
-            break
-        opt, full, resid = opt_c, full_c, resid_c
-        added.append(fp)
-        warnings.append(
-            f"poleres: mode added near {fp:.4g} Hz from the fit error (not in the start; likelihood-ratio "
-            f"{gain:.0f} > chi2 {dof} dof) in {band_txt}"
-        )
+    opt, full = fit_poles(vp, lam0, symmetric, max_nfev)
+    opt, full, added, add_warnings = _add_modes(b, vp, opt, full, symmetric, sigma, int(add_modes), max_nfev)
+    warnings += add_warnings
     n = full.size if symmetric else full.size // 2
     perm = np.argsort(full[:n].imag)
     full = full[perm] if symmetric else np.r_[full[:n][perm], full[n:][perm]]
     lam = full[:n]
-    if opt.status <= 0:
-        warnings.append(f"poleres: optimizer stopped before converging ({opt.message}) in {band_txt}, {n} modes")
-    bad = (lam.real >= 0) | (lam.imag < 2 * np.pi * b.band_hz[0]) | (lam.imag > 2 * np.pi * b.band_hz[1])
-    for k in np.flatnonzero(bad):
-        warnings.append(
-            f"poleres: mode {k + 1} moved to {frequency_of(lam[k : k + 1])[0]:.4g} Hz, "
-            f"zeta {damping_of(lam[k : k + 1])[0]:.3g} (unstable or outside {band_txt}), {n} modes"
-        )
-    half = np.abs(lam) * np.maximum(damping_of(lam), 2e-3)
-    order = np.argsort(lam.imag)
-    for a, c in itertools.pairwise(order):
-        if abs(lam[c] - lam[a]) < 0.2 * max(half[a], half[c]):
-            warnings.append(
-                f"poleres: modes at {frequency_of(lam[[a]])[0]:.5g} and {frequency_of(lam[[c]])[0]:.5g} Hz "
-                f"converged onto each other in {band_txt}, {n} modes: duplicated pole"
-            )
-    design, coef, resid = vp.solve(full)
-    g = vp.projected_derivatives(full, design)
-    jtj = vp.normal_matrix(g, coef)
-    if sigma is not None:
-        s, source = float(sigma), "given"
-    elif b.noise_g:
-        s, source = float(b.noise_g) / np.sqrt(2.0), "data"
-    else:
-        dof = max(resid.size - coef.size - 2 * full.size, 1)
-        s, source = float(np.sqrt(np.sum(resid**2) / dof)), "residual"
-    cov = np.linalg.pinv(jtj, rcond=1e-15, hermitian=True) * s**2
-    std_f, std_z = delta_method(full, cov)
+    warnings += _pole_warnings(b, lam, opt)
+    std_f, std_z, s, source = _pole_std(b, vp, full, sigma)
     fit = lsfd(b, full, residuals=residuals, symmetric=symmetric)
     warnings += missing_peaks(b, lam, "poleres", f"{n} modes")
     info: dict[str, Any] = {
@@ -216,6 +135,21 @@ def poleres(
     }
     if not symmetric:
         info["partner_poles"] = full[n:]
+    std = (std_f[:n], std_z[:n])
+    return _result(b, lam, fit, std, tuple(ModeWarning.of(w).with_modes(lam) for w in warnings), diagram, info)
+
+
+def _result(
+    band: BandData,
+    lam: NDArray[np.complex128],
+    fit: LSFDResult,
+    std: tuple[NDArray[np.float64], NDArray[np.float64]],
+    warnings: tuple[ModeWarning, ...],
+    diagram: StabilizationDiagram | None,
+    info: dict[str, Any],
+) -> IdentifiedModes:
+    """The result object of the fitted poles ``lam`` (shapes of their first ``lam.size`` LSFD residues)."""
+    n = lam.size
     return IdentifiedModes(
         method="poleres",
         poles=lam,
@@ -224,78 +158,181 @@ def poleres(
         residues=fit.residues[:, :, :n],
         lower_residual=fit.lower_residual,
         upper_residual=fit.upper_residual,
-        kind=b.kind,
-        band_hz=b.band_hz,
+        kind=band.kind,
+        band_hz=band.band_hz,
         order=2 * n,
-        std_frequency_hz=std_f[:n],
-        std_damping_ratio=std_z[:n],
-        warnings=tuple(warnings),
-        diagram=st.diagram if start is None else (start.diagram if isinstance(start, IdentifiedModes) else None),
-        labels=b.labels,
+        std_frequency_hz=std[0],
+        std_damping_ratio=std[1],
+        warnings=warnings,
+        diagram=diagram,
+        labels=band.labels,
         info=info,
     )
 
 
-def _optimize(
-    vp: VarPro,
-    lam0: NDArray[np.complex128],
-    symmetric: bool,
-    max_nfev: int,
-    partners: NDArray[np.complex128] | None = None,
-    free: NDArray[np.intp] | None = None,
-) -> tuple[Any, NDArray[np.complex128]]:
-    """Least-squares fit of the poles from ``lam0`` (upper half-plane).
+def _check_options(partner: str, max_nfev: int, add_modes: int) -> None:
+    """One error per bad option, naming it."""
+    if partner not in PARTNERS:
+        raise ParameterError(f"partner {partner!r} must be one of {PARTNERS}")
+    if max_nfev < 1:
+        raise ParameterError(f"max_nfev {max_nfev}: must be >= 1")
+    if int(add_modes) != add_modes or add_modes < 0:
+        raise ParameterError(f"add_modes {add_modes}: must be an integer >= 0")
 
-    When not symmetric the partners (default ``conj(lam0)``) follow ``lam0`` in the pole list.
-    ``free`` lists the poles (indices into that list) that move; default all.
-    """
-    if symmetric:
-        full0 = np.asarray(lam0, dtype=complex)
+
+def _check_start(lam0: NDArray[np.complex128], band: BandData) -> None:
+    """Starting poles must exist, be stable and lie in the upper half-plane."""
+    if lam0.size == 0:
+        raise DataError(f"no starting poles in band {band.band_hz[0]:g}-{band.band_hz[1]:g} Hz")
+    if np.any(lam0.imag <= 0) or np.any(lam0.real >= 0):
+        raise DataError("starting poles must be stable (Re < 0) and in the upper half-plane (Im > 0)")
+
+
+def _start_poles(
+    data: FRFData | tuple[ArrayLike, ArrayLike],
+    start: IdentifiedModes | ArrayLike | None,
+    band: tuple[float, float] | None,
+    kind: str | None,
+    start_options: dict[str, Any] | None,
+) -> tuple[NDArray[np.complex128], list[ModeWarning], StabilizationDiagram | None]:
+    """Starting poles (sorted by frequency), the start's warnings and its stabilization diagram."""
+    if start is None:
+        from bayespelvis.identify.polymax import polymax
+
+        options = {"uncertainty": False, **(start_options or {})}
+        start = polymax(data, band=band, kind=kind, **options)
+    if isinstance(start, IdentifiedModes):
+        lam0 = np.asarray(start.poles, dtype=complex)
+        warnings = [ModeWarning.of(w) for w in start.warnings]
+        diagram = start.diagram
     else:
-        full0 = np.concatenate([lam0, np.conj(lam0) if partners is None else partners])
-    idx = np.arange(full0.size) if free is None else np.asarray(free, dtype=np.intp)
-    h = np.abs(full0[idx]) * np.maximum(np.abs(damping_of(full0[idx])), 1e-4)  # half bandwidths, rad/s
-    scale = np.repeat(h, 2)
+        lam0 = np.atleast_1d(np.asarray(start, dtype=complex))
+        warnings, diagram = [], None
+    return lam0[np.argsort(lam0.imag)], warnings, diagram
 
-    def poles_of(x: NDArray[np.float64]) -> NDArray[np.complex128]:
-        d = x.reshape(-1, 2) * h[:, None]
-        out = full0.copy()
-        out[idx] = full0[idx] + d[:, 0] + 1j * d[:, 1]
-        return out
 
-    cache: dict[str, Any] = {}
+def _drop_duplicate_starts(lam0: NDArray[np.complex128]) -> tuple[NDArray[np.complex128], list[ModeWarning]]:
+    """Starting poles closer than 0.2 half bandwidths to the previous one are dropped (and reported)."""
+    if lam0.size < 2:
+        return lam0, []
+    hb = np.abs(lam0) * np.maximum(damping_of(lam0), 2e-3)
+    dup = np.r_[False, np.abs(np.diff(lam0)) < 0.2 * np.maximum(hb[1:], hb[:-1])]
+    warnings = []
+    for k in np.flatnonzero(dup):
+        fa, fb = frequency_of(lam0[k - 1 : k + 1])
+        msg = f"poleres: starting poles at {fa:.5g} and {fb:.5g} Hz coincide: duplicated pole, one kept"
+        warnings.append(ModeWarning(msg, "duplicated", frequencies_hz=(float(fa),), band_hz=(float(fa), float(fb))))
+    return lam0[~dup], warnings
 
-    def evaluate(x: NDArray[np.float64]) -> Any:
-        key = x.tobytes()
-        if cache.get("key") != key:
-            cache["key"] = key
-            cache["value"] = vp.solve(poles_of(x))
-        return cache["value"]
 
-    def fun(x: NDArray[np.float64]) -> NDArray[np.float64]:
-        _d, _c, resid = evaluate(x)
-        return np.asarray(resid.T.ravel())
+def _mode_noise(band: BandData, vp: VarPro, resid: NDArray[np.float64], sigma: float | None) -> float:
+    """Noise level of the mode-addition test: given, declared (``g / sqrt 2``) or estimated from the fit error.
 
-    def jac(x: NDArray[np.float64]) -> Any:
-        design, coef, _r = evaluate(x)
-        p = poles_of(x)
-        vp.basis_poles = p.size
-        g = vp.projected_derivatives(p, design, idx)
-        return vp.jacobian_operator(g, coef, scale, idx)
+    The estimate is never below 1e-5 of the largest FRF value (what a modal model of a measured
+    structure can be asked for).
+    """
+    if sigma is not None:
+        return float(sigma)
+    if band.noise_g:
+        return float(band.noise_g) / np.sqrt(2.0)
+    n_keep = int(vp.keep.sum())
+    _f, _x, s_est = residual_peaks(band.frequency_hz[vp.keep], (resid[:n_keep] + 1j * resid[n_keep:]).T)
+    return max(s_est, 1e-5 * float(np.max(np.abs(band.H))))
 
-    opt = least_squares(
-        fun,
-        np.zeros(2 * idx.size),
-        jac=jac,
-        method="trf",
-        tr_solver="lsmr",
-        max_nfev=max_nfev,
-        x_scale=1.0,
-        ftol=1e-15,
-        xtol=1e-15,
-        gtol=1e-15,
-    )
-    return opt, poles_of(opt.x)
+
+def _add_modes(
+    band: BandData,
+    vp: VarPro,
+    opt: Any,
+    full: NDArray[np.complex128],
+    symmetric: bool,
+    sigma: float | None,
+    n_add: int,
+    max_nfev: int,
+) -> tuple[Any, NDArray[np.complex128], list[float], list[ModeWarning]]:
+    """Add up to ``n_add`` modes at the strongest peaks of the fit error that pass the likelihood-ratio test."""
+    _d, _c, resid = vp.solve(full)
+    s_known = _mode_noise(band, vp, resid, sigma)
+    band_hz = (float(band.band_hz[0]), float(band.band_hz[1]))
+    added: list[float] = []
+    warnings: list[ModeWarning] = []
+    f_res = band.frequency_hz[vp.keep]
+    for _ in range(n_add):
+        peaks, excess, s_used = residual_peaks(f_res, (resid[: f_res.size] + 1j * resid[f_res.size :]).T, sigma=s_known)
+        if peaks.size == 0:
+            break
+        n_now = full.size if symmetric else full.size // 2
+        fp = float(peaks[np.argmax(excess)])
+        new = _start_at(full[:n_now], fp)
+        opt_c, full_c = _insert_mode(vp, full[:n_now], None if symmetric else full[n_now:], new, symmetric, max_nfev)
+        resid_c = vp.solve(full_c)[2]
+        gain = (np.sum(resid**2) - np.sum(resid_c**2)) / s_used**2
+        dof = (2 + 2 * vp.n_rhs) * (1 if symmetric else 2)
+        lam_c = full_c[: n_now + 1]
+        ok = gain > chi2.isf(ADD_P_VALUE, dof) and np.all(lam_c.real < 0) and np.all(np.diff(np.sort(lam_c.imag)) > 0)
+        if not ok:
+            break
+        opt, full, resid = opt_c, full_c, resid_c
+        added.append(fp)
+        msg = (
+            f"poleres: mode added near {fp:.4g} Hz from the fit error (not in the start; likelihood-ratio "
+            f"{gain:.0f} > chi2 {dof} dof) in band {band_hz[0]:g}-{band_hz[1]:g} Hz"
+        )
+        f_new = float(frequency_of(lam_c[-1:])[0])
+        warnings.append(ModeWarning(msg, "added", frequencies_hz=(f_new,), band_hz=band_hz))
+    return opt, full, added, warnings
+
+
+def _start_at(lam: NDArray[np.complex128], f_hz: float) -> complex:
+    """A pole at ``f_hz`` with the median damping of its two nearest neighbours (1 % without any)."""
+    near = np.argsort(np.abs(frequency_of(lam) - f_hz))[:2]
+    zeta0 = float(np.median(damping_of(lam[near]))) if lam.size else 0.01
+    w0 = 2 * np.pi * f_hz
+    return complex(-zeta0 * w0, w0 * np.sqrt(1 - zeta0**2))
+
+
+def _pole_warnings(band: BandData, lam: NDArray[np.complex128], opt: Any) -> list[ModeWarning]:
+    """Warnings for an optimizer that did not converge, poles out of the band or unstable, coincident poles."""
+    n = lam.size
+    band_hz = (float(band.band_hz[0]), float(band.band_hz[1]))
+    band_txt = f"band {band_hz[0]:g}-{band_hz[1]:g} Hz"
+    out = []
+    if opt.status <= 0:
+        msg = f"poleres: optimizer stopped before converging ({opt.message}) in {band_txt}, {n} modes"
+        out.append(ModeWarning(msg, "numerics", band_hz=band_hz))
+    f, z = frequency_of(lam), damping_of(lam)
+    bad = (lam.real >= 0) | (f < band_hz[0]) | (f > band_hz[1])
+    for k in np.flatnonzero(bad):
+        msg = f"poleres: mode {k + 1} moved to {f[k]:.4g} Hz, zeta {z[k]:.3g} (unstable or outside {band_txt}), "
+        msg += f"{n} modes"
+        out.append(ModeWarning(msg, "moved", frequencies_hz=(float(f[k]),), band_hz=band_hz))
+    half = np.abs(lam) * np.maximum(z, 2e-3)
+    for a, c in itertools.pairwise(np.argsort(lam.imag)):
+        if abs(lam[c] - lam[a]) < 0.2 * max(half[a], half[c]):
+            msg = (
+                f"poleres: modes at {f[a]:.5g} and {f[c]:.5g} Hz converged onto each other in {band_txt}, "
+                f"{n} modes: duplicated pole"
+            )
+            out.append(ModeWarning(msg, "duplicated", frequencies_hz=(float(f[a]), float(f[c])), band_hz=band_hz))
+    return out
+
+
+def _pole_std(
+    band: BandData, vp: VarPro, full: NDArray[np.complex128], sigma: float | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, str]:
+    """Linearized standard deviations of frequency (Hz) and damping of every pole, the noise level and its source."""
+    design, coef, resid = vp.solve(full)
+    jtj = vp.normal_matrix(vp.projected_derivatives(full, design), coef)
+    if sigma is not None:
+        s, source = float(sigma), "given"
+    elif band.noise_g:
+        s, source = float(band.noise_g) / np.sqrt(2.0), "data"
+    else:
+        dof = max(resid.size - coef.size - 2 * full.size, 1)
+        s, source = float(np.sqrt(np.sum(resid**2) / dof)), "residual"
+    cov = np.linalg.pinv(jtj, rcond=1e-15, hermitian=True) * s**2
+    std_f, std_z = delta_method(full, cov)
+    return std_f, std_z, s, source
 
 
 def _insert_mode(
@@ -316,11 +353,11 @@ def _insert_mode(
         cand = np.r_[lam, trial]
         part = None if symmetric or partners is None else np.r_[partners, np.conj(trial)]
         free = np.array([n]) if symmetric else np.array([n, 2 * n + 1])
-        opt, full = _optimize(vp, cand, symmetric, 15, part, free=free)
+        opt, full = fit_poles(vp, cand, symmetric, 15, part, free=free)
         if best is None or opt.cost < best[0]:
             best = (float(opt.cost), full)
-    assert best is not None
+    assert best is not None  # three starts were tried
     full = best[1]
     if symmetric:
-        return _optimize(vp, full, True, max_nfev)
-    return _optimize(vp, full[: n + 1], False, max_nfev, full[n + 1 :])
+        return fit_poles(vp, full, True, max_nfev)
+    return fit_poles(vp, full[: n + 1], False, max_nfev, full[n + 1 :])

@@ -14,7 +14,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["STATUS_CODES", "IdentifiedModes", "StabilizationDiagram", "damping_of", "frequency_of"]
+from bayespelvis.errors import ParameterError
+
+__all__ = [
+    "STATUS_CODES",
+    "WARNING_KINDS",
+    "IdentifiedModes",
+    "ModeWarning",
+    "StabilizationDiagram",
+    "damping_of",
+    "frequency_of",
+]
 
 #: Stabilization status of a pole relative to the previous order.
 STATUS_CODES = {
@@ -24,6 +34,93 @@ STATUS_CODES = {
     "v": "frequency and vector stable",
     "s": "stable in frequency, damping and vector",
 }
+
+
+#: What a :class:`ModeWarning` is about.
+WARNING_KINDS = {
+    "merged": "two modes had merged into one stable pole; split by the fit-error test",
+    "added": "a mode not in the stabilization diagram, added where the fit error exceeded the noise",
+    "fit_error": "the fit error exceeds the noise around a mode: a missing mode or a biased pole",
+    "missing": "a CMIF peak with no mode near it",
+    "unstable": "a pole stable at too few orders, not selected",
+    "duplicated": "two poles of one mode, one kept",
+    "close": "two modes within one half bandwidth",
+    "moved": "a pole that moved out of the band or became unstable",
+    "unchecked": "poles returned without a stabilization check (a single order)",
+    "numerics": "an optimizer or basis that did not behave (no convergence, rank deficiency, skipped orders)",
+    "other": "a warning passed on from elsewhere (e.g. a start given as text)",
+}
+
+
+class ModeWarning(str):
+    """A warning of an estimator: its text, plus what it is about in structured fields.
+
+    A ``ModeWarning`` is the message itself (a ``str``: ``"missing mode" in w``, ``print(w)`` and JSON
+    work as for text), with attributes a program can test instead of parsing numbers from the text.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`WARNING_KINDS`.
+    frequencies_hz : tuple of float, Hz
+        The frequencies the warning is about (for ``"merged"``: the two modes' frequencies).
+    band_hz : (float, float), Hz
+        The frequency region concerned (a fit-error region, a sub-band, the band).
+    modes : tuple of int
+        1-based numbers of the result's modes concerned (empty when none, e.g. a CMIF peak with no mode).
+    """
+
+    kind: str
+    frequencies_hz: tuple[float, ...]
+    band_hz: tuple[float, float]
+    modes: tuple[int, ...]
+
+    def __new__(
+        cls,
+        message: str,
+        kind: str,
+        frequencies_hz: tuple[float, ...] = (),
+        band_hz: tuple[float, float] = (float("nan"), float("nan")),
+        modes: tuple[int, ...] = (),
+    ) -> ModeWarning:
+        if kind not in WARNING_KINDS:
+            raise ParameterError(f"warning kind {kind!r} must be one of {tuple(WARNING_KINDS)}")
+        obj = super().__new__(cls, message)
+        obj.kind = kind
+        obj.frequencies_hz = tuple(float(f) for f in frequencies_hz)
+        obj.band_hz = (float(band_hz[0]), float(band_hz[1]))
+        obj.modes = tuple(int(m) for m in modes)
+        return obj
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (ModeWarning, (str(self), self.kind, self.frequencies_hz, self.band_hz, self.modes))
+
+    @classmethod
+    def of(cls, warning: str) -> ModeWarning:
+        """``warning`` itself if it is a ModeWarning, else the text as a warning of kind ``"other"``."""
+        return warning if isinstance(warning, ModeWarning) else cls(str(warning), "other")
+
+    def with_modes(self, poles: NDArray[np.complex128]) -> ModeWarning:
+        """The same warning with ``modes``: the 1-based modes of ``poles`` at its frequencies (within 0.5 %)."""
+        if not self.frequencies_hz or self.kind == "missing":
+            return self
+        f = frequency_of(np.asarray(poles))
+        found = []
+        for fw in self.frequencies_hz:
+            j = int(np.argmin(np.abs(f - fw))) if f.size else -1
+            if j >= 0 and abs(f[j] - fw) <= 5e-3 * fw:
+                found.append(j + 1)
+        return ModeWarning(str(self), self.kind, self.frequencies_hz, self.band_hz, tuple(sorted(set(found))))
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (``message``, ``kind``, ``frequencies_hz``, ``band_hz``, ``modes``)."""
+        return {
+            "message": str(self),
+            "kind": self.kind,
+            "frequencies_hz": list(self.frequencies_hz),
+            "band_hz": list(self.band_hz),
+            "modes": list(self.modes),
+        }
 
 
 def frequency_of(poles: NDArray[np.complex128]) -> NDArray[np.float64]:
@@ -117,9 +214,10 @@ class IdentifiedModes:
         Model order the poles come from (highest order of their clusters for PolyMAX).
     std_frequency_hz, std_damping_ratio : (n_modes,) ndarray
         Linearized output-error (Cramer-Rao-type) standard deviations; NaN when not computed.
-    warnings : tuple of str
-        Everything the estimator could not vouch for (missing, duplicated or
-        unstable poles), each with the band and the orders.
+    warnings : tuple of ModeWarning (str)
+        Everything the estimator could not vouch for (merged, missing, duplicated or
+        unstable poles), each with the band and the orders in its text and its kind,
+        frequencies, region and mode numbers as fields (:class:`ModeWarning`).
     diagram : StabilizationDiagram or None
     labels : tuple of str
         FRF labels (rows of ``shapes``).
@@ -139,7 +237,7 @@ class IdentifiedModes:
     order: int
     std_frequency_hz: NDArray[np.float64]
     std_damping_ratio: NDArray[np.float64]
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[ModeWarning, ...] = ()
     diagram: StabilizationDiagram | None = None
     labels: tuple[str, ...] = ()
     info: dict[str, Any] = field(default_factory=dict)

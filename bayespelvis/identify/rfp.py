@@ -14,13 +14,15 @@ rounding error at the true order.
 
 from __future__ import annotations
 
+from typing import Any
+
 from numpy.typing import ArrayLike
 
 from bayespelvis.frf.data import FRFData
-from bayespelvis.identify._input import check_orders, prepare
+from bayespelvis.identify._input import prepare
 from bayespelvis.identify._pipeline import identify_rational
+from bayespelvis.identify.options import RationalOptions, resolve_options
 from bayespelvis.identify.results import IdentifiedModes
-from bayespelvis.identify.stabilization import SelectionCriteria, StabilityCriteria
 
 __all__ = ["rfp"]
 
@@ -28,43 +30,32 @@ __all__ = ["rfp"]
 def rfp(
     data: FRFData | tuple[ArrayLike, ArrayLike],
     band: tuple[float, float] | None = None,
-    order_max: int = 60,
-    order_min: int | None = 2,
-    order_step: int = 1,
-    weighting: str | ArrayLike = "uniform",
-    stability: StabilityCriteria | None = None,
-    selection: SelectionCriteria | None = None,
-    residuals: tuple[str, ...] = ("lower", "upper"),
-    uncertainty: bool = True,
-    sigma: float | None = None,
+    options: RationalOptions | None = None,
+    *,
     kind: str | None = None,
-    subbands: str | list[tuple[float, float]] | None = "auto",
-    subband_ratio: float = 4.0,
-    noise_compensation: bool | float = True,
-    lsfd_partner: str = "conjugate",
+    **overrides: Any,
 ) -> IdentifiedModes:
     """Identify modes with the two-step global RFP.
 
-    Parameters are those of :func:`~bayespelvis.identify.polymax.polymax`; ``order_max``
-    is the denominator degree (number of poles). ``order_min=None`` (or equal to
-    ``order_max``) fits that one order without a stabilization diagram: every stable
-    pole in the band is returned, with a warning that none was checked.
+    Parameters
+    ----------
+    data : FRFData or (frequency_hz, H)
+        FRFs (n_out, n_freq) or (n_out, n_in, n_freq) of any type (declared by the data).
+    band : (f_min, f_max), Hz, optional
+        Default: the whole axis.
+    options : RationalOptions, optional
+        All settings; the defaults and meaning are those of :func:`~bayespelvis.identify.polymax.polymax`.
+        Here ``order_max`` is the denominator degree (number of poles); ``order_min=None`` (or equal to
+        ``order_max``) fits that one order without a stabilization diagram: every stable pole in the
+        band is returned, with a warning that none was checked.
+    kind : str, optional
+        FRF type of a ``(frequency_hz, H)`` pair.
+    **overrides
+        Fields of :class:`~bayespelvis.identify.options.RationalOptions`, overriding ``options``.
+
+    Returns
+    -------
+    IdentifiedModes
     """
-    b = prepare(data, band, kind=kind)
-    orders = check_orders(order_max if order_min is None else order_min, order_max, order_step)
-    return identify_rational(
-        "rfp",
-        "chebyshev",
-        b,
-        orders,
-        weighting,
-        stability or StabilityCriteria(),
-        selection or SelectionCriteria(),
-        residuals,
-        uncertainty,
-        sigma,
-        subbands,
-        subband_ratio,
-        noise_compensation,
-        lsfd_partner,
-    )
+    opts = resolve_options(options, overrides)
+    return identify_rational("rfp", "chebyshev", prepare(data, band, kind=kind), opts)

@@ -34,7 +34,7 @@ from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
 from bayespelvis.errors import ParameterError
-from bayespelvis.identify.results import StabilizationDiagram, damping_of, frequency_of
+from bayespelvis.identify.results import ModeWarning, StabilizationDiagram, damping_of, frequency_of
 from bayespelvis.modal.tracking import mac_matrix
 
 #: Poles within this fraction of the band's upper edge are dropped (edge roots, not modes).
@@ -164,7 +164,7 @@ def _distance(p: NDArray[np.complex128], v: NDArray[np.complex128], sel: Selecti
 
 def select_poles(
     diagram: StabilizationDiagram, selection: SelectionCriteria, method: str
-) -> tuple[StabilizationDiagram, NDArray[np.intp], list[tuple[float, str]]]:
+) -> tuple[StabilizationDiagram, NDArray[np.intp], list[ModeWarning]]:
     """Cluster the stable poles and pick one pole per physical mode.
 
     Returns
@@ -173,8 +173,8 @@ def select_poles(
         With ``cluster`` and ``selected`` filled in.
     index : (n_modes,) ndarray of int
         Indices (into the diagram's poles) of the selected poles, by frequency.
-    warnings : list of (frequency_hz, message)
-        Each warning with the frequency it is about (so that a caller analysing
+    warnings : list of ModeWarning
+        Each with the frequency it is about (so that a caller analysing
         sub-bands can keep those in the part it answers for).
     """
     from dataclasses import replace
@@ -184,16 +184,38 @@ def select_poles(
     stable = np.flatnonzero(diagram.status == "s")
     cluster = np.full(diagram.poles.size, -1)
     selected = np.zeros(diagram.poles.size, dtype=bool)
-    warnings: list[tuple[float, str]] = []
+    warnings: list[ModeWarning] = []
     need = selection.min_count(diagram.orders.size)
+    band_hz = (float(diagram.band_hz[0]), float(diagram.band_hz[1]))
     if stable.size == 0:
-        warnings.append((float("nan"), f"{method}: no stable pole in {band}, {span}"))
+        warnings.append(ModeWarning(f"{method}: no stable pole in {band}, {span}", "unstable", band_hz=band_hz))
         return replace(diagram, cluster=cluster, selected=selected), np.zeros(0, dtype=np.intp), warnings
     if stable.size == 1:
         labels = np.array([1])
     else:
         d = _distance(diagram.poles[stable], diagram.shapes[:, stable], selection)
         labels = fcluster(linkage(squareform(d, checks=False), method="complete"), t=1.0, criterion="distance")
+    chosen = _representatives(diagram, stable, labels, cluster, need, method, warnings)
+    idx = np.array(sorted(chosen, key=lambda i: diagram.poles[i].imag), dtype=np.intp)
+    idx = _merge_duplicates(diagram, idx, cluster, selection, method, band, warnings)
+    selected[idx] = True
+    warnings += _close_modes(diagram, idx, selection, f"{method}: ", f"{band}, {span}")
+    return replace(diagram, cluster=cluster, selected=selected), idx, warnings
+
+
+def _representatives(
+    diagram: StabilizationDiagram,
+    stable: NDArray[np.intp],
+    labels: NDArray[np.int_],
+    cluster: NDArray[np.int_],
+    need: int,
+    method: str,
+    warnings: list[ModeWarning],
+) -> list[int]:
+    """One pole per cluster stable at ``need`` orders or more (``cluster`` and ``warnings`` filled in)."""
+    band = f"band {diagram.band_hz[0]:g}-{diagram.band_hz[1]:g} Hz"
+    span = f"orders {diagram.orders.min()}-{diagram.orders.max()}"
+    band_hz = (float(diagram.band_hz[0]), float(diagram.band_hz[1]))
     chosen: list[int] = []
     for c in np.unique(labels):
         members = stable[labels == c]
@@ -201,46 +223,43 @@ def select_poles(
         f_med = float(np.median(frequency_of(diagram.poles[members])))
         if n_orders < need:
             if n_orders >= max(2, need // 2):
-                warnings.append(
-                    (
-                        f_med,
-                        f"{method}: pole near {f_med:.4g} Hz stable at only {n_orders} orders (< {need}) in {band}, "
-                        f"{span}: unstable across orders, not selected",
-                    )
+                msg = (
+                    f"{method}: pole near {f_med:.4g} Hz stable at only {n_orders} orders (< {need}) in {band}, "
+                    f"{span}: unstable across orders, not selected"
                 )
+                warnings.append(ModeWarning(msg, "unstable", frequencies_hz=(f_med,), band_hz=band_hz))
             continue
         cluster[members] = len(chosen)
-        top = diagram.order[members].max()
-        at_top = members[diagram.order[members] == top]
+        at_top = members[diagram.order[members] == diagram.order[members].max()]
         counts = np.bincount(diagram.order[members])
         if counts.max() > 1:
-            o = int(np.argmax(counts))
-            warnings.append(
-                (
-                    f_med,
-                    f"{method}: {counts.max()} poles near {f_med:.4g} Hz at order {o} in {band}: duplicated pole, "
-                    "one kept",
-                )
+            msg = (
+                f"{method}: {counts.max()} poles near {f_med:.4g} Hz at order {int(np.argmax(counts))} in {band}: "
+                "duplicated pole, one kept"
             )
+            warnings.append(ModeWarning(msg, "duplicated", frequencies_hz=(f_med,), band_hz=band_hz))
         med = np.median(diagram.poles[members].real) + 1j * np.median(diagram.poles[members].imag)
         chosen.append(int(at_top[np.argmin(np.abs(diagram.poles[at_top] - med))]))
-    idx = np.array(sorted(chosen, key=lambda i: diagram.poles[i].imag), dtype=np.intp)
-    idx = _merge_duplicates(diagram, idx, cluster, selection, method, band, warnings)
-    selected[idx] = True
+    return chosen
+
+
+def _close_modes(
+    diagram: StabilizationDiagram, idx: NDArray[np.intp], selection: SelectionCriteria, prefix: str, where: str
+) -> list[ModeWarning]:
+    """Warnings for neighbouring selected modes within one half bandwidth of each other."""
     p = diagram.poles[idx]
     half = np.abs(p) * np.maximum(damping_of(p), selection.zeta_floor)
+    out = []
     for a in range(idx.size - 1):
-        gap = abs(p[a + 1] - p[a])
-        if gap < max(half[a], half[a + 1]):
+        if abs(p[a + 1] - p[a]) < max(half[a], half[a + 1]):
             fa, fb = frequency_of(p[a : a + 2])
-            warnings.append(
-                (
-                    float(fa),
-                    f"{method}: modes at {fa:.5g} and {fb:.5g} Hz lie within one half bandwidth in {band}, {span}: "
-                    "one mode split in two, or two modes that may not be separated",
-                )
+            msg = (
+                f"{prefix}modes at {fa:.5g} and {fb:.5g} Hz lie within one half bandwidth in {where}: "
+                "one mode split in two, or two modes that may not be separated"
             )
-    return replace(diagram, cluster=cluster, selected=selected), idx, warnings
+            band_hz = (float(diagram.band_hz[0]), float(diagram.band_hz[1]))
+            out.append(ModeWarning(msg, "close", frequencies_hz=(float(fa), float(fb)), band_hz=band_hz))
+    return out
 
 
 def _merge_duplicates(
@@ -250,7 +269,7 @@ def _merge_duplicates(
     selection: SelectionCriteria,
     method: str,
     band: str,
-    warnings: list[tuple[float, str]],
+    warnings: list[ModeWarning],
 ) -> NDArray[np.intp]:
     """Keep one of two selected poles closer than ``cluster_width`` half bandwidths (the larger cluster's).
 
@@ -269,10 +288,12 @@ def _merge_duplicates(
                 drop = a if size[0] < size[1] else a + 1
                 f_pair = frequency_of(p[a : a + 2])
                 warnings.append(
-                    (
-                        float(f_pair[0]),
+                    ModeWarning(
                         f"{method}: two selected poles at {f_pair[0]:.5g} and {f_pair[1]:.5g} Hz in {band} are closer "
                         f"than {selection.cluster_width} half bandwidths: duplicated pole, one kept",
+                        "duplicated",
+                        frequencies_hz=(float(f_pair[0]), float(f_pair[1])),
+                        band_hz=(float(diagram.band_hz[0]), float(diagram.band_hz[1])),
                     )
                 )
                 keep.pop(drop)

@@ -41,6 +41,7 @@ def test_identify_json(capsys, uff_file, method):
     m = obj["modes"][0]
     assert {"mode_shape_re", "mode_shape_im", "std_frequency_hz", "std_damping_ratio"} <= set(m)
     assert len(m["mode_shape_re"]) == 4 and isinstance(obj["warnings"], list)
+    assert [w["message"] for w in obj["warnings_detail"]] == obj["warnings"]
 
 
 def test_identify_table_and_plot(capsys, uff_file, tmp_path):
@@ -118,6 +119,7 @@ def test_identify_errors_are_one_line(capsys, tmp_path, uff_file, what, match):
         (["--order-min", "30", "--order-max", "20"], r"--order-min 30: must lie in 1\.\.--order-max \(20\)"),
         (["--band", "100", "50"], r"--band 100 50: lower edge must be below upper edge"),
         (["--add-modes", "-1"], r"--add-modes -1: must be >= 0"),
+        (["--partner", "both"], r"argument --partner: invalid choice: 'both'"),
         (["--method", "ssi"], r"argument --method: invalid choice: 'ssi'"),
     ],
 )

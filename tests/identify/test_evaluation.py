@@ -51,3 +51,13 @@ def test_the_two_truths_agree_without_frequency_dependence_and_differ_as_documen
     t7 = pelvis_truths(model, CASES[7].theta(model))
     assert_allclose(t7["fixed_point"].frequency_hz[7], 27.999, atol=1e-3)
     assert_allclose(t7["exact"].frequency_hz[7], 28.132, atol=1e-3)
+
+
+def test_the_mode_switch_detector_flags_exchanged_shapes_and_not_a_correct_pairing(model):
+    """Exact poles with the shapes of modes 15 and 16 exchanged: a switch of 15/16, and nothing else."""
+    truth = pelvis_truths(model, CASES[1].theta(model))["exact"]
+    assert compare(_identified(truth.poles, truth.shapes), truth).switched == ()
+    swapped = truth.shapes.copy()
+    swapped[:, [14, 15]] = swapped[:, [15, 14]]
+    c = compare(_identified(truth.poles, swapped), truth)
+    assert c.n_found == 18 and c.switched == (15, 16)

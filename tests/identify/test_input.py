@@ -71,6 +71,10 @@ def test_check_orders(args, match):
         ({"subbands": [(50.0, 500.0)]}, r"must lie inside the band"),
         ({"lsfd_partner": "other"}, r"lsfd_partner 'other' must be one of"),
         ({"noise_compensation": -1.0}, r"noise_compensation -1.0"),
+        ({"add_modes": -1}, r"add_modes -1: must be an integer >= 0"),
+        ({"sigma": 0.0}, r"sigma 0.0: must be positive"),
+        ({"residuals": ("middle",)}, r"residual terms \['middle'\] must be 'lower' or 'upper'"),
+        ({"order_maxx": 20}, r"unknown option 'order_maxx'; the options are \["),
     ],
 )
 def test_estimator_options_are_checked(kwargs, match):

@@ -53,21 +53,23 @@ def test_free_partners_fit_a_system_without_conjugate_symmetry():
     lo = np.array([1.0 - 2j * np.pi * 59, 2.0 - 2j * np.pi * 128])
     res = rng.normal(size=(4, 4)) + 1j * rng.normal(size=(4, 4))
     h = modal_synthesis(w, np.r_[up, lo], res, symmetric=False)
-    free = poleres((F, h), start=up * 1.001, partner="free")
+    free = poleres((F, h), start=up * 1.001, partner="free", add_modes=0)
     assert_allclose(free.poles, up, rtol=1e-8)
     # the partner poles lie off the data's (positive) frequencies; their effect is smooth and partly taken
     # up by the residual terms, so they are determined only roughly
     assert_allclose(free.info["partner_poles"], lo, rtol=0.05)
-    conj = poleres((F, h), start=up * 1.001, partner="conjugate")
+    conj = poleres((F, h), start=up * 1.001, partner="conjugate", add_modes=0)
     assert np.max(np.abs(conj.poles - up) / np.abs(up)) > 100 * np.max(np.abs(free.poles - up) / np.abs(up))
 
 
 def test_a_mode_missing_from_the_start_is_added_and_reported():
     data, poles, _ = modal_system(F, MODES, ZETAS, n_out=4, seed=1, noise_rel=1e-4)
-    r = poleres(data, start=poles[[0, 2]], add_modes=2)
+    r = poleres(data, start=poles[[0, 2]], partner="conjugate", add_modes=2)
     assert r.n_modes == 3
     assert_allclose(r.poles, poles, rtol=1e-4)
     assert r.info["added_modes_hz"] and any("mode added near" in w for w in r.warnings)
+    added = [w for w in r.warnings if w.kind == "added"]
+    assert len(added) == 1 and added[0].modes == (2,), added
 
 
 def test_poleres_default_start_is_polymax():

@@ -7,7 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from bayespelvis.frf.data import simulate
-from bayespelvis.identify import polymax
+from bayespelvis.identify import RationalOptions, polymax
 from bayespelvis.identify.evaluation import compare, pelvis_truths
 from bayespelvis.identify.lsfd import modal_synthesis
 from bayespelvis.modal.tracking import mac_matrix
@@ -18,7 +18,6 @@ FREQUENCY_RTOL_CLEAN = 1e-6
 DAMPING_RTOL_CLEAN = 1e-3
 # the issue's checks against the exact poles
 ISSUE_FREQUENCY_PCT_CLEAN, ISSUE_DAMPING_PCT_CLEAN, ISSUE_MAC_CLEAN = 0.01, 0.5, 0.999
-ISSUE_FREQUENCY_PCT_NOISY, ISSUE_DAMPING_PCT_NOISY, ISSUE_DAMPING_SD_NOISY, ISSUE_MAC_NOISY = 0.05, 2.0, 3.0, 0.99
 
 
 @pytest.mark.parametrize("kind", ["receptance", "mobility", "accelerance"])
@@ -79,7 +78,10 @@ def test_the_diagram_marks_the_selected_poles(case7_clean):
     assert d.poles.size == d.order.size == d.status.size == d.shapes.shape[1] == d.cluster.size
     assert np.sum(d.selected) == r.n_modes
     assert set(d.status[d.selected]) == {"s"}
-    assert_allclose(np.sort(d.poles[d.selected]), np.sort(r.poles))
+    assert_allclose(np.sort(d.poles[d.selected]), np.sort(r.info["selected_poles"]))
+    # the refinement moves each selected pole by a small fraction of its half bandwidth on noise-free data
+    half = np.abs(r.poles) * np.maximum(r.damping_ratio, 2e-3)
+    assert np.all(np.abs(np.sort_complex(r.poles) - np.sort_complex(d.poles[d.selected])) < 0.05 * half)
 
 
 def _check(result, truth, freq_pct, damp_pct, mac_min, damp_sd=None):
@@ -95,7 +97,7 @@ def _check(result, truth, freq_pct, damp_pct, mac_min, damp_sd=None):
 
 
 def test_polymax_case7_noise_free_recovers_the_18_exact_poles(model, case7_clean):
-    r = polymax(case7_clean, lsfd_partner="independent")
+    r = polymax(case7_clean)
     _check(r, pelvis_truths(model, CASES[7].theta(model))["exact"], 0.01, 0.5, 0.999)
 
 
@@ -103,39 +105,18 @@ def test_polymax_case7_noise_free_recovers_the_18_exact_poles(model, case7_clean
 @pytest.mark.parametrize("case", range(1, 8))
 def test_polymax_noise_free_all_cases(model, case):
     theta = CASES[case].theta(model)
-    r = polymax(simulate(model, theta, "modal"), lsfd_partner="independent")
+    r = polymax(simulate(model, theta, "modal"))
     _check(r, pelvis_truths(model, theta)["exact"], ISSUE_FREQUENCY_PCT_CLEAN, ISSUE_DAMPING_PCT_CLEAN, ISSUE_MAC_CLEAN)
 
 
-def test_polymax_case7_noisy_never_silently_misses_a_mode(model, case7_noisy):
-    """Every exact pole is found within the issue's tolerances, or a warning names its neighbourhood."""
-    r = polymax(case7_noisy, lsfd_partner="independent")
-    truth = pelvis_truths(model, CASES[7].theta(model))["exact"]
-    c = compare(r, truth)
-    assert c.n_found >= 16
-    text = " ".join(r.warnings)
-    for k in np.flatnonzero(~c.found):
-        f = truth.frequency_hz[k]
-        assert any(abs(float(tok) - f) < 0.02 * f for tok in _numbers(text)), (f, r.warnings)
-    ok = c.found & (np.abs(c.frequency_error_pct) <= ISSUE_FREQUENCY_PCT_NOISY)
-    assert np.sum(ok) >= 16
+# the noisy pelvis at the defaults, and the warning that names a merged pair by its mode: test_defaults.py
 
 
-def _numbers(text):
-    import re
-
-    return [float(x) for x in re.findall(r"\d+\.\d+|\d+", text)]
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("case", range(1, 8))
-def test_polymax_noisy_all_cases_never_silently_miss_a_mode(model, case):
-    theta = CASES[case].theta(model)
-    data = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(2007 + case))
-    r = polymax(data, lsfd_partner="independent")
-    truth = pelvis_truths(model, theta)["exact"]
-    c = compare(r, truth)
-    text = " ".join(r.warnings)
-    for k in np.flatnonzero(~c.found):
-        f = truth.frequency_hz[k]
-        assert any(abs(float(tok) - f) < 0.02 * f for tok in _numbers(text)), (f, r.warnings)
+def test_options_object_and_keywords_give_the_same_fit():
+    f = np.linspace(0.0, 300.0, 1201)
+    data, _, _ = modal_system(f, [40.0, 95.0, 180.0], [0.01, 0.02, 0.01], n_out=4)
+    by_keywords = polymax(data, order_max=20, subbands=None)
+    by_object = polymax(data, options=RationalOptions(order_max=20, subbands=None))
+    overridden = polymax(data, options=RationalOptions(order_max=40), order_max=20, subbands=None)
+    assert_allclose(by_object.poles, by_keywords.poles, rtol=0)
+    assert_allclose(overridden.poles, by_keywords.poles, rtol=0)
