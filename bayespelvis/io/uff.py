@@ -6,7 +6,19 @@ that direction), one dataset 2411 (the nodes: coordinates in metres, each with
 its displacement coordinate system) and one dataset 58 per FRF (function type
 4, FRF; abscissa Hz; ordinate displacement/velocity/acceleration over force;
 complex double precision, binary 58b by default so that values read back
-bit-identical). ID lines carry the label and ``key=value`` provenance.
+bit-identical). ID lines carry the label and ``key=value`` provenance: line 3
+the Eq. 8 noise amplitude ``g=`` (in the FRFs' unit), line 4 the FRF kind and
+count ``n_frf=``. Files are written atomically (:mod:`bayespelvis.io.files`).
+
+Reading takes complex FRFs over frequency only and refuses, in one line naming
+the dataset and the value, what would otherwise be analysed as garbage: other
+function types (time responses, spectra), ordinates that are not displacement,
+velocity or acceleration over force, real-only values, several references,
+repeated channels or labels, a truncated file (a last dataset without its
+closing ``-1``, fewer values than a header says, fewer FRFs than ``n_frf=``),
+values that are not finite or absurd, and a ``g=`` that is not a positive finite
+number below the largest ``|H|``. An unknown (0) abscissa or denominator type is
+accepted as frequency / force with a warning that says so.
 """
 
 from __future__ import annotations
@@ -21,7 +33,8 @@ import numpy as np
 import pyuff
 
 from bayespelvis.errors import DataError, first_line
-from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.data import FRFData, check_frequency_axis
+from bayespelvis.io.files import atomic_output, check_output_path
 
 __all__ = ["read_uff", "write_uff"]
 
@@ -41,7 +54,7 @@ def _meta_line(items: dict[str, Any]) -> str:
 
 
 def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) -> Path:
-    """Write FRFs to a UFF file (overwrites it).
+    """Write FRFs to a UFF file (replaces a regular file of that name).
 
     Parameters
     ----------
@@ -55,15 +68,31 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
     -------
     Path
         The file written. The file is written under a temporary name and moved
-        in place, so an interrupted write never leaves a truncated file.
+        in place (:func:`bayespelvis.io.files.atomic_output`), so an interrupted
+        write never leaves a truncated file.
+
+    Raises
+    ------
+    DataError
+        If the FRF kind cannot be written (``"unknown"``).
+    ParameterError
+        If ``path`` exists and is not a regular file (a device, a folder), or cannot be written.
     """
-    p = Path(path)
     if data.kind not in _ORDINATE_TYPE:
         raise DataError(f"cannot write FRFs of kind {data.kind!r} to UFF 58")
-    tmp = p.with_name(p.name + ".part")
-    if tmp.exists():
-        tmp.unlink()
-    uff = pyuff.UFF(str(tmp))
+    check_output_path(path, "UFF file")
+    sets = _datasets(data, binary)
+    with atomic_output(path, "UFF file") as tmp, warnings.catch_warnings():
+        # pyuff 2.5 reopens the file for each binary 58b block and drops the handle, which CPython
+        # closes (and flushes) at once when the call returns, with a ResourceWarning; nothing is lost.
+        warnings.simplefilter("ignore", ResourceWarning)
+        pyuff.UFF(str(tmp)).write_sets(sets, mode="overwrite")
+        gc.collect()
+    return Path(path)
+
+
+def _datasets(data: FRFData, binary: bool) -> list[dict[str, Any]]:
+    """The datasets 2420 (frames), 2411 (nodes) and 58 (one per FRF) of a file."""
     frames = {node: d for node, d in data.node_directions.items() if not np.allclose(d, np.eye(3))}
     cs_labels = [1, *range(2, 2 + len(frames))]
     cs_of_node = {node: 2 + i for i, node in enumerate(frames)}
@@ -95,9 +124,9 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
             )
         )
     meta = dict(data.meta)
-    line2 = _meta_line({k: meta.get(k) for k in ("model", "case", "f_k", "f_c")})
-    line3 = _meta_line({"g": repr(data.noise_g) if data.noise_g is not None else None, "seed": meta.get("seed")})
-    line4 = _meta_line({"grid": meta.get("grid"), "kind": data.kind})
+    line2 = _meta_line({k: meta.get(k) for k in ("model", "case")})  # provenance; the truth is never written here
+    line3 = _meta_line({"g": repr(float(data.noise_g)) if data.noise_g is not None else None, "seed": meta.get("seed")})
+    line4 = _meta_line({"grid": meta.get("grid"), "kind": data.kind, "n_frf": data.n_out})
     unit = _UNITS[data.kind]
     for i in range(data.n_out):
         sets.append(
@@ -129,14 +158,7 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
                 x=data.frequency_hz.astype(np.float64),
             )
         )
-    with warnings.catch_warnings():
-        # pyuff 2.5 reopens the file for each binary 58b block and drops the handle, which CPython
-        # closes (and flushes) at once when the call returns, with a ResourceWarning; nothing is lost.
-        warnings.simplefilter("ignore", ResourceWarning)
-        uff.write_sets(sets, mode="overwrite")
-        gc.collect()
-    os.replace(tmp, p)
-    return p
+    return sets
 
 
 def _parse_meta(lines: list[str]) -> dict[str, str]:
@@ -158,69 +180,298 @@ def _coerce(value: str) -> Any:
     return value
 
 
-def read_uff(path: str | os.PathLike[str]) -> FRFData:
-    """Read the FRFs (datasets 58) of a UFF file, with nodes and frames when present.
+def _is_tag(data: bytes, i: int) -> bool:
+    """pyuff's rule for a ``    -1`` delimiter: followed by the end of the file, a line end, or blanks to column 80."""
+    j = i + 6
+    return (
+        j == len(data)
+        or (j < len(data) and data[j] in (10, 13))
+        or (i + 80 < len(data) and data[j : i + 80] == b" " * 74)
+    )
 
-    All datasets 58 must share one abscissa. The FRF type is taken from the
-    ordinate's specific data type (8 displacement: receptance, 11 velocity:
-    mobility, 12 acceleration: accelerance; anything else: ``"unknown"``).
 
-    Raises
-    ------
-    DataError
-        If the file is missing or unreadable, holds no dataset 58, or the FRFs
-        do not share one frequency axis (or it is empty, non-monotonic or not finite).
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise DataError(f"UFF file {str(p)!r} does not exist")
+def _check_complete(p: Path, data: bytes) -> None:
+    """Refuse a file whose last dataset has no closing ``    -1`` (a truncated file; pyuff drops it silently)."""
+    tags = []
+    i = data.find(b"    -1")
+    while i != -1:
+        if _is_tag(data, i):
+            tags.append(i)
+        i = data.find(b"    -1", i + 1)
+    if len(tags) % 2:
+        raise DataError(
+            f"UFF file {str(p)!r} is truncated: its last dataset (from byte {tags[-1]} of {len(data)}) "
+            f"has no closing '    -1' line"
+        )
+
+
+def _read_sets(p: Path) -> list[dict[str, Any]]:
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise DataError(f"UFF file {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    _check_complete(p, raw)
     try:
         uff = pyuff.UFF(str(p))
         types = list(uff.get_set_types())
         sets = uff.read_sets() if types else []
     except Exception as exc:  # pyuff raises bare Exceptions on malformed files
         raise DataError(f"UFF file {str(p)!r} cannot be read: {first_line(exc)}") from None
-    if isinstance(sets, dict):
-        sets = [sets]
+    return [sets] if isinstance(sets, dict) else list(sets)
+
+
+_FUNCTION_TYPES = {0: "general or unknown", 1: "time response", 2: "auto spectrum", 3: "cross spectrum"}
+_FUNCTION_TYPES.update({5: "transmissibility", 6: "coherence", 9: "power spectral density", 12: "spectrum"})
+_DATA_TYPES = {0: "unknown", 1: "general", 2: "stress", 3: "strain", 5: "temperature", 6: "heat flux"}
+_DATA_TYPES.update({8: "displacement", 9: "reaction force", 11: "velocity", 12: "acceleration", 13: "force"})
+_DATA_TYPES.update({15: "pressure", 16: "mass", 17: "time", 18: "frequency", 19: "rpm", 20: "order"})
+_FRF_FUNCTION = 4
+_COMPLEX_ORDINATES = (5, 6)  # ord_data_type: 5 complex single, 6 complex double; 2 and 4 are real
+_ABSCISSA_UNKNOWN = 0
+
+
+def _int_field(p: Path, i: int, s: dict[str, Any], key: str) -> int:
+    try:
+        return int(s[key])
+    except (KeyError, TypeError, ValueError):
+        raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has no valid {key!r}") from None
+
+
+def _name(code: int, table: dict[int, str]) -> str:
+    return f"{code} ({table[code]})" if code in table else str(code)
+
+
+_ASSUMED = {
+    "abscissa": "abscissa type 0 (unknown) taken as frequency in Hz",
+    "denominator": "ordinate denominator type 0 (unknown) taken as force (13)",
+}
+
+
+def _check_dataset(p: Path, i: int, s: dict[str, Any]) -> set[str]:
+    """Refuse a dataset 58 that is not a complex FRF over frequency; returns the assumptions made (keys of _ASSUMED)."""
+    where = f"UFF file {str(p)!r}: dataset 58 number {i} ({str(s.get('id1', '')).strip()!r})"
+    func = _int_field(p, i, s, "func_type")
+    if func != _FRF_FUNCTION:
+        kind = _name(func, _FUNCTION_TYPES)
+        raise DataError(f"{where} has function type {kind}, not 4 (frequency response function)")
+    ordinate = _int_field(p, i, s, "ordinate_spec_data_type")
+    if ordinate not in _KIND_OF_TYPE:
+        raise DataError(
+            f"{where} has ordinate type {_name(ordinate, _DATA_TYPES)}, not displacement (8), velocity (11) or "
+            f"acceleration (12): not a receptance, mobility or accelerance"
+        )
+    assumed = set()
+    abscissa = _int_field(p, i, s, "abscissa_spec_data_type")
+    if abscissa == _ABSCISSA_UNKNOWN:
+        assumed.add("abscissa")
+    elif abscissa != _FREQUENCY:
+        raise DataError(f"{where} has abscissa type {_name(abscissa, _DATA_TYPES)}, not 18 (frequency)")
+    denominator = _int_field(p, i, s, "orddenom_spec_data_type")
+    if denominator == 0:
+        assumed.add("denominator")
+    elif denominator != _FORCE:
+        raise DataError(f"{where} has ordinate denominator type {_name(denominator, _DATA_TYPES)}, not 13 (force)")
+    if _int_field(p, i, s, "ord_data_type") not in _COMPLEX_ORDINATES:
+        raise DataError(f"{where} holds real-only values (ordinate data type {s['ord_data_type']}); an FRF is complex")
+    n_pts = _int_field(p, i, s, "num_pts")
+    x, h = np.asarray(s.get("x")), np.asarray(s.get("data"))
+    if x.ndim != 1 or h.shape != x.shape or x.size != n_pts:
+        raise DataError(f"{where} holds {h.size} values where its header says {n_pts} (a truncated or damaged file)")
+    return assumed
+
+
+def _check_channels(p: Path, frfs: list[dict[str, Any]], labels: tuple[str, ...]) -> None:
+    """One reference (node, direction), and no response channel or label twice."""
+    refs: dict[tuple[int, int], int] = {}
+    for i, s in enumerate(frfs, start=1):
+        refs.setdefault((_int_field(p, i, s, "ref_node"), _int_field(p, i, s, "ref_dir")), i)
+    if len(refs) > 1:
+        found = ", ".join(f"node {n} dir {d} (from dataset {i})" for (n, d), i in refs.items())
+        raise DataError(f"UFF file {str(p)!r} mixes FRFs of different references: {found}; expected one reference")
+    seen: dict[tuple[int, int], int] = {}
+    by_label: dict[str, int] = {}
+    for i, s in enumerate(frfs, start=1):
+        channel = (_int_field(p, i, s, "rsp_node"), _int_field(p, i, s, "rsp_dir"))
+        if channel in seen:
+            raise DataError(
+                f"UFF file {str(p)!r}: dataset 58 number {i} repeats the response node {channel[0]} dir {channel[1]} "
+                f"of dataset {seen[channel]} (a duplicated channel)"
+            )
+        seen[channel] = i
+        label = labels[i - 1]
+        if label in by_label:
+            raise DataError(
+                f"UFF file {str(p)!r}: dataset 58 number {i} repeats the label {label!r} of dataset {by_label[label]}"
+            )
+        by_label[label] = i
+
+
+def _geometry(p: Path, sets: list[dict[str, Any]]) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Node coordinates (2411) and the frame of each node's displacement coordinate system (2420)."""
+    coords: dict[int, np.ndarray] = {}
+    disp_cs: dict[int, int] = {}
+    frames: dict[int, np.ndarray] = {}
+    try:
+        for s in sets:
+            if s.get("type") == 2411:
+                for n, cs, xx, yy, zz in zip(s["node_nums"], s["disp_cs"], s["x"], s["y"], s["z"], strict=True):
+                    coords[int(n)] = np.array([xx, yy, zz], dtype=float)
+                    disp_cs[int(n)] = int(cs)
+            if s.get("type") == 2420:
+                for label, mat in zip(s["CS_sys_labels"], s["CS_matrices"], strict=True):
+                    frame = np.asarray(mat, dtype=float)[:3]
+                    if frame.shape != (3, 3):
+                        raise ValueError(f"coordinate system {label} has a {frame.shape} matrix")
+                    frames[int(label)] = frame
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise DataError(f"UFF file {str(p)!r}: damaged node or coordinate-system dataset: {first_line(exc)}") from None
+    bad = [n for n, xyz in coords.items() if not np.all(np.isfinite(xyz))]
+    if bad or any(not np.all(np.isfinite(f)) for f in frames.values()):
+        raise DataError(f"UFF file {str(p)!r}: node or frame coordinates are not finite (nodes {bad})")
+    return coords, {n: frames.get(cs, np.eye(3)) for n, cs in disp_cs.items()}
+
+
+def _noise_g(p: Path, frfs: list[dict[str, Any]], h: np.ndarray) -> float | None:
+    """The Eq. 8 noise amplitude ``g=`` of the ID lines: one positive finite value below the largest ``|H|``."""
+    values = {str(_parse_meta([s.get(f"id{j}", "") for j in (2, 3, 4)]).get("g")) for s in frfs}
+    if len(values) > 1:
+        raise DataError(f"UFF file {str(p)!r}: the datasets disagree on the noise amplitude: g={sorted(values)}")
+    text = values.pop()
+    if text == "None":
+        return None
+    try:
+        g = float(text)
+    except ValueError:
+        raise DataError(f"UFF file {str(p)!r}: noise amplitude g={text} on the ID line is not a number") from None
+    if not np.isfinite(g) or g <= 0:
+        raise DataError(f"UFF file {str(p)!r}: noise amplitude g={text} must be a positive finite number")
+    peak = float(np.max(np.abs(h)))
+    if not g < peak:
+        raise DataError(
+            f"UFF file {str(p)!r}: noise amplitude g={text} is not below the largest |H| ({peak:.3e}): "
+            f"not a noise amplitude of these FRFs"
+        )
+    if g < _G_MIN_RELATIVE * peak:
+        raise DataError(
+            f"UFF file {str(p)!r}: noise amplitude g={text} is below {_G_MIN_RELATIVE:g} of the largest |H| "
+            f"({peak:.3e}): the noise amplitude and the values cannot both be right"
+        )
+    return g
+
+
+#: Bounds of a sane FRF file: |H| (SI units), frequency (Hz), and g relative to max |H| (double rounding).
+_H_MAX = 1e100
+_F_MAX_HZ = 1e9
+_G_MIN_RELATIVE = 1e-15
+
+
+def _check_values(p: Path, frequency_hz: np.ndarray, h: np.ndarray, labels: tuple[str, ...]) -> None:
+    try:
+        check_frequency_axis(frequency_hz)
+    except DataError as exc:
+        raise DataError(f"UFF file {str(p)!r}: {exc}") from None
+    if np.max(frequency_hz) > _F_MAX_HZ:
+        raise DataError(
+            f"UFF file {str(p)!r}: frequency up to {np.max(np.abs(frequency_hz)):.3g} Hz, above {_F_MAX_HZ:g} Hz"
+        )
+    if not np.all(np.isfinite(h)):
+        i, k = np.argwhere(~np.isfinite(h))[0]
+        raise DataError(f"UFF file {str(p)!r}: FRF {labels[i]!r} has a NaN or infinite value at {frequency_hz[k]} Hz")
+    peaks = np.max(np.abs(h), axis=1)
+    if np.any(peaks > _H_MAX):
+        i = int(np.argmax(peaks))
+        raise DataError(f"UFF file {str(p)!r}: FRF {labels[i]!r} reaches |H| = {peaks[i]:.3g}, above {_H_MAX:g}")
+    if np.any(peaks == 0):
+        raise DataError(f"UFF file {str(p)!r}: FRF {labels[int(np.argmin(peaks))]!r} is zero at every line")
+    if not np.any(h.imag):
+        raise DataError(f"UFF file {str(p)!r}: every imaginary part is zero (real-only data); an FRF is complex")
+
+
+def _declared_count(p: Path, meta: dict[str, str], n: int) -> None:
+    declared = meta.get("n_frf")
+    if declared is not None and declared != str(n):
+        raise DataError(
+            f"UFF file {str(p)!r} holds {n} FRFs where its ID line declares n_frf={declared} (a truncated file?)"
+        )
+
+
+def read_uff(path: str | os.PathLike[str]) -> FRFData:
+    """Read the FRFs (datasets 58) of a UFF file, with nodes and frames when present.
+
+    Only complex FRFs over frequency are taken: function type 4, ordinate
+    displacement (8: receptance), velocity (11: mobility) or acceleration (12:
+    accelerance) over force (13), abscissa frequency (18). An unknown abscissa or
+    denominator type (0) is taken as frequency / force with a warning.
+
+    Parameters
+    ----------
+    path : str or path-like
+
+    Returns
+    -------
+    FRFData
+        ``noise_g`` from the ``g=`` item of the ID lines (m/N for receptances), when present.
+
+    Raises
+    ------
+    DataError
+        If the file is missing, unreadable or truncated (a dataset without its closing
+        ``-1``, fewer values than a header declares, fewer FRFs than ``n_frf=``); holds
+        no dataset 58, or one that is not a complex FRF as above; mixes FRF types or
+        references; repeats a channel or label; the FRFs do not share one frequency axis;
+        values are not finite, zero, real-only or absurd (``|H| > 1e100``, ``f > 1e9``
+        Hz); or the noise amplitude ``g=`` is not a positive finite number below the
+        largest ``|H|``.
+
+    Warns
+    -----
+    UserWarning
+        Naming what was assumed for an unknown (0) abscissa or denominator type.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"UFF file {str(p)!r} does not exist" + ("" if not p.exists() else " as a regular file"))
+    sets = _read_sets(p)
     frfs = [s for s in sets if s.get("type") == 58]
     if not frfs:
         raise DataError(f"UFF file {str(p)!r} holds no dataset 58 (FRF)")
+    assumed = [_check_dataset(p, i, s) for i, s in enumerate(frfs, start=1)]
     x = np.asarray(frfs[0]["x"], dtype=float)
     for i, s in enumerate(frfs[1:], start=2):
         xi = np.asarray(s["x"], dtype=float)
         if xi.shape != x.shape or not np.array_equal(xi, x):
             raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has another frequency axis than the first")
-    kinds = {_KIND_OF_TYPE.get(int(s.get("ordinate_spec_data_type", 0)), "unknown") for s in frfs}
+    kinds = {_KIND_OF_TYPE[int(s["ordinate_spec_data_type"])] for s in frfs}
     if len(kinds) != 1:
         raise DataError(f"UFF file {str(p)!r} mixes FRF types {sorted(kinds)}")
-    kind = kinds.pop()
-    coords: dict[int, np.ndarray] = {}
-    disp_cs: dict[int, int] = {}
-    frames: dict[int, np.ndarray] = {}
-    for s in sets:
-        if s.get("type") == 2411:
-            for n, cs, xx, yy, zz in zip(s["node_nums"], s["disp_cs"], s["x"], s["y"], s["z"], strict=True):
-                coords[int(n)] = np.array([xx, yy, zz], dtype=float)
-                disp_cs[int(n)] = int(cs)
-        if s.get("type") == 2420:
-            for label, mat in zip(s["CS_sys_labels"], s["CS_matrices"], strict=True):
-                frames[int(label)] = np.asarray(mat, dtype=float)[:3]
-    directions = {n: frames.get(cs, np.eye(3)) for n, cs in disp_cs.items()}
-    meta = {k: _coerce(v) for k, v in _parse_meta([frfs[0].get(f"id{j}", "") for j in (2, 3, 4)]).items()}
-    g = meta.pop("g", None)
-    meta.pop("kind", None)
+    labels = tuple(str(s.get("id1", "")).strip() or f"frf{i + 1}" for i, s in enumerate(frfs))
+    _check_channels(p, frfs, labels)
+    h = np.array([np.asarray(s["data"], dtype=complex) for s in frfs])
+    _check_values(p, x, h, labels)
+    coords, directions = _geometry(p, sets)
+    raw_meta = _parse_meta([frfs[0].get(f"id{j}", "") for j in (2, 3, 4)])
+    _declared_count(p, raw_meta, len(frfs))
+    g = _noise_g(p, frfs, h)
+    meta = {k: _coerce(v) for k, v in raw_meta.items() if k not in ("g", "kind", "n_frf")}
     meta["source"] = str(p)
-    return FRFData(
-        frequency_hz=x,
-        H=np.array([np.asarray(s["data"], dtype=complex) for s in frfs]),
-        kind=kind,
-        labels=tuple(str(s.get("id1", "")).strip() or f"frf{i + 1}" for i, s in enumerate(frfs)),
-        response_nodes=np.array([int(s["rsp_node"]) for s in frfs]),
-        response_dirs=np.array([int(s["rsp_dir"]) for s in frfs]),
-        reference_node=int(frfs[0]["ref_node"]),
-        reference_dir=int(frfs[0]["ref_dir"]),
-        node_coordinates=coords,
-        node_directions=directions,
-        noise_g=float(g) if g is not None else None,
-        meta=meta,
-    )
+    for key, text in _ASSUMED.items():
+        n = sum(key in a for a in assumed)
+        if n:
+            warnings.warn(f"UFF file {str(p)!r}: {text} ({n} of {len(frfs)} datasets 58)", UserWarning, stacklevel=2)
+    try:
+        return FRFData(
+            frequency_hz=x,
+            H=h,
+            kind=kinds.pop(),
+            labels=labels,
+            response_nodes=np.array([int(s["rsp_node"]) for s in frfs]),
+            response_dirs=np.array([int(s["rsp_dir"]) for s in frfs]),
+            reference_node=int(frfs[0]["ref_node"]),
+            reference_dir=int(frfs[0]["ref_dir"]),
+            node_coordinates=coords,
+            node_directions=directions,
+            noise_g=g,
+            meta=meta,
+        )
+    except DataError as exc:
+        raise DataError(f"UFF file {str(p)!r}: {exc}") from None

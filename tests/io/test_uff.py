@@ -111,3 +111,51 @@ def test_kind_conversion(noisy):
     back = acc.as_kind("receptance")
     assert back.frequency_hz[0] == 10.0  # 0 Hz dropped when dividing by j omega
     assert_allclose(back.H, noisy.H[:, 1:], rtol=1e-12)
+
+
+def test_a_truncated_last_dataset_is_an_error_not_dropped(tmp_path, noisy):
+    raw = write_uff(tmp_path / "d.uff", noisy).read_bytes()
+    cut = tmp_path / "cut.uff"
+    cut.write_bytes(raw[: raw.rfind(b"    -1") - 100])  # inside the values of the 28th FRF
+    with pytest.raises(DataError, match=r"is truncated: its last dataset \(from byte \d+ of \d+\) has no closing"):
+        read_uff(cut)
+    whole = raw[: raw.rfind(b"    -1", 0, raw.rfind(b"    -1"))]  # 27 whole datasets, the 28th cut off
+    cut.write_bytes(whole)
+    with pytest.raises(DataError, match=r"holds 27 FRFs where its ID line declares n_frf=28"):
+        read_uff(cut)
+
+
+@pytest.mark.parametrize("value", ["abc", "inf", "1e300", "nan", "-1", "0"])
+def test_a_bad_noise_amplitude_is_an_error_naming_it(tmp_path, noisy, value):
+    f = write_uff(tmp_path / "d.uff", noisy)
+    f.write_bytes(f.read_bytes().replace(f"g={noisy.noise_g!r}".encode(), f"g={value}".encode()))
+    reason = r"(on the ID line is not a number|must be a positive finite number|is not below the largest \|H\|)"
+    with pytest.raises(DataError, match=rf"noise amplitude g={value} {reason}"):
+        read_uff(f)
+
+
+def test_an_unknown_abscissa_type_is_read_as_frequency_with_a_warning(tmp_path, noisy):
+    import pyuff
+
+    f = write_uff(tmp_path / "d.uff", noisy)
+    sets = pyuff.UFF(str(f)).read_sets()
+    for s in sets:
+        if s["type"] == 58:
+            s["abscissa_spec_data_type"] = 0
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ResourceWarning)
+        pyuff.UFF(str(f)).write_sets(sets, mode="overwrite")
+    with pytest.warns(UserWarning, match=r"abscissa type 0 \(unknown\) taken as frequency in Hz \(28 of 28 datasets"):
+        back = read_uff(f)
+    assert_array_equal(back.H, noisy.H)
+
+
+def test_files_without_a_count_or_g_still_read(tmp_path, noisy):
+    """Files of other programs carry neither n_frf= nor g=."""
+    f = write_uff(tmp_path / "d.uff", noisy)
+    raw = f.read_bytes().replace(b" n_frf=28", b"").replace(f"g={noisy.noise_g!r} ".encode(), b"")
+    f.write_bytes(raw)
+    back = read_uff(f)
+    assert back.noise_g is None and back.H.shape == (28, 56)

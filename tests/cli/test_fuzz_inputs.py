@@ -1,0 +1,486 @@
+"""Fuzz: a few hundred generated bad inputs to the command line, each a one-line error or a stated acceptance.
+
+Inputs are made from one simulated file (case 7, 56 lines, Eq. 8 noise): truncated and byte-flipped UFF files
+(binary 58b and ASCII), datasets changed field by field (function, abscissa, ordinate and denominator types,
+real-only values, references, channels), mutated ID lines (the noise amplitude ``g=``), odd paths, and bad
+arguments of ``simulate``, ``modes``, ``identify`` (and the argument checks of ``sample``, ``update``, ``demo``).
+
+The rule for every input: no traceback (an exception escaping ``main`` fails the test), and either exit 2 with one
+line ``bayespelvis CMD: error: ...`` on stderr, or an acceptance this file states: exit 0 (``identify``: 0, or 1
+when no mode is finite) with only one-line notices or warnings on stderr. Runs in-process (``main([...])``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import struct
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import pyuff
+
+from bayespelvis.cli.main import main
+from bayespelvis.frf.data import simulate
+from bayespelvis.io.uff import read_uff, write_uff
+from bayespelvis.model.cases import CASES
+
+IDENTIFY = ("--order-max", "10", "--subbands", "none", "--add-modes", "0", "--json")
+ERROR = re.compile(r"^bayespelvis( [a-z]+)?: error: \S.*$")
+NOTICE = re.compile(r"^(bayespelvis [a-z]+: (warning: )?|warning: )\S.*$")
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, model):
+    """The simulated data and their files: binary 58b and ASCII 58."""
+    d = tmp_path_factory.mktemp("fuzz")
+    data = simulate(
+        model,
+        CASES[7].theta(model),
+        "updating",
+        noise=True,
+        rng=np.random.default_rng(3),
+        meta={"case": 7, "seed": 3},
+    )
+    return {
+        "dir": d,
+        "data": data,
+        "binary": write_uff(d / "b.uff", data),
+        "ascii": write_uff(d / "a.uff", data, False),
+    }
+
+
+def cli(capsys, *argv):
+    """Exit status and stderr of one command, in-process (argparse's exits included)."""
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
+def assert_one_line_error(code, err, match=None):
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and ERROR.match(lines[0]), (code, err)
+    if match is not None:
+        assert re.search(match, lines[0]), lines[0]
+
+
+def assert_error_or_accepted(code, err, accepted=(0,)):
+    """Exit 2 with one line, or a stated acceptance whose stderr holds one-line notices only. Returns 'error'/'ok'."""
+    if code == 2:
+        assert_one_line_error(code, err)
+        return "error"
+    assert code in accepted, (code, err)
+    assert all(NOTICE.match(line) for line in err.strip().splitlines()), err
+    return "ok"
+
+
+def identify(capsys, path):
+    return cli(capsys, "identify", path, *IDENTIFY)
+
+
+# --------------------------------------------------------------------------- truncated files
+
+
+def _cuts(raw: bytes, n_spread: int) -> list[int]:
+    """Cut points: spread over the file, and at each dataset delimiter (on it, inside it, after its line)."""
+    tags = [m.start() for m in re.finditer(rb"    -1(?=\n)", raw)]
+    cuts = set(np.linspace(1, len(raw) - 2, n_spread).astype(int).tolist())
+    for t in tags:
+        cuts.update({t, t + 3, t + 6, t + 7})
+    return sorted(c for c in cuts if 0 < c < len(raw) - 1)
+
+
+@pytest.mark.parametrize("fmt", ["binary", "ascii"])
+def test_every_truncated_file_is_refused(capsys, files, fmt):
+    """A file cut anywhere (but its final newline) is a one-line error: never read as fewer FRFs or lines."""
+    raw = files[fmt].read_bytes()
+    cuts = _cuts(raw, 40 if fmt == "binary" else 25)
+    assert len(cuts) > (240 if fmt == "binary" else 220)
+    f = files["dir"] / f"cut.{fmt}.uff"
+    reasons = set()
+    for c in cuts:
+        f.write_bytes(raw[:c])
+        code, err = identify(capsys, f)
+        assert_one_line_error(code, err, r"truncated|no dataset 58|declares n_frf|header says|cannot be read")
+        reasons.add(re.sub(r"'[^']*'|\d+", "#", err.split(": error: ")[1]).strip())
+    assert any("truncated" in r for r in reasons) and any("n_frf" in r for r in reasons), reasons
+    f.write_bytes(raw[:-1])  # only the last newline lost: the file is whole
+    assert read_uff(f).H.shape == (28, 56)
+
+
+# --------------------------------------------------------------------------- byte flips
+
+
+@pytest.mark.parametrize(("fmt", "n"), [("binary", 160), ("ascii", 60)])
+def test_byte_flips_give_an_error_or_a_readable_file(capsys, files, fmt, n):
+    """Flipped bytes: a one-line error, or a file that reads (a flip inside the values is not detectable: UFF
+    carries no checksum; stated acceptance), with identify exiting 0 or 1 (no finite mode)."""
+    raw = bytearray(files[fmt].read_bytes())
+    rng = np.random.default_rng(1 if fmt == "binary" else 2)
+    f = files["dir"] / f"flip.{fmt}.uff"
+    outcome = {"error": 0, "ok": 0}
+    for pos, mask in zip(rng.integers(0, len(raw), n), rng.integers(1, 256, n), strict=True):
+        mutated = raw.copy()
+        mutated[pos] ^= mask
+        f.write_bytes(bytes(mutated))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # a flipped type code may become 0 (unknown): a warning
+            code, err = identify(capsys, f)
+        outcome[assert_error_or_accepted(code, err, accepted=(0, 1))] += 1
+    assert outcome["error"] > 0 and outcome["ok"] > 0, outcome
+
+
+# --------------------------------------------------------------------------- datasets changed field by field
+
+
+def _sets(path):
+    return pyuff.UFF(str(path)).read_sets()
+
+
+def _write_sets(path, sets):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ResourceWarning)
+        pyuff.UFF(str(path)).write_sets(sets, mode="overwrite")
+    return path
+
+
+def _field(value_of):
+    """A mutation setting fields of every dataset 58 (``value_of(s)`` -> dict of new fields)."""
+
+    def mutate(sets):
+        for s in sets:
+            if s["type"] == 58:
+                s.update(value_of(s))
+        return sets
+
+    return mutate
+
+
+def _one(k, **fields):
+    """A mutation of dataset 58 number ``k`` only (1-based)."""
+
+    def mutate(sets):
+        frfs = [s for s in sets if s["type"] == 58]
+        frfs[k - 1].update({key: (v(frfs[k - 1]) if callable(v) else v) for key, v in fields.items()})
+        return sets
+
+    return mutate
+
+
+def _drop(k):
+    def mutate(sets):
+        frfs = [s for s in sets if s["type"] == 58]
+        return [s for s in sets if s is not frfs[k - 1]]
+
+    return mutate
+
+
+def _no_count(sets):
+    for s in sets:
+        if s["type"] == 58:
+            s["id4"] = s["id4"].replace(" n_frf=28", "")
+    return sets
+
+
+SEMANTIC_ERRORS = [
+    *[(f"func_type {v}", _field(lambda s, v=v: {"func_type": v}), rf"function type {v}\b") for v in (0, 1, 2, 3)],
+    *[
+        (f"ordinate {v}", _field(lambda s, v=v: {"ordinate_spec_data_type": v}), rf"ordinate type {v}\b")
+        for v in (0, 1, 2, 15, 17)
+    ],
+    *[
+        (f"abscissa {v}", _field(lambda s, v=v: {"abscissa_spec_data_type": v}), rf"abscissa type {v} ")
+        for v in (17, 8, 1)
+    ],
+    ("denominator 15", _field(lambda s: {"orddenom_spec_data_type": 15}), r"denominator type 15 \(pressure\)"),
+    ("real-only values", _field(lambda s: {"data": np.abs(s["data"])}), r"real-only values \(ordinate data type 4\)"),
+    ("zero imaginary parts", _field(lambda s: {"data": s["data"].real + 0j}), r"every imaginary part is zero"),
+    (
+        "sound-pressure samples",
+        _field(
+            lambda s: {
+                "func_type": 1,
+                "abscissa_spec_data_type": 17,
+                "ordinate_spec_data_type": 15,
+                "orddenom_spec_data_type": 0,
+                "data": s["data"].real,
+            }
+        ),
+        r"function type 1 \(time response\)",
+    ),
+    ("another reference", _one(5, ref_node=99), r"different references: node 10 dir 1 .* node 99 dir 1"),
+    ("another reference direction", _one(28, ref_dir=3), r"different references"),
+    ("duplicated channel", _one(3, rsp_node=lambda s: 1, rsp_dir=lambda s: 1), r"repeats the response node 1 dir 1"),
+    ("duplicated label", _one(4, id1="ilium_L.p1.x"), r"repeats the label 'ilium_L\.p1\.x'"),
+    ("mixed kinds", _one(7, ordinate_spec_data_type=12), r"mixes FRF types \['accelerance', 'receptance'\]"),
+    ("another axis", _one(9, x=lambda s: s["x"] * 1.001), r"dataset 58 number 9 has another frequency axis"),
+    ("absurd |H|", _one(2, data=lambda s: s["data"] * 1e300), r"reaches \|H\| = .* above 1e\+100"),
+    ("zero FRF", _one(6, data=lambda s: 0 * s["data"]), r"is zero at every line"),
+    ("absurd frequencies", _field(lambda s: {"x": s["x"] * 1e10}), r"above 1e\+09 Hz"),
+    ("decreasing axis", _field(lambda s: {"x": s["x"][::-1].copy()}), r"not strictly increasing"),
+    ("27 of 28 declared", _drop(28), r"holds 27 FRFs where its ID line declares n_frf=28"),
+]
+
+
+@pytest.mark.parametrize(("what", "mutate", "match"), SEMANTIC_ERRORS, ids=[w for w, _, _ in SEMANTIC_ERRORS])
+def test_a_dataset_that_is_not_this_kind_of_frf_is_refused(capsys, files, what, mutate, match):
+    f = _write_sets(files["dir"] / "semantic.uff", mutate(_sets(files["binary"])))
+    code, err = identify(capsys, f)
+    assert_one_line_error(code, err, match)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("part", ["real", "imag", "frequency"])
+def test_a_non_finite_value_in_the_file_is_refused(capsys, files, value, part):
+    """The 8 bytes of one value of FRF 2 at 50 Hz replaced (pyuff would write NaN as 0: patched in the bytes)."""
+    data = files["data"]
+    x = {"real": data.H[1, 5].real, "imag": data.H[1, 5].imag, "frequency": data.frequency_hz[5]}[part]
+    raw = files["binary"].read_bytes()
+    old = struct.pack("<d", x)
+    assert raw.count(old) >= 1
+    f = files["dir"] / "nonfinite.uff"
+    f.write_bytes(raw.replace(old, struct.pack("<d", value), 1 if part != "frequency" else -1))
+    code, err = identify(capsys, f)
+    assert_one_line_error(code, err, r"NaN or infinite value|non-finite|another frequency axis|cannot be read")
+
+
+SEMANTIC_ACCEPTED = [
+    ("abscissa 0", _field(lambda s: {"abscissa_spec_data_type": 0}), r"abscissa type 0 \(unknown\) taken as frequency"),
+    (
+        "denominator 0",
+        _field(lambda s: {"orddenom_spec_data_type": 0}),
+        r"denominator type 0 \(unknown\) taken as force",
+    ),
+    ("27 FRFs, no count declared", lambda sets: _no_count(_drop(28)(sets)), None),
+]
+
+
+@pytest.mark.filterwarnings("always::UserWarning")
+@pytest.mark.parametrize(("what", "mutate", "warning"), SEMANTIC_ACCEPTED, ids=[w for w, _, _ in SEMANTIC_ACCEPTED])
+def test_stated_acceptances_say_what_was_assumed(capsys, files, what, mutate, warning):
+    """Accepted with a one-line warning naming the assumption (27 FRFs: identify needs no model's 28)."""
+    f = _write_sets(files["dir"] / "accepted.uff", mutate(_sets(files["binary"])))
+    code, err = identify(capsys, f)
+    assert code == 0, err
+    assert all(NOTICE.match(line) for line in err.strip().splitlines()), err
+    if warning is not None:
+        assert re.search(r"^bayespelvis identify: warning: UFF file .*" + warning, err, re.M), err
+
+
+# --------------------------------------------------------------------------- ID lines: the noise amplitude g=
+
+
+def _with_g(raw: bytes, value: str, first_only: bool = False) -> bytes:
+    pattern = rb"g=[^ \n]*"
+    return re.sub(pattern, b"g=" + value.encode(), raw, count=1 if first_only else 0)
+
+
+BAD_G = ["abc", "inf", "-inf", "1e300", "nan", "-1", "0", "0.0", "", "1e-300", "0x10", "1e-8,2", "2.2e-8e", "1e400"]
+
+
+@pytest.mark.parametrize("fmt", ["binary", "ascii"])
+@pytest.mark.parametrize("value", BAD_G)
+def test_a_bad_noise_amplitude_is_a_one_line_error_naming_it(capsys, files, fmt, value):
+    f = files["dir"] / f"g.{fmt}.uff"
+    f.write_bytes(_with_g(files[fmt].read_bytes(), value))
+    code, err = identify(capsys, f)
+    assert_one_line_error(code, err, r"noise amplitude g=" + re.escape(value) + r" ")
+
+
+def test_datasets_that_disagree_on_g_are_refused(capsys, files):
+    f = files["dir"] / "g2.uff"
+    f.write_bytes(_with_g(files["binary"].read_bytes(), "3e-8", first_only=True))
+    code, err = identify(capsys, f)
+    assert_one_line_error(code, err, r"disagree on the noise amplitude")
+
+
+def test_the_noise_amplitude_read_is_the_one_written(files):
+    assert read_uff(files["binary"]).noise_g == files["data"].noise_g
+    assert read_uff(files["ascii"]).noise_g == files["data"].noise_g
+
+
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [(b"case=7", b"case=abc"), (b"seed=3", b"seed=-1e999"), (b"model=", b"modelx="), (b"kind=receptance", b"kind=x")],
+)
+def test_other_id_line_items_are_provenance_only(capsys, files, old, new):
+    """Stated acceptance: items other than g= and n_frf= are provenance (meta), never read as numbers."""
+    f = files["dir"] / "meta.uff"
+    f.write_bytes(files["binary"].read_bytes().replace(old, new))
+    code, err = identify(capsys, f)
+    assert code == 0, err
+
+
+def test_a_bad_declared_count_is_refused(capsys, files):
+    f = files["dir"] / "count.uff"
+    f.write_bytes(files["binary"].read_bytes().replace(b"n_frf=28", b"n_frf=2x"))
+    assert_one_line_error(*identify(capsys, f), r"declares n_frf=2x")
+
+
+# --------------------------------------------------------------------------- files that are not UFF 58 files
+
+
+def _not_uff(d: Path) -> list[tuple[str, Path]]:
+    rng = np.random.default_rng(5)
+    (d / "empty.uff").write_bytes(b"")
+    (d / "text.uff").write_text("this is not a universal file\n" * 5)
+    (d / "noise.uff").write_bytes(rng.integers(0, 256, 5000, dtype=np.uint8).tobytes())
+    (d / "tags.uff").write_bytes(b"    -1\n    58\n    -1\n")
+    (d / "nul.uff").write_bytes(b"\0" * 1000)
+    (d / "utf16.uff").write_bytes("    -1\n    58\n".encode("utf-16"))
+    (d / "folder.uff").mkdir(exist_ok=True)
+    fifo = d / "fifo.uff"
+    if not fifo.exists():
+        os.mkfifo(fifo)
+    names = ["empty", "text", "noise", "tags", "nul", "utf16", "folder", "fifo"]
+    return [(n, d / f"{n}.uff") for n in names] + [("missing", d / "missing.uff"), ("device", Path("/dev/null"))]
+
+
+def test_files_that_are_no_uff_58_are_one_line_errors(capsys, files):
+    for _, path in _not_uff(files["dir"]):
+        for command in (["identify", path, *IDENTIFY], ["sample", path, "--out", files["dir"] / "r.h5"]):
+            code, err = cli(capsys, *command)
+            assert_one_line_error(code, err, re.escape(str(path)))
+
+
+# --------------------------------------------------------------------------- arguments
+
+
+BAD_INTS = ["-1", "abc", "", "3.5", "nan", "inf", "1e400", "0x10"]
+BAD_FLOATS = ["abc", "", "nan", "inf", "-inf", "-1", "1e400"]
+
+
+def _bad_arguments(out: Path, data: Path) -> list[list[str]]:
+    uff = str(out / "x.uff")
+    cases = []
+    for v in BAD_INTS:
+        cases += [
+            ["simulate", "--noise", "--seed", v, "--out", uff],
+            ["identify", data, "--order-max", v],
+            ["identify", data, "--order-min", v],
+            ["identify", data, "--add-modes", v],
+            ["sample", "--case", "7", "--walkers", v, "--out", out / "s.h5"],
+            ["sample", "--case", "7", "--ensembles", v, "--out", out / "s.h5"],
+            ["sample", "--case", "7", "--chunk", v, "--out", out / "s.h5"],
+            ["sample", "--case", "7", "--modal-draws", v, "--out", out / "s.h5"],
+            ["sample", "--case", "7", "--seed", v, "--out", out / "s.h5"],
+            ["update", "--case", "7", "--starts", v],
+            ["update", "--case", "7", "--seed", v],
+            ["update", "--case", "7", "--max-trials", v, "--method", "paper"],
+            ["demo", "--seed", v, "--out", out / "demo", "--no-sample"],
+            ["modes", "--case", v],
+        ]
+    for v in BAD_FLOATS:
+        cases += [
+            ["modes", "--tol", v],
+            ["simulate", "--noise", "--seed", "1", "--noise-factor", v, "--out", uff],
+            ["identify", data, "--band", v, "300"],
+            ["identify", data, "--band", "100", v],
+        ]
+    cases += [
+        ["sample", "--case", "7", "--max-steps", "0", "--out", out / "s.h5"],
+        ["simulate", "--noise-factor", "1e-5", "--out", uff],  # without --noise
+        ["simulate", "--noise", "--seed", "1", "--noise-factor", "0", "--out", uff],
+        ["simulate", "--noise", "--seed", "1", "--noise-factor", "2", "--out", uff],
+        ["identify", data, "--band", "300", "100"],
+        ["identify", data, "--band", "100"],
+        ["identify", data, "--method", "lscf"],
+        ["identify", data, "--order-min", "30", "--order-max", "20"],
+        ["modes", "--case", "8"],
+        ["modes", "--case", "0"],
+        ["modes", "--bogus"],
+        ["simulate"],
+        ["identify"],
+        ["sample", "--case", "7", data, "--out", out / "s.h5"],
+        ["sample", "--case", "7", "--out", out / "s.txt"],
+        ["update", "--case", "7", data],
+        ["update", data, "--noise-free"],
+    ]
+    return cases
+
+
+def _bad_paths(out: Path, data: Path) -> list[list[str]]:
+    fifo, link = out / "pipe.h5", out / "link.h5"
+    if not fifo.exists():
+        os.mkfifo(fifo)
+    if not link.is_symlink():
+        link.symlink_to("/dev/full")
+    (out / "dir.h5").mkdir(exist_ok=True)
+    paths = ["/dev/full", "/dev/null", str(out / "dir.h5"), str(fifo), str(link), "/no/such/dir/x.h5", str(out) + "/"]
+    cases = []
+    for p in paths:
+        cases += [
+            ["simulate", "--grid", "screening", "--out", p],
+            ["identify", data, *IDENTIFY, "--plot", p],
+            ["update", "--case", "7", "--starts", "0", "--out", p],
+            ["sample", "--case", "7", "--out", p],  # each refused before the start search
+            ["modes", "--model", p],
+            ["report", p, "--out", str(out / "rep")],
+        ]
+    cases += [
+        ["simulate", "--out", ""],
+        ["identify", data, *IDENTIFY, "--plot", out / "p.txt"],
+        ["identify", data, *IDENTIFY, "--plot", out / "p"],
+        ["identify", data, *IDENTIFY, "--plot", out / "no" / "p.png"],
+    ]
+    return cases
+
+
+def test_bad_arguments_are_one_line_errors(capsys, files, tmp_path):
+    cases = _bad_arguments(tmp_path, files["binary"])
+    assert len(cases) > 150
+    for argv in cases:
+        code, err = cli(capsys, *argv)
+        assert_one_line_error(code, err)
+
+
+def test_paths_that_cannot_be_written_are_refused_before_any_work(capsys, files, tmp_path):
+    """Devices, pipes, folders, links to a device, missing folders: refused, and nothing replaced."""
+    cases = _bad_paths(tmp_path, files["binary"])
+    for argv in cases:
+        code, err = cli(capsys, *argv)
+        assert_one_line_error(code, err)
+    assert Path("/dev/full").is_char_device() and Path("/dev/null").is_char_device()
+    assert (tmp_path / "link.h5").is_symlink() and (tmp_path / "pipe.h5").is_fifo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.h5", "link.h5", "pipe.h5"]  # nothing written
+
+
+def test_simulate_out_dev_full_keeps_the_device(capsys):
+    code, err = cli(capsys, "simulate", "--grid", "screening", "--out", "/dev/full")
+    assert_one_line_error(code, err, r"--out '/dev/full' exists and is a character device, not a regular file")
+    assert Path("/dev/full").is_char_device()
+
+
+_HOLDER = """
+import sys, time
+from pathlib import Path
+from bayespelvis.bayes.sampler import _checkpoint_lock
+with _checkpoint_lock(Path(sys.argv[1])):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_sample_on_a_checkpoint_in_use_is_refused_at_once(capsys, tmp_path):
+    """Another run holds the checkpoint: one line naming it, before the start search; the holder is untouched."""
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "run.h5"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "locked"
+        t0 = time.perf_counter()
+        code, err = cli(capsys, "sample", "--case", "7", "--out", path)
+        assert_one_line_error(code, err, r"checkpoint file '.*run\.h5' is in use by another run \(pid \d+ on ")
+        assert time.perf_counter() - t0 < 5  # refused before any heavy work
+        assert holder.poll() is None
+    finally:
+        holder.kill()
+        holder.communicate(timeout=30)
+    assert not path.exists()
