@@ -13,13 +13,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import DataError
-from bayespelvis.frf.grids import FrequencyGrid, get_grid
-from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise
+from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.frf.grids import MODAL_GRID, FrequencyGrid, get_grid
+from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise, noise_scale
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["FRF_KINDS", "KIND_POWER", "FRFData", "check_frequency_axis", "simulate"]
+__all__ = ["FRF_KINDS", "KIND_POWER", "NOISE_REFERENCES", "FRFData", "check_frequency_axis", "simulate"]
+
+#: Where :func:`simulate` takes ``max|alpha|`` of the Eq. 8 noise amplitude.
+NOISE_REFERENCES = ("recording", "grid")
 
 #: FRF types (as UFF 58 declares them by the ordinate's data type).
 FRF_KINDS = ("receptance", "mobility", "accelerance", "unknown")
@@ -185,8 +188,16 @@ def simulate(
     noise_factor: float = PAPER_NOISE_FACTOR,
     noise_g: float | None = None,
     meta: dict[str, Any] | None = None,
+    noise_reference: str = "recording",
 ) -> FRFData:
-    """Synthesize the model's 28 receptances on a grid, optionally with Eq. 8 noise.
+    """Synthesize the model's receptances on a grid, optionally with Eq. 8 noise.
+
+    The paper's noise amplitude ``g = 5e-6 max|alpha|`` refers to the recorded
+    FRFs, 0-550 Hz every 0.05 Hz (the modal grid): data on a coarser grid are
+    lines of that recording and carry its ``g`` (``noise_reference="recording"``,
+    the default). ``noise_reference="grid"`` takes ``max|alpha|`` over the
+    grid's own lines instead (the definition before 2026-12-16: 23-124 times
+    less noise on the 56-line updating grid, which misses most resonance peaks).
 
     Parameters
     ----------
@@ -200,18 +211,24 @@ def simulate(
     rng : numpy.random.Generator, optional
         Required when ``noise`` is True.
     noise_factor : float
-        ``g = noise_factor * max|alpha|`` over all FRFs on this grid (paper: 5e-6).
+        ``g = noise_factor * max|alpha|`` over all FRFs of the reference (paper: 5e-6).
     noise_g : float, optional, m/N
-        Use this ``g`` instead (e.g. the one of another grid).
+        Use this ``g`` instead.
     meta : dict, optional
         Provenance stored with the data.
+    noise_reference : {"recording", "grid"}
+        Where ``max|alpha|`` is taken: the 0.05 Hz recording (default) or the grid's lines.
     """
+    if noise_reference not in NOISE_REFERENCES:
+        raise ParameterError(f"noise_reference {noise_reference!r} must be one of {NOISE_REFERENCES}")
     g = get_grid(grid)
     h = frf(model, theta, g.omega)
     g_used = None
     if noise:
         if rng is None:
             raise DataError("noise=True needs an explicit rng (numpy.random.Generator)")
+        if noise_g is None and noise_reference == "recording" and g.name != MODAL_GRID.name:
+            noise_g = noise_scale(frf(model, theta, MODAL_GRID.omega), noise_factor)
         noisy = add_eq8_noise(h, rng, factor=noise_factor, g=noise_g)
         h, g_used = noisy.H, noisy.g
     nodes = {c.node: c.point for c in model.outputs}
@@ -219,6 +236,8 @@ def simulate(
     directions[model.drive.node] = _frame(model.drive.direction)
     dirs = np.array([1 if c.label == "drive" else "xyz".index(c.label[-1]) + 1 for c in model.outputs])
     info = {"model": model.spec.name, "grid": g.name}
+    if noise:
+        info["noise_reference"] = "grid" if noise_reference == "grid" and g.name != MODAL_GRID.name else "recording"
     info.update(meta or {})
     return FRFData(
         frequency_hz=g.frequency_hz.copy(),

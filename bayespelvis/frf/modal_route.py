@@ -12,12 +12,25 @@ parameter vector (no inverse of ``W``, so zero dashpots are allowed).
 :class:`ModalEvaluator` fixes the frequency grid (and the outputs) and
 precomputes everything that does not depend on the parameters: the matrix
 bases, and the coefficients ``c_A(omega)`` of the terms that are affine in their
-parameters (:attr:`~bayespelvis.model.terms.Term.affine`). When ``M`` is diagonal,
-the coefficients of ``K`` and ``M`` are real and that of ``C`` imaginary (the
-paper's Eq. 1: ``c_K = 1 + f_k omega / (4 omega_max)``, ``c_M = -omega^2``,
-``c_C = j (omega + f_c omega_max / 4)``), ``D`` is real and every product with a
-real matrix runs in real arithmetic on the ``float64`` view of the complex
-arrays, frequency last. Other models take the general complex path.
+parameters (:attr:`~bayespelvis.model.terms.Term.affine`). When those laws make the
+coefficients of ``K`` and ``M`` real and that of ``C`` imaginary (the paper's Eq. 1:
+``c_K = 1 + f_k omega / (4 omega_max)``, ``c_M = -omega^2``, ``c_C = j (omega + f_c omega_max / 4)``;
+added point masses, supports and output laws keep it), ``D`` is real and every
+product with a real matrix runs in real arithmetic on the ``float64`` view of the
+complex arrays, frequency last (the fast path). Other laws take the general
+complex path.
+
+``M`` may be any symmetric positive definite matrix: a diagonal one (the paper's
+rigid bodies, masses at their centres of gravity) scales ``K`` by ``M^-1/2``; a
+point mass off a body's centre of gravity couples its translations and rotations,
+and ``K phi = lambda M phi`` then goes through the Cholesky factor ``M = L L^T``
+(``L^-1 K L^-T``, ~20 kflop more for 18 dofs: measured a few us against the ~25 us of
+the eigenproblem itself).
+
+:meth:`ModalEvaluator.factorize` hands the same factors of one vector (modes,
+``D^-1``, ``Wt``, the inverse capacitance matrices, the modal response) to the
+analytic derivatives (:class:`bayespelvis.frf.derivatives.ModalJacobian`), which
+serve ``frf_jacobian`` and the updating kernel: one implementation of the route.
 
 Woodbury's identity cancels large ``D^-1`` terms when a line falls close to an
 undamped natural frequency: when ``|D|`` on some line is below ``1e-9`` of the
@@ -32,18 +45,21 @@ import functools
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
 from bayespelvis.errors import ModelError, ParameterError
+from bayespelvis.frf.outputs import apply_output_laws
 from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = [
     "ModalBasis",
     "ModalEvaluator",
+    "ModalFactors",
     "frf_modal",
     "modal_applicable",
     "modal_basis",
@@ -81,6 +97,8 @@ class _ModalKernel:
     m_diag_basis: NDArray[np.float64] | None  # (n_m, n) when M is diagonal
     m_flat: NDArray[np.float64]  # (n_m, n*n)
     k_flat: NDArray[np.float64]  # (n_k, n*n)
+    m_const: NDArray[np.float64] | None  # (n, n), the part of M that no parameter scales
+    k_const: NDArray[np.float64] | None  # (n, n)
     c_weights: NDArray[np.float64]  # (n_c, r)
     factors: NDArray[np.float64]  # (r, n)
     rank: int
@@ -100,9 +118,11 @@ def _kernel(model: PelvisModel) -> _ModalKernel:
         m_index=model.matrix_index("M"),
         k_index=model.matrix_index("K"),
         c_index=model.matrix_index("C"),
-        m_diag_basis=np.diagonal(ms.basis, axis1=1, axis2=2).copy() if ms.diagonal else None,
+        m_diag_basis=np.diagonal(ms.basis, axis1=1, axis2=2).copy() if ms.diagonal and ms.constant is None else None,
         m_flat=ms.basis.reshape(len(ms.parameters), n * n),
         k_flat=ks.basis.reshape(len(ks.parameters), n * n),
+        m_const=ms.constant,
+        k_const=ks.constant,
         c_weights=cs.weights,
         factors=cs.factors,
         rank=cs.factors.shape[0],
@@ -140,6 +160,13 @@ class ModalBasis:
 
 
 @functools.cache
+def _eye(r: int) -> NDArray[np.float64]:
+    e = np.eye(r)
+    e.setflags(write=False)
+    return e
+
+
+@functools.cache
 def _dsyev_lwork(n: int) -> int:
     return int(lapack.dsyev_lwork(n)[0])
 
@@ -160,27 +187,69 @@ def _eigh(k: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float
     return lam[None], q[None]
 
 
-def _eigenbasis(kern: _ModalKernel, theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Eigenvalues (n_batch, n) and mass-normalised modes (n_batch, n, n) of ``(K, M)``."""
+def _cholesky_basis(k: NDArray[np.float64], m: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eigenpairs of ``K phi = lambda M phi`` for a general symmetric positive definite ``M`` (stacks).
+
+    With ``M = L L^T`` (Cholesky), ``L^-1 K L^-T q = lambda q`` is a standard symmetric
+    problem and ``Phi = L^-T Q`` is mass-normalised. One vector goes straight through
+    LAPACK (``dpotrf``, ``dtrtri``: ~3.5 us for 18 x 18, then :func:`_eigh`); a batch
+    through NumPy's stacked ``cholesky`` and ``inv``. Cost beyond the diagonal case:
+    ``n^3 / 3`` (Cholesky) + ``n^3 / 3`` (triangular inverse) + ``3 n^3`` (two products
+    and the back-transform) flops, ~20 kflop for ``n = 18``.
+    """
+    if k.shape[0] == 1:
+        low, info = lapack.dpotrf(m[0], lower=1, clean=1)
+        if info == 0:
+            low, info = lapack.dtrtri(low, lower=1, overwrite_c=1)
+        if info != 0:
+            raise ModelError(f"the mass matrix is not positive definite (LAPACK info {info})")
+        li = low[None]
+    else:
+        try:
+            li = np.linalg.inv(np.linalg.cholesky(m))
+        except np.linalg.LinAlgError:
+            raise ModelError("the mass matrix is not positive definite") from None
+    lit = np.swapaxes(li, -1, -2)
+    lam, q = _eigh(li @ k @ lit)
+    return lam, lit @ q
+
+
+def _eigenbasis(
+    kern: _ModalKernel, tk: NDArray[np.float64], tm: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Eigenvalues (n_batch, n) and mass-normalised modes (n_batch, n, n) of ``(K, M)``.
+
+    Parameters
+    ----------
+    kern : _ModalKernel
+    tk, tm : (n_batch, n_k), (n_batch, n_m) ndarray
+        The parameters of ``K`` and ``M``.
+
+    A diagonal ``M`` scales ``K`` by ``M^-1/2`` (``n^2`` flops); any other symmetric
+    ``M`` (a point mass off a body's centre of gravity couples its translations and
+    rotations) goes through its Cholesky factor (:func:`_cholesky_basis`).
+    """
     n = kern.factors.shape[1]
-    k = (theta[:, kern.k_index] @ kern.k_flat).reshape(-1, n, n)
+    k = (tk @ kern.k_flat).reshape(-1, n, n)
+    if kern.k_const is not None:
+        k += kern.k_const
     if kern.m_diag_basis is not None:
-        s = 1.0 / np.sqrt(theta[:, kern.m_index] @ kern.m_diag_basis)
+        s = np.power(tm @ kern.m_diag_basis, -0.5)  # M^-1/2
         k *= s[:, :, None]
         k *= s[:, None, :]
         lam, q = _eigh(k)
         q *= s[:, :, None]
         return lam, q
-    m = (theta[:, kern.m_index] @ kern.m_flat).reshape(-1, n, n)
-    li = np.linalg.inv(np.linalg.cholesky(m))
-    lam, q = np.linalg.eigh(li @ k @ np.swapaxes(li, -1, -2))
-    return lam, np.swapaxes(li, -1, -2) @ q
+    m = (tm @ kern.m_flat).reshape(-1, n, n)
+    if kern.m_const is not None:
+        m += kern.m_const
+    return _cholesky_basis(k, m)
 
 
 def modal_basis(model: PelvisModel, theta: NDArray[np.float64]) -> ModalBasis:
     """:class:`ModalBasis` of a (validated) batch of parameter vectors (n_batch, n_param)."""
     kern = _kernel(model)
-    lam, p = _eigenbasis(kern, theta)
+    lam, p = _eigenbasis(kern, theta[:, kern.k_index], theta[:, kern.m_index])
     r = kern.rank
     rq = np.vstack([kern.factors, model.output_map, model.input_vector[None, :]]) @ p
     return ModalBasis(lam, p, rq[:, :r], rq[:, r:-1], rq[:, -1], theta[:, kern.c_index] @ kern.c_weights)
@@ -206,13 +275,47 @@ def modal_resolvent(
     dd = 1.0 / (coef["K"][:, :, None] * basis.lam[:, None, :] + coef["M"][:, :, None])  # (B, F, n)
     wt = coef["C"][:, :, None] * basis.w[:, None, :]  # (B, F, r)
     u = basis.u
-    r = u.shape[1]
-    uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(u.shape[0], r * r, -1)  # (B, r*r, n)
-    a = (dd @ np.swapaxes(uu, -1, -2)).reshape(*dd.shape[:2], r, r) * wt[:, :, None, :]
-    a[..., np.arange(r), np.arange(r)] += 1.0
+    a = _capacitance(u, np.swapaxes(dd, 1, 2), np.swapaxes(wt, 1, 2))
     dr = dd[..., None] * rhs[:, None]  # (B, F, n, k)
     z = np.linalg.solve(a, u[:, None] @ dr)  # (B, F, r, k)
     return dr - dd[..., None] * (np.swapaxes(u, -1, -2)[:, None] @ (wt[..., None] * z))
+
+
+def _capacitance(
+    u: NDArray[np.float64],
+    dd: NDArray[np.float64] | NDArray[np.complex128],
+    wt: NDArray[np.generic],
+    imaginary: bool = False,
+) -> NDArray[np.complex128]:
+    """Woodbury's capacitance matrix ``I + U D^-1 U^T Wt`` on every line.
+
+    Parameters
+    ----------
+    u : (n_batch, n_rank, n_dof) ndarray
+        ``U = F Phi``.
+    dd : (n_batch, n_dof, n_freq) ndarray, real or complex
+        ``D^-1``.
+    wt : (n_batch, n_rank, n_freq) ndarray
+        ``Wt = c_C W``; with ``imaginary``, the real ``Wt / j`` (and ``dd`` real: the
+        product ``U D^-1 U^T`` then stays in real arithmetic, ``r^2 n`` real flops per line).
+    imaginary : bool
+
+    Returns
+    -------
+    (n_batch, n_freq, n_rank, n_rank) complex ndarray
+    """
+    nb, r, n = u.shape
+    uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(nb, r * r, n)  # rows (i, j): U_in U_jn
+    g = (np.swapaxes(dd, 1, 2) @ np.swapaxes(uu, 1, 2)).reshape(nb, -1, r, r)  # U D^-1 U^T per line
+    wl = np.swapaxes(wt, 1, 2)[:, :, None, :]
+    if imaginary:
+        a = np.empty(g.shape, dtype=complex)
+        np.multiply(g, wl, out=a.imag)
+        a.real[...] = _eye(r)
+        return a
+    a = g * wl
+    a[..., np.arange(r), np.arange(r)] += 1.0
+    return np.asarray(a, dtype=complex)
 
 
 @dataclass(frozen=True)
@@ -265,12 +368,71 @@ def _affine_coefficients(model: PelvisModel, omega: NDArray[np.float64]) -> dict
     return out
 
 
+@dataclass(frozen=True)
+class ModalFactors:
+    """Woodbury factors of one parameter vector on an evaluator's grid (shared by FRFs and derivatives).
+
+    Attributes
+    ----------
+    lam : (n_dof,) ndarray, rad^2/s^2
+        Undamped eigenvalues ``omega_i^2``.
+    phi : (n_dof, n_dof) ndarray
+        Mass-normalised modes.
+    u : (n_rank, n_dof) ndarray
+        ``U = F Phi``.
+    tq : (n_sel, n_dof) ndarray
+        Selected outputs in modal coordinates ``T Phi``.
+    coef : tuple of three (n_freq,) ndarrays
+        ``c_K``, ``c_M`` (real on the fast path, else complex) and ``c_C`` (complex).
+    e : (n_dof, n_freq) ndarray, real or complex
+        ``D^-1``, ``D = c_K Lambda + c_M I``.
+    wt : (n_rank, n_freq) complex ndarray
+        ``Wt = c_C W``.
+    ainv : (n_freq, n_rank, n_rank) complex ndarray
+        ``(I + U D^-1 U^T Wt)^-1``.
+    xq : (n_dof, n_freq) complex ndarray
+        Modal response ``x' = Z'^-1 Phi^T b``; the structural FRFs are ``tq @ xq``.
+    """
+
+    lam: NDArray[np.float64]
+    phi: NDArray[np.float64]
+    u: NDArray[np.float64]
+    tq: NDArray[np.float64]
+    coef: tuple[NDArray[Any], NDArray[Any], NDArray[np.complex128]]
+    e: NDArray[Any]
+    wt: NDArray[np.complex128]
+    ainv: NDArray[np.complex128]
+    xq: NDArray[np.complex128]
+
+
+def _rv(a: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """The ``float64`` view (real and imaginary parts interleaved) of a C-contiguous complex array."""
+    return a.view(np.float64)
+
+
+def _cv(a: NDArray[np.float64]) -> NDArray[np.complex128]:
+    """The complex view of a C-contiguous ``float64`` array of interleaved parts (the inverse of :func:`_rv`)."""
+    return a.view(np.complex128)
+
+
+def _unsafe(lam: NDArray[np.float64], ck: NDArray[Any], cm: NDArray[Any], dd: NDArray[Any]) -> NDArray[np.bool_]:
+    """Per vector (n_batch,): whether some line has ``|D| <= WOODBURY_MARGIN (max|c_K| max|lambda| + max|c_M|)``.
+
+    ``D`` then has fewer than ~7 correct digits (the absolute error of ``D``, from the
+    eigenvalues and the sum, scales with ``lambda_max``, not with the mode's own ``lambda``).
+    ``lam`` (B, n), ``ck, cm`` (B, F), ``dd = D^-1`` (B, n, F).
+    """
+    scale = np.abs(ck).max(axis=-1) * np.abs(lam).max(axis=-1) + np.abs(cm).max(axis=-1)
+    return np.asarray(np.abs(dd).max(axis=(1, 2)) * WOODBURY_MARGIN * scale >= 1.0)
+
+
 class ModalEvaluator:
     """Receptances of one model on one frequency grid for many parameter vectors.
 
     Everything that does not depend on the parameters is computed once (see the
     module docstring); a call costs one 18 x 18 ``eigh`` and ``n_freq`` 8 x 8
-    complex solves per parameter vector.
+    complex solves per parameter vector. :meth:`factorize` exposes the Woodbury
+    factors of one vector for the derivatives (:class:`~bayespelvis.frf.derivatives.ModalJacobian`).
 
     Parameters
     ----------
@@ -279,6 +441,7 @@ class ModalEvaluator:
     omega : (n_freq,) array_like, rad/s
     outputs : sequence of int, optional
         Rows of the model's outputs to return, in that order (default: all).
+        The model's output laws (:mod:`bayespelvis.model.outputs`) are applied.
 
     Raises
     ------
@@ -292,8 +455,8 @@ class ModalEvaluator:
     Attributes
     ----------
     fast : bool
-        Whether the real-arithmetic path applies (diagonal ``M``, affine terms,
-        real ``c_K, c_M``, imaginary ``c_C``).
+        Whether the real-arithmetic path applies (affine terms, real ``c_K, c_M``,
+        imaginary ``c_C``; any symmetric ``M``).
     """
 
     def __init__(self, model: PelvisModel, omega: ArrayLike, outputs: Sequence[int] | None = None) -> None:
@@ -306,21 +469,21 @@ class ModalEvaluator:
         self.model = model
         self.omega = w
         self.outputs = rows
+        self._laws = bool(model.output_laws)
         self._kern = kern
-        r = kern.rank
-        self._rank = r
+        self._rank = kern.rank
         self._stacked = np.vstack([kern.factors, model.output_map[rows], model.input_vector[None, :]])
         plan = _affine_coefficients(model, w)
         fast = (
             plan is not None
-            and kern.m_diag_basis is not None
             and set(plan) == {"M", "K", "C"}
             and all(not np.any(plan[x].base.imag) and not np.any(plan[x].slope.imag) for x in ("K", "M"))
             and not np.any(plan["C"].base.real)
             and not np.any(plan["C"].slope.real)
         )
         self.fast = bool(fast)
-        if plan is not None and fast and kern.m_diag_basis is not None:
+        law = np.zeros(0, dtype=np.intp)
+        if plan is not None and fast:
             # c_K, c_M and c_C / j stacked: (3, F) = base + theta[law] @ slope, one product per call
             parts = (plan["K"], plan["M"], plan["C"])
             law = np.array(sorted({int(i) for a in parts for i in a.index}), dtype=np.intp)
@@ -329,17 +492,16 @@ class ModalEvaluator:
                 for i, sl in zip(a.index, a.slope, strict=True):
                     slope[int(np.searchsorted(law, i)), row] = take(sl)
             self._coef_base = np.stack([parts[0].base.real, parts[1].base.real, parts[2].base.imag])
+            self._coef_base.setflags(write=False)
             self._coef_law = law
             self._coef_slope = slope.reshape(law.size, 3 * w.size)
             # |c_M| bound of the guard, constant when no law parameter enters M (the paper: c_M = -omega^2)
             self._cm_absmax = None if np.any(slope[:, 1]) else float(np.abs(self._coef_base[1]).max())
-            self._eye = np.eye(r)
-            # one gather of the parameters the call needs: stiffnesses, masses, dashpots, laws
-            parts_idx = (kern.k_index, kern.m_index, kern.c_index, law)
-            self._gather = np.concatenate(parts_idx).astype(np.intp)
-            ends = np.cumsum([0, *(x.size for x in parts_idx)])
-            self._slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
-            self._m_diag = kern.m_diag_basis  # M is diagonal on the fast path
+        # one gather of the parameters a call needs: stiffnesses, masses, dashpots, laws (fast path)
+        parts_idx = (kern.k_index, kern.m_index, kern.c_index, law)
+        self._gather = np.concatenate(parts_idx).astype(np.intp)
+        ends = np.cumsum([0, *(x.size for x in parts_idx)])
+        self._slices = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
@@ -366,7 +528,56 @@ class ModalEvaluator:
         """
         t = theta if theta.ndim == 2 else theta[None, :]
         h = self._fast_chunked(t) if self.fast else self._general(t)
+        if self._laws:
+            h = apply_output_laws(self.model, t, self.omega, h, cast(Sequence[int], self.outputs))
         return h if theta.ndim == 2 else h[0]
+
+    # ------------------------------------------------------------------ shared steps
+    def _basis(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """``lam`` (B, n), ``Phi`` (B, n, n), ``U`` (B, r, n), ``T Phi`` (B, n_sel, n), ``Phi^T b`` (B, n),
+        dashpot weights ``w`` (B, r) and the law parameters of the fast path (B, n_law)."""
+        kern, r = self._kern, self._rank
+        tt = t[:, self._gather]
+        tk, tm, tc, tl = (tt[:, sl] for sl in self._slices)
+        lam, phi = _eigenbasis(kern, tk, tm)
+        rq = self._stacked @ phi  # (B, r + n_sel + 1, n)
+        return lam, phi, rq[:, :r], rq[:, r:-1], rq[:, -1], tc @ kern.c_weights, tl
+
+    def _fast_coefficients(self, tl: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``c_K``, ``c_M`` and ``c_C / j`` on the fast path, (B, 3, F) real; (1, 3, F) read-only without laws."""
+        if not tl.size:
+            return self._coef_base[None]  # broadcasts against the batch (np.broadcast_to costs ~3 us)
+        return (self._coef_base.reshape(-1) + tl @ self._coef_slope).reshape(tl.shape[0], 3, -1)
+
+    def factorize(self, theta: NDArray[np.float64]) -> ModalFactors | None:
+        """The Woodbury factors of one validated full parameter vector (n_param,); None where they are unsafe.
+
+        None when a line falls close to an undamped natural frequency (:func:`_unsafe`):
+        the caller then solves directly. Structural FRFs (no output laws) are
+        ``f.tq @ f.xq``. Cost: the basis of :meth:`__call__` plus ``n_freq`` 8 x 8
+        complex inverses (``~ 8/3 r^3`` complex flops per line).
+        """
+        lam, phi, u, tq, bq, wv, tl = (x[0] for x in self._basis(theta[None, :]))
+        if self.fast:
+            ck, cm, cci = self._fast_coefficients(tl[None])[0]
+            cc: NDArray[np.complex128] = 1j * cci
+        else:
+            coef = term_coefficients(self.model, theta, self.omega)
+            zero = np.zeros(self.omega.size, dtype=complex)
+            ck, cm, cc = (np.broadcast_to(coef.get(x, zero), self.omega.shape) for x in ("K", "M", "C"))
+        e = np.reciprocal(lam[:, None] * ck[None, :] + cm[None, :])  # D^-1, (n, F)
+        if _unsafe(lam[None], ck[None], cm[None], e[None])[0]:
+            return None
+        wt = wv[:, None] * cc[None, :]  # (r, F)
+        if self.fast:
+            a = _capacitance(u[None], e[None], (wv[:, None] * cci[None, :])[None], imaginary=True)[0]
+        else:
+            a = _capacitance(u[None], e[None], wt[None])[0]
+        ainv = np.linalg.inv(a)  # (F, r, r)
+        eb = e * bq[:, None]  # D^-1 Phi^T b, (n, F)
+        y = wt * np.einsum("fij,jf->if", ainv, u @ eb)  # Wt (I + U D^-1 U^T Wt)^-1 U D^-1 Phi^T b, (r, F)
+        xq = eb - e * _cv(np.ascontiguousarray(u.T) @ _rv(np.ascontiguousarray(y)))
+        return ModalFactors(lam, phi, u, tq, (ck, cm, cc), e, wt, ainv, xq)
 
     # ------------------------------------------------------------------ paths
     def _fast_chunked(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
@@ -385,80 +596,55 @@ class ModalEvaluator:
         Complex arrays keep frequency last, so every product with a real matrix runs
         on their ``float64`` view (real and imaginary parts interleaved) in real BLAS.
         """
-        kern, r = self._kern, self._rank
-        nb, nf = t.shape[0], self.omega.size
-        tt = t[:, self._gather]
-        tk, tm, tc, tl = (tt[:, sl] for sl in self._slices)
-        n = kern.factors.shape[1]
-        k = (tk @ kern.k_flat).reshape(nb, n, n)
-        s = np.power(tm @ self._m_diag, -0.5)  # M^-1/2, M diagonal
-        k *= s[:, :, None]
-        k *= s[:, None, :]
-        lam, phi = _eigh(k)
-        phi *= s[:, :, None]  # Phi, Phi^T M Phi = I
-        rq = self._stacked @ phi  # (B, r + n_sel + 1, n)
-        u, tq, bq = rq[:, :r], rq[:, r:-1], rq[:, -1]
-        coef = (
-            (self._coef_base.reshape(-1) + tl @ self._coef_slope).reshape(nb, 3, nf)
-            if tl.size
-            else self._coef_base[None]
-        )
+        nb, nf, r = t.shape[0], self.omega.size, self._rank
+        lam, _phi, u, tq, bq, wv, tl = self._basis(t)
+        coef = self._fast_coefficients(tl)
         ck, cm, cc = coef[:, 0], coef[:, 1], coef[:, 2]  # c_K, c_M (real), c_C = j cc
-        wti = (tc @ kern.c_weights)[:, :, None] * cc[:, None, :]  # Wt = j wti, (B, r, F)
+        wti = wv[:, :, None] * cc[:, None, :]  # Wt = j wti, (B, r, F)
         d = lam[:, :, None] * ck[:, None, :]
         d += cm[:, None, :]  # D, (B, n, F)
         dd = np.reciprocal(d, out=d)
         if guard:
-            # a line with |D| <= margin (max|c_K| max|lambda| + max|c_M|) somewhere in the block? (the absolute
-            # error of D, from the eigenvalues and the sum, scales with lambda_max, not with the mode's own lambda)
+            # one scalar test for the block (a line with |D| <= margin somewhere?), then per vector
             cm_max = self._cm_absmax if self._cm_absmax is not None else float(np.abs(cm).max())
             lam_max = max(float(lam[:, -1].max()), -float(lam[:, 0].min()))
             scale = float(np.abs(ck).max()) * lam_max + cm_max
             if max(float(dd.max()), -float(dd.min())) * WOODBURY_MARGIN * scale >= 1.0:
-                return self._guarded(t, lam, ck, cm, dd)
-        uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(nb, r * r, n)
-        g = np.swapaxes(dd, 1, 2) @ np.swapaxes(uu, 1, 2)  # U D^-1 U^T per line, (B, F, r*r), real
-        a = np.empty((nb, nf, r, r), dtype=complex)  # I + U D^-1 U^T Wt
-        np.multiply(g.reshape(nb, nf, r, r), np.swapaxes(wti, 1, 2)[:, :, None, :], out=a.imag)
-        a.real[...] = self._eye
+                return self._guarded(t, _unsafe(lam, ck, cm, dd))
+        a = _capacitance(u, dd, wti, imaginary=True)  # I + U D^-1 U^T Wt, (B, F, r, r)
         y = (u * bq[:, None, :]) @ dd  # U D^-1 Phi^T b, (B, r, F), real
         z = np.linalg.solve(a, np.swapaxes(y, 1, 2)[..., None])[..., 0]  # (B, F, r)
         v = np.multiply(np.swapaxes(z, 1, 2), -1j * wti, out=np.empty((nb, r, nf), dtype=complex))  # -Wt z
-        x = (np.swapaxes(u, 1, 2) @ v.view(np.float64)).view(np.complex128)  # -U^T Wt z, (B, n, F)
+        x = _cv(np.swapaxes(u, 1, 2) @ _rv(v))  # -U^T Wt z, (B, n, F)
         x.real += bq[:, :, None]
         x *= dd  # x' = D^-1 (Phi^T b - U^T Wt z)
-        return (tq @ x.view(np.float64)).view(np.complex128)  # (B, n_sel, F)
+        return _cv(tq @ _rv(x))  # (B, n_sel, F)
 
-    def _guarded(
-        self,
-        t: NDArray[np.float64],
-        lam: NDArray[np.float64],
-        ck: NDArray[np.float64],
-        cm: NDArray[np.float64],
-        dd: NDArray[np.float64],
-    ) -> NDArray[np.complex128]:
-        """The fast path per vector, with a direct solve for the vectors whose lines hit a natural frequency.
-
-        A vector is solved directly when ``|D| <= WOODBURY_MARGIN (max|c_K| max|lambda| + max|c_M|)``
-        on one of its lines: ``D`` then has fewer than ~7 correct digits.
-        """
-        scale = np.abs(ck).max(axis=-1) * np.abs(lam).max(axis=-1) + np.abs(cm).max(axis=-1)  # (B,)
-        bad = np.abs(dd).max(axis=(1, 2)) * WOODBURY_MARGIN * scale >= 1.0
+    def _guarded(self, t: NDArray[np.float64], bad: NDArray[np.bool_]) -> NDArray[np.complex128]:
+        """The fast path for the safe vectors, a direct solve for those whose lines hit a natural frequency."""
         out = np.empty((t.shape[0], self.outputs.size, self.omega.size), dtype=complex)
         if np.any(~bad):
             out[~bad] = self._fast(t[~bad], guard=False)
         for i in np.flatnonzero(bad):
-            z = dynamic_stiffness(self.model, t[i], self.omega)
-            x = np.linalg.solve(z, np.broadcast_to(self.model.input_vector.astype(complex), z.shape[:-1])[..., None])
-            out[i] = self.model.output_map[self.outputs] @ x[..., 0].T
+            out[i] = self._direct(t[i])
         return out
 
+    def _direct(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
+        """Structural FRFs of one vector by a direct solve per line, (n_sel, F)."""
+        z = dynamic_stiffness(self.model, t, self.omega)
+        x = np.linalg.solve(z, np.broadcast_to(self.model.input_vector.astype(complex), z.shape[:-1])[..., None])
+        return np.asarray(self.model.output_map[self.outputs] @ x[..., 0].T)
+
     def _general(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
-        """Any frequency laws: complex coefficients from the terms at every call."""
+        """Any frequency laws: complex coefficients from the terms at every call; guarded as the fast path."""
         basis = modal_basis(self.model, t)
         coef = term_coefficients(self.model, t, self.omega)
         x = modal_resolvent(basis, coef, basis.bq[:, :, None])[..., 0]  # (B, F, n)
-        return basis.tq[:, self.outputs] @ np.swapaxes(x, -1, -2)  # (B, n_sel, F)
+        h = np.asarray(basis.tq[:, self.outputs] @ np.swapaxes(x, -1, -2))  # (B, n_sel, F)
+        dd = np.reciprocal(basis.lam[:, :, None] * coef["K"][:, None, :] + coef["M"][:, None, :])
+        for i in np.flatnonzero(_unsafe(basis.lam, coef["K"], coef["M"], dd)):
+            h[i] = self._direct(t[i])
+        return h
 
 
 def modal_evaluator(model: PelvisModel, omega: ArrayLike) -> ModalEvaluator:

@@ -1,5 +1,8 @@
 """FRFs of Eq. 1: ``H(omega) = T Z(omega)^-1 b``, 28 receptances for a unit drive force.
 
+Every route applies the model's output laws after ``T Z^-1 b``
+(:func:`bayespelvis.frf.outputs.apply_output_laws`; none in the paper's model).
+
 Three exact routes, all taking a full parameter vector (n_param,) or a batch
 (n_batch, n_param) and angular frequencies ``omega`` (n_freq,) in rad/s:
 
@@ -30,6 +33,7 @@ from bayespelvis.frf.modal_route import (
     modal_basis,
     modal_resolvent,
 )
+from bayespelvis.frf.outputs import apply_output_laws
 from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.model.assembly import PelvisModel
@@ -91,6 +95,7 @@ def frf_direct(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, refine: b
             r = b.astype(np.clongdouble) - np.einsum("...ij,...j->...i", zl, x.astype(np.clongdouble))
             x = x + np.linalg.solve(z, r.astype(complex)[..., None])[..., 0]
         out[:, :, sl] = np.einsum("oj,bfj->bof", model.output_map, x)
+    out = apply_output_laws(model, tb, w, out)
     return out if t.ndim == 2 else out[0]
 
 
@@ -112,7 +117,7 @@ def frf_poles(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray
         for i0 in range(0, w.size, _POLE_CHUNK):
             sl = slice(i0, i0 + _POLE_CHUNK)
             np.matmul(1.0 / (jw[sl, None] - ep.poles), res_t, out=out[i, sl])
-    out = np.swapaxes(out, -1, -2)
+    out = apply_output_laws(model, tb, w, np.swapaxes(out, -1, -2))
     return out if t.ndim == 2 else out[0]
 
 

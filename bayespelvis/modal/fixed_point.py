@@ -182,6 +182,89 @@ def constant_modes(model: PelvisModel, theta: ArrayLike) -> tuple[NDArray[np.com
     return _quadratic_eig(q0[0], q1[0], q2[0])
 
 
+def _check_options(tol: float, max_iter: int, mac_min: float) -> None:
+    if not (np.isfinite(tol) and tol > 0):
+        raise ParameterError(f"tol must be a positive number, got {tol}")
+    if not (isinstance(max_iter, int) and max_iter >= 1):
+        raise ParameterError(f"max_iter must be a positive integer, got {max_iter!r}")
+    if not 0.0 < mac_min < 1.0:
+        raise ParameterError(f"mac_min must lie in (0, 1), got {mac_min}")
+
+
+def _starting_modes(
+    model: PelvisModel, t: NDArray[np.float64], start: ModalResult | None
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """Poles (n,) and unit shapes (n, n_dof) to iterate from: the constant-property modes or a warm start."""
+    if start is None:
+        lam, vec = constant_modes(model, t)
+    else:
+        if start.shapes.shape[0] != model.n_dof:
+            raise ParameterError(f"start has shapes for {start.shapes.shape[0]} dofs, the model has {model.n_dof}")
+        lam, vec = start.poles.copy(), start.shapes / np.linalg.norm(start.shapes, axis=0)
+    return lam, vec.T.copy()
+
+
+def _one_iteration(
+    model: PelvisModel,
+    t: NDArray[np.float64],
+    lam: NDArray[np.complex128],
+    vec: NDArray[np.complex128],
+    newton: bool,
+    mac_min: float,
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128], NDArray[np.bool_]]:
+    """Eqs. 9-13 once for the given modes: frozen at their frequencies, the tracked eigenpair of each.
+
+    Returns the new poles, shapes and whether each came from the full eigenproblem (Newton's pair refused).
+    """
+    q0, q1, q2 = _frozen_matrices(model, t, np.abs(lam.imag), constant_only=False)
+    if newton:
+        new_lam, new_vec, ok = _newton_eigenpairs(q0, q1, q2, lam, vec)
+        ok &= np.abs(np.einsum("ki,ki->k", vec.conj(), new_vec)) ** 2 >= mac_min
+    else:
+        new_lam, new_vec, ok = lam.copy(), vec.copy(), np.zeros(lam.size, dtype=bool)
+    for j in np.flatnonzero(~ok):
+        cand_l, cand_v = _quadratic_eig(q0[j], q1[j], q2[j])
+        m = np.abs(vec[j].conj() @ cand_v) ** 2
+        dist = np.abs(cand_l - lam[j]) / np.abs(lam[j])
+        best = int(np.argmin((1.0 - m) + dist))
+        new_lam[j], new_vec[j] = cand_l[best], cand_v[:, best]
+    return new_lam, new_vec, ~ok
+
+
+def _iterate(
+    model: PelvisModel,
+    t: NDArray[np.float64],
+    lam: NDArray[np.complex128],
+    vec: NDArray[np.complex128],
+    options: tuple[float, int, float, bool],
+) -> tuple[NDArray[np.int_], NDArray[np.int_], NDArray[np.bool_]]:
+    """The fixed point of every mode (Eq. 14 stop rule), in place on ``lam``, ``vec``; iterations, fallbacks, flags."""
+    tol, max_iter, mac_min, newton = options
+    n = lam.size
+    iterations, fallbacks = np.zeros(n, dtype=int), np.zeros(n, dtype=int)
+    converged = np.zeros(n, dtype=bool)
+    active = np.arange(n)
+    while active.size:
+        new_lam, new_vec, fell_back = _one_iteration(model, t, lam[active], vec[active], newton, mac_min)
+        if newton:
+            fallbacks[active[fell_back]] += 1
+        old = lam[active]
+        iterations[active] += 1
+        w_new, s_new = np.abs(new_lam.imag), -new_lam.real
+        done = (np.abs(w_new - np.abs(old.imag)) / w_new < tol) & (np.abs(s_new - (-old.real)) / np.abs(s_new) < tol)
+        lam[active], vec[active] = new_lam, new_vec
+        converged[active[done]] = True
+        active = active[~done & (iterations[active] < max_iter)]
+    if not np.all(converged):
+        bad = np.flatnonzero(~converged) + 1
+        warnings.warn(
+            f"fixed point did not converge within {max_iter} iterations for modes {bad.tolist()}",
+            ConvergenceWarning,
+            stacklevel=3,
+        )
+    return iterations, fallbacks, converged
+
+
 def fixed_point_modes(
     model: PelvisModel,
     theta: ArrayLike,
@@ -219,69 +302,18 @@ def fixed_point_modes(
     -------
     ModalResult
     """
-    if not (np.isfinite(tol) and tol > 0):
-        raise ParameterError(f"tol must be a positive number, got {tol}")
-    if not (isinstance(max_iter, int) and max_iter >= 1):
-        raise ParameterError(f"max_iter must be a positive integer, got {max_iter!r}")
-    if not 0.0 < mac_min < 1.0:
-        raise ParameterError(f"mac_min must lie in (0, 1), got {mac_min}")
+    _check_options(tol, max_iter, mac_min)
     t = model.parameters.check(theta)
     if t.ndim != 1:
         raise ParameterError(f"fixed_point_modes takes one parameter vector, got shape {t.shape}")
-    if start is None:
-        lam, vec = constant_modes(model, t)
-    else:
-        if start.shapes.shape[0] != model.n_dof:
-            raise ParameterError(f"start has shapes for {start.shapes.shape[0]} dofs, the model has {model.n_dof}")
-        lam, vec = start.poles.copy(), start.shapes / np.linalg.norm(start.shapes, axis=0)
+    lam, vec = _starting_modes(model, t, start)
     n = lam.size
-    vec = vec.T.copy()  # (n_modes, n_dof)
-    iterations = np.zeros(n, dtype=int)
-    fallbacks = np.zeros(n, dtype=int)
-    converged = np.ones(n, dtype=bool)
-
-    dependent = [term for term in model.terms if term.parameters]
     law = model.law_scalars(t)
+    dependent = [term for term in model.terms if term.parameters]
     if start is not None or any(np.any(term.frozen(np.ones(1), law) != 0.0) for term in dependent):
-        converged[:] = False
-        active = np.arange(n)
-        while active.size:
-            omega = np.abs(lam[active].imag)
-            q0, q1, q2 = _frozen_matrices(model, t, omega, constant_only=False)
-            if newton:
-                new_lam, new_vec, ok = _newton_eigenpairs(q0, q1, q2, lam[active], vec[active])
-                macs = np.abs(np.einsum("ki,ki->k", vec[active].conj(), new_vec)) ** 2
-                ok &= macs >= mac_min
-            else:
-                new_lam = lam[active].copy()
-                new_vec = vec[active].copy()
-                ok = np.zeros(active.size, dtype=bool)
-            for j in np.flatnonzero(~ok):
-                cand_l, cand_v = _quadratic_eig(q0[j], q1[j], q2[j])
-                m = np.abs(vec[active[j]].conj() @ cand_v) ** 2
-                dist = np.abs(cand_l - lam[active[j]]) / np.abs(lam[active[j]])
-                best = int(np.argmin((1.0 - m) + dist))
-                new_lam[j], new_vec[j] = cand_l[best], cand_v[:, best]
-                if newton:
-                    fallbacks[active[j]] += 1
-            old = lam[active]
-            iterations[active] += 1
-            w_new, s_new = np.abs(new_lam.imag), -new_lam.real
-            done = (np.abs(w_new - np.abs(old.imag)) / w_new < tol) & (
-                np.abs(s_new - (-old.real)) / np.abs(s_new) < tol
-            )
-            lam[active] = new_lam
-            vec[active] = new_vec
-            converged[active[done]] = True
-            keep = ~done & (iterations[active] < max_iter)
-            active = active[keep]
-        if not np.all(converged):
-            bad = np.flatnonzero(~converged) + 1
-            warnings.warn(
-                f"fixed point did not converge within {max_iter} iterations for modes {bad.tolist()}",
-                ConvergenceWarning,
-                stacklevel=2,
-            )
+        iterations, fallbacks, converged = _iterate(model, t, lam, vec, (tol, max_iter, mac_min, newton))
+    else:  # no frequency-dependent term is active: the constant modes are the fixed point, 0 iterations
+        iterations, fallbacks, converged = np.zeros(n, dtype=int), np.zeros(n, dtype=int), np.ones(n, dtype=bool)
     order = np.argsort(np.abs(lam.imag), kind="stable")
     lam, shapes = lam[order], normalize_shapes(vec[order].T)
     return ModalResult(

@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ParameterError
 from bayespelvis.model.assembly import PelvisModel
@@ -52,9 +52,29 @@ class Case:
         """E.g. ``"f_k = 1, f_c = 1"``."""
         return f"f_k = {self.f_k:g}, f_c = {self.f_c:g}"
 
-    def theta(self, model: PelvisModel) -> NDArray[np.float64]:
-        """Full parameter vector of the case: the model's nominal values with this ``f_k, f_c``."""
-        return model.parameters.vector(f_k=self.f_k, f_c=self.f_c)
+    @property
+    def settings(self) -> dict[str, float]:
+        """The parameters the case sets, by name: ``{"f_k": ..., "f_c": ...}``."""
+        return {"f_k": self.f_k, "f_c": self.f_c}
+
+    def theta(self, model: PelvisModel, base: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Full parameter vector of the case: ``base`` (default the nominal values) with this ``f_k, f_c``.
+
+        Parameters
+        ----------
+        model : PelvisModel
+            A model with the paper's factors ``f_k``, ``f_c``.
+        base : (n_param,) array_like, optional
+            A specimen (:func:`bayespelvis.model.specimens.draw_specimen`) instead of the nominal values.
+        """
+        theta = model.parameters.vector(self.settings)
+        if base is not None:
+            b = model.parameters.check(base)
+            if b.ndim != 1:
+                raise ParameterError(f"base must be one full parameter vector, got shape {b.shape}")
+            theta = b.copy()
+            theta[model.parameters.indices(self.settings)] = list(self.settings.values())
+        return theta
 
 
 #: The registry of Table 2, keyed by case number.

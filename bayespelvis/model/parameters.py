@@ -1,10 +1,8 @@
-"""Names, units and kinds of the physical parameters, and the vector <-> name map.
+"""The vector <-> name map of a model's parameters, with their kinds, units and nominal values.
 
-The paper's updating parameters (Section 3.3, ``paper-tables.json``) are the 3
-masses, the 12 ligament stiffnesses and the 3 damping coefficients (18, version
-A); version B adds the frequency-dependence factors ``f_k`` and ``f_c`` of
-Eqs. 2-3 (20). :class:`ParameterSpace` is the single object that maps a
-parameter vector to names everywhere in the package.
+The names, kinds and units come from the model file (``[parameters.NAME]``);
+:class:`ParameterSpace` is the single object that maps a parameter vector to
+names everywhere in the package.
 """
 
 from __future__ import annotations
@@ -16,46 +14,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ParameterError
+from bayespelvis.model.spec import UNIT_KINDS
 
-__all__ = [
-    "KIND_UNITS",
-    "PAPER_PARAMETERS_18",
-    "PAPER_PARAMETERS_20",
-    "ParameterSpace",
-]
+__all__ = ["KIND_UNITS", "ParameterSpace"]
 
-#: SI unit of each parameter kind, as written in model files.
-KIND_UNITS: dict[str, str] = {
-    "mass": "kg",
-    "stiffness": "N/m",
-    "damping": "N s/m",
-    "factor": "1",
-}
-
-#: The paper's 18 updating parameters, in the order of ``paper-tables.json``.
-PAPER_PARAMETERS_18: tuple[str, ...] = (
-    "m_ili_L",
-    "m_ili_R",
-    "m_sac",
-    "k_il_L",
-    "k_as_L",
-    "k_ss_L",
-    "k_st_L",
-    "k_ps_L",
-    "k_il_R",
-    "k_as_R",
-    "k_ss_R",
-    "k_st_R",
-    "k_ps_R",
-    "k_ph",
-    "k_pv",
-    "c_s_L",
-    "c_s_R",
-    "c_p",
-)
-
-#: Version B: the 18 plus the frequency-dependence factors of Eqs. 2-3.
-PAPER_PARAMETERS_20: tuple[str, ...] = (*PAPER_PARAMETERS_18, "f_k", "f_c")
+#: SI unit of each parameter kind (the inverse of :data:`bayespelvis.model.spec.UNIT_KINDS`).
+KIND_UNITS: dict[str, str] = {kind: unit for unit, kind in UNIT_KINDS.items()}
 
 
 @dataclass(frozen=True)
@@ -67,9 +31,11 @@ class ParameterSpace:
     names : tuple of str
         Parameter names, in vector order.
     kinds : tuple of str
-        One of ``"mass"``, ``"stiffness"``, ``"damping"``, ``"factor"`` per name.
+        One of the kinds of :data:`KIND_UNITS` per name (``"mass"``, ``"stiffness"``, ...).
     nominal : (n,) ndarray
-        Nominal values in SI units (kg, N/m, N s/m, dimensionless).
+        Nominal values in SI units.
+    unit_labels : tuple of str, optional
+        SI unit per name (default: the unit of each kind).
 
     Notes
     -----
@@ -81,6 +47,7 @@ class ParameterSpace:
     names: tuple[str, ...]
     kinds: tuple[str, ...]
     nominal: NDArray[np.float64]
+    unit_labels: tuple[str, ...] = field(default=(), repr=False)
     _index: dict[str, int] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -98,6 +65,10 @@ class ParameterSpace:
             raise ParameterError(f"nominal has shape {nominal.shape}, expected ({len(self.names)},)")
         object.__setattr__(self, "nominal", nominal)
         object.__setattr__(self, "_index", {n: i for i, n in enumerate(self.names)})
+        if not self.unit_labels:
+            object.__setattr__(self, "unit_labels", tuple(KIND_UNITS[k] for k in self.kinds))
+        elif len(self.unit_labels) != len(self.names):
+            raise ParameterError(f"units has {len(self.unit_labels)} entries for {len(self.names)} names")
 
     @property
     def size(self) -> int:
@@ -106,7 +77,7 @@ class ParameterSpace:
 
     def units(self) -> tuple[str, ...]:
         """SI unit of each parameter, in vector order."""
-        return tuple(KIND_UNITS[k] for k in self.kinds)
+        return self.unit_labels
 
     def index(self, name: str) -> int:
         """Position of parameter ``name`` in the vector."""
@@ -173,6 +144,7 @@ class ParameterSpace:
             names=tuple(names),
             kinds=tuple(self.kinds[i] for i in idx),
             nominal=self.nominal[idx],
+            unit_labels=tuple(self.unit_labels[i] for i in idx),
         )
 
     def expand(self, sub: ParameterSpace, theta_sub: ArrayLike, fixed: ArrayLike | None = None) -> NDArray[np.float64]:

@@ -32,21 +32,30 @@ not change.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from bayespelvis.errors import ModelError
+from bayespelvis.model.spec import LawSpec, _direction, _get, _string
+from bayespelvis.model.structure import LinearMatrix, Structure
+
 __all__ = [
+    "LAWS",
+    "Contribution",
     "Elastic",
     "FrequencyStiffness",
     "Hysteretic",
     "Inertia",
+    "LossFactor",
+    "PowerLawStiffness",
+    "Resonator",
     "Term",
     "Viscous",
-    "paper_terms",
+    "build_terms",
 ]
 
 FloatOrArray = float | NDArray[np.float64]
@@ -172,28 +181,34 @@ class FrequencyStiffness(Term):
 
     Parameters
     ----------
+    parameter : str
+        Name of the factor (the paper's ``f_k``).
     omega_max : float, rad/s
         Maximal frequency of the range of interest.
     """
 
+    parameter: str
     omega_max: float = 2 * np.pi * 550.0
     name: str = "frequency_stiffness"
     matrix: str = "K"
-    parameters: tuple[str, ...] = ("f_k",)
     affine: ClassVar[bool] = True
 
+    @property
+    def parameters(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.parameter,)
+
     def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
-        return np.asarray(law["f_k"] * omega / (4.0 * self.omega_max), dtype=complex)
+        return np.asarray(law[self.parameter] * omega / (4.0 * self.omega_max), dtype=complex)
 
     def coefficient_derivative(
         self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray], name: str
     ) -> NDArray[np.complex128]:
-        if name != "f_k":
+        if name != self.parameter:
             raise KeyError(name)
         return np.asarray(omega / (4.0 * self.omega_max), dtype=complex)
 
     def polynomial(self, law: Mapping[str, float]) -> tuple[complex, complex, complex]:
-        return (0j, -1j * float(law["f_k"]) / (4.0 * self.omega_max), 0j)
+        return (0j, -1j * float(law[self.parameter]) / (4.0 * self.omega_max), 0j)
 
 
 @dataclass(frozen=True)
@@ -222,36 +237,418 @@ class Hysteretic(Term):
 
     Parameters
     ----------
+    parameter : str
+        Name of the factor (the paper's ``f_c``).
     omega_max : float, rad/s
         Maximal frequency of the range of interest.
     """
 
+    parameter: str
     omega_max: float = 2 * np.pi * 550.0
     name: str = "hysteretic"
     matrix: str = "C"
-    parameters: tuple[str, ...] = ("f_c",)
     affine: ClassVar[bool] = True
 
+    @property
+    def parameters(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.parameter,)
+
     def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
-        return np.asarray(1j * (law["f_c"] * self.omega_max / 4.0) * np.ones_like(omega))
+        return np.asarray(1j * (law[self.parameter] * self.omega_max / 4.0) * np.ones_like(omega))
 
     def coefficient_derivative(
         self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray], name: str
     ) -> NDArray[np.complex128]:
-        if name != "f_c":
+        if name != self.parameter:
             raise KeyError(name)
         return 1j * (self.omega_max / 4.0) * np.ones_like(omega, dtype=complex)
 
     def polynomial(self, law: Mapping[str, float]) -> tuple[complex, complex, complex]:
-        return (1j * float(law["f_c"]) * self.omega_max / 4.0, 0j, 0j)
+        return (1j * float(law[self.parameter]) * self.omega_max / 4.0, 0j, 0j)
 
 
-def paper_terms(omega_max: float) -> tuple[Term, ...]:
-    """The five terms of Eq. 1 for a given ``omega_max`` (rad/s)."""
-    return (
-        Inertia(),
-        Elastic(),
-        FrequencyStiffness(omega_max=omega_max),
-        Viscous(),
-        Hysteretic(omega_max=omega_max),
-    )
+@dataclass(frozen=True)
+class LossFactor(Term):
+    """Structural damping as a loss factor on a matrix, ``j eta A`` (``A = K`` by default).
+
+    Parameters
+    ----------
+    parameter : str
+        Name of ``eta`` (dimensionless, >= 0).
+    matrix : str
+        The matrix it multiplies (``"K"``).
+    """
+
+    parameter: str
+    name: str = "loss_factor"
+    matrix: str = "K"
+    affine: ClassVar[bool] = True
+
+    @property
+    def parameters(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.parameter,)
+
+    def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
+        return np.asarray(1j * law[self.parameter] * np.ones_like(omega))
+
+    def coefficient_derivative(
+        self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray], name: str
+    ) -> NDArray[np.complex128]:
+        if name != self.parameter:
+            raise KeyError(name)
+        return 1j * np.ones_like(omega, dtype=complex)
+
+    def polynomial(self, law: Mapping[str, float]) -> tuple[complex, complex, complex]:
+        return (1j * float(law[self.parameter]), 0j, 0j)
+
+
+@dataclass(frozen=True)
+class PowerLawStiffness(Term):
+    """Frequency-dependent stiffness with a power law, ``g (omega / omega_max)^a K``.
+
+    ``a = 1`` with ``g = f_k / 4`` is the paper's linear law (Eq. 3); other
+    exponents describe the weaker (``a < 1``) or stronger growth of soft
+    tissue. Affine in ``g``, not in ``a``; no polynomial in ``s`` unless ``a``
+    is 0 (then no exact poles: the FRFs take the modal or direct route).
+
+    Parameters
+    ----------
+    coefficient_parameter, exponent_parameter : str
+        Names of ``g`` and ``a`` (dimensionless).
+    omega_max : float, rad/s
+    """
+
+    coefficient_parameter: str
+    exponent_parameter: str
+    omega_max: float = 2 * np.pi * 550.0
+    name: str = "power_law_stiffness"
+    matrix: str = "K"
+
+    @property
+    def parameters(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.coefficient_parameter, self.exponent_parameter)
+
+    def _ratio_power(self, omega: NDArray[np.float64], a: FloatOrArray) -> NDArray[np.float64]:
+        return np.asarray(np.power(omega / self.omega_max, a))
+
+    def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
+        g, a = law[self.coefficient_parameter], law[self.exponent_parameter]
+        return np.asarray(g * self._ratio_power(omega, a), dtype=complex)
+
+    def coefficient_derivative(
+        self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray], name: str
+    ) -> NDArray[np.complex128]:
+        g, a = law[self.coefficient_parameter], law[self.exponent_parameter]
+        pw = self._ratio_power(omega, a)
+        if name == self.coefficient_parameter:
+            return np.asarray(pw, dtype=complex)
+        if name == self.exponent_parameter:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                d = g * pw * np.log(omega / self.omega_max)
+            return np.asarray(np.where(omega > 0, d, 0.0), dtype=complex)  # omega^a ln(omega) -> 0 at 0 for a > 0
+        raise KeyError(name)
+
+    def polynomial(self, law: Mapping[str, float]) -> tuple[complex, complex, complex] | None:
+        if float(law[self.exponent_parameter]) == 0.0:
+            return (complex(law[self.coefficient_parameter]), 0j, 0j)
+        return None
+
+
+@dataclass(frozen=True)
+class Resonator(Term):
+    """An attached mass on a spring-dashpot, condensed onto the structure: ``c(omega) g g^T``.
+
+    A mass ``m`` tuned to ``omega_r = 2 pi f_r`` with damping ratio ``zeta``
+    (``k = m omega_r^2``, ``c = 2 zeta m omega_r``), hung from a point (or between
+    two points); eliminating its dof leaves the dynamic stiffness
+
+        c(omega) = -omega^2 m q / (q - omega^2),   q = omega_r^2 + 2 j zeta omega_r omega,
+
+    on the rank-one matrix ``g g^T`` of the attachment (``g`` the relative
+    displacement along the resonator's direction). The law is rational, not a
+    polynomial in ``s``: no exact poles (use the direct or modal FRF route); the
+    fixed point freezes it like any other law (Eqs. 9-10), and does not show the
+    resonator's own mode.
+
+    Parameters
+    ----------
+    mass_parameter, frequency_parameter, damping_parameter : str
+        Names of ``m`` (kg), ``f_r`` (Hz) and ``zeta`` (dimensionless).
+    matrix : str
+        The name of its rank-one matrix.
+    """
+
+    mass_parameter: str
+    frequency_parameter: str
+    damping_parameter: str
+    matrix: str
+    name: str = "resonator"
+
+    @property
+    def parameters(self) -> tuple[str, ...]:  # type: ignore[override]
+        return (self.mass_parameter, self.frequency_parameter, self.damping_parameter)
+
+    def _parts(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> tuple[Any, Any, Any, Any]:
+        m = law[self.mass_parameter]
+        wr = 2.0 * np.pi * law[self.frequency_parameter]
+        z = law[self.damping_parameter]
+        q = wr**2 + 2j * z * wr * omega
+        return m, wr, z, q
+
+    def coefficient(self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray]) -> NDArray[np.complex128]:
+        m, _, _, q = self._parts(omega, law)
+        return np.asarray(-(omega**2) * m * q / (q - omega**2))
+
+    def coefficient_derivative(
+        self, omega: NDArray[np.float64], law: Mapping[str, FloatOrArray], name: str
+    ) -> NDArray[np.complex128]:
+        m, wr, z, q = self._parts(omega, law)
+        if name == self.mass_parameter:
+            return np.asarray(-(omega**2) * q / (q - omega**2))
+        dphi_dq = omega**4 / (q - omega**2) ** 2
+        if name == self.frequency_parameter:
+            return np.asarray(m * dphi_dq * (2.0 * wr + 2j * z * omega) * 2.0 * np.pi)
+        if name == self.damping_parameter:
+            return np.asarray(m * dphi_dq * 2j * wr * omega)
+        raise KeyError(name)
+
+
+# --------------------------------------------------------------------------- the registry of [[terms]] laws
+
+
+@dataclass(frozen=True)
+class Contribution:
+    """A part a term adds to a linear matrix: ``theta_parameter part`` (or a new matrix ``part``).
+
+    Attributes
+    ----------
+    matrix : str
+        ``"M"``, ``"K"``, ``"C"``, or the name of a new constant matrix.
+    parameter : str or None
+        The parameter that scales ``part``; None for a new constant matrix.
+    part : (n_dof, n_dof) ndarray
+    """
+
+    matrix: str
+    parameter: str | None
+    part: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class _Built:
+    term: Term | None
+    contributions: tuple[Contribution, ...] = ()
+
+
+class _Law:
+    """Registry entry: which keys of a ``[[terms]]`` table name parameters, and how to build it."""
+
+    parameter_keys: ClassVar[tuple[str, ...]] = ()
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {}
+    other_keys: ClassVar[tuple[str, ...]] = ()
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def _name(spec: LawSpec) -> str:
+    return str(spec.table.get("name", spec.law))
+
+
+class _ConstantLaw(_Law):
+    """A term without parameters of its own (inertia, elastic, viscous)."""
+
+    term: ClassVar[type[Term]]
+
+    @classmethod
+    def build(cls, spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        return _Built(cls.term(name=_name(spec)))  # type: ignore[call-arg]
+
+
+class _InertiaLaw(_ConstantLaw):
+    term = Inertia
+
+
+class _ElasticLaw(_ConstantLaw):
+    term = Elastic
+
+
+class _ViscousLaw(_ConstantLaw):
+    term = Viscous
+
+
+class _FactorLaw(_Law):
+    """A term with one dimensionless factor and ``omega_max`` (the paper's Eqs. 2-3)."""
+
+    term: ClassVar[type[Term]]
+    parameter_keys = ("parameter",)
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {"parameter": ("factor",)}
+
+    @classmethod
+    def build(cls, spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        return _Built(cls.term(spec.table["parameter"], omega_max=omega_max, name=_name(spec)))  # type: ignore[call-arg]
+
+
+class _FrequencyStiffnessLaw(_FactorLaw):
+    term = FrequencyStiffness
+
+
+class _HystereticLaw(_FactorLaw):
+    term = Hysteretic
+
+
+class _LossFactorLaw(_Law):
+    parameter_keys = ("parameter",)
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {"parameter": ("factor",)}
+    other_keys = ("matrix",)
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        matrix = _string(spec.table.get("matrix", "K"), f"{spec.path}.matrix")
+        if matrix not in ("K", "C"):
+            raise ModelError(f"{spec.path}.matrix: a loss factor multiplies 'K' (or 'C'), got {matrix!r}")
+        return _Built(LossFactor(spec.table["parameter"], name=_name(spec), matrix=matrix))
+
+
+class _PowerLawLaw(_Law):
+    parameter_keys = ("coefficient", "exponent")
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {"coefficient": ("factor",), "exponent": ("factor",)}
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        t = spec.table
+        return _Built(PowerLawStiffness(t["coefficient"], t["exponent"], omega_max=omega_max, name=_name(spec)))
+
+
+def _point_list(spec: LawSpec, structure: Structure) -> Sequence[Any]:
+    pts = _get(spec.table, "points", spec.path)
+    if pts == "measurement":
+        return structure.measurement_points
+    if not isinstance(pts, Sequence) or isinstance(pts, str) or not pts:
+        raise ModelError(f'{spec.path}.points: expected a list of points or "measurement", got {pts!r}')
+    return pts
+
+
+class _PointMassLaw(_Law):
+    """A point mass (an accelerometer) at each listed point, moving with it in x, y, z: ``M += m sum R^T R``."""
+
+    parameter_keys = ("parameter",)
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {"parameter": ("mass",)}
+    other_keys = ("points",)
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        pts = _point_list(spec, structure)
+        n = structure.input_vector.size
+        part = np.zeros((n, n))
+        seen = set()
+        for i, ref in enumerate(pts):
+            key = repr(ref)
+            if key in seen:
+                raise ModelError(f"{spec.path}.points[{i}]: {ref!r} is listed twice")
+            seen.add(key)
+            rows = structure.point_rows(ref, f"{spec.path}.points[{i}]")
+            part += rows.T @ rows
+        return _Built(None, (Contribution("M", spec.table["parameter"], part),))
+
+
+def _attachment(spec: LawSpec, structure: Structure) -> NDArray[np.float64]:
+    """``g``: the displacement along ``direction`` of ``point`` relative to ``to`` (ground by default)."""
+    t = spec.table
+    d = _direction(_get(t, "direction", spec.path), f"{spec.path}.direction")
+    g = d @ structure.point_rows(_get(t, "point", spec.path), f"{spec.path}.point")
+    other = t.get("to", "ground")
+    if other != "ground":
+        g = g - d @ structure.point_rows(other, f"{spec.path}.to")
+        if not np.any(np.abs(g) > 1e-12):
+            raise ModelError(f"{spec.path}.to: {other!r} moves with the point; the element would do nothing")
+    return np.asarray(g)
+
+
+class _GroundedSpringLaw(_Law):
+    """A spring at a point along a direction, to the ground (or to another point): ``K += k g g^T``."""
+
+    parameter_keys = ("parameter",)
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {"parameter": ("stiffness",)}
+    other_keys = ("point", "direction", "to")
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        g = _attachment(spec, structure)
+        return _Built(None, (Contribution("K", spec.table["parameter"], np.outer(g, g)),))
+
+
+class _ResonatorLaw(_Law):
+    parameter_keys = ("mass", "frequency", "damping")
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {
+        "mass": ("mass",),
+        "frequency": ("frequency",),
+        "damping": ("factor",),
+    }
+    other_keys = ("point", "direction", "to")
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        g = _attachment(spec, structure)
+        name = _name(spec)
+        matrix = f"R_{name}"
+        t = spec.table
+        term = Resonator(t["mass"], t["frequency"], t["damping"], matrix=matrix, name=name)
+        return _Built(term, (Contribution(matrix, None, np.outer(g, g)),))
+
+
+#: ``law = NAME`` of a ``[[terms]]`` table -> its registry entry.
+LAWS: dict[str, type[_Law]] = {
+    "inertia": _InertiaLaw,
+    "elastic": _ElasticLaw,
+    "viscous": _ViscousLaw,
+    "frequency_stiffness": _FrequencyStiffnessLaw,
+    "hysteretic": _HystereticLaw,
+    "loss_factor": _LossFactorLaw,
+    "power_law_stiffness": _PowerLawLaw,
+    "point_mass": _PointMassLaw,
+    "grounded_spring": _GroundedSpringLaw,
+    "resonator": _ResonatorLaw,
+}
+
+
+def build_terms(
+    specs: Sequence[LawSpec], structure: Structure, omega_max: float
+) -> tuple[tuple[Term, ...], tuple[LinearMatrix, ...]]:
+    """The terms of a file's ``[[terms]]`` and the structure's matrices with their contributions added.
+
+    Parameters
+    ----------
+    specs : sequence of LawSpec
+        Validated by :func:`~bayespelvis.model.spec.parse_model`.
+    structure : Structure
+        From the family.
+    omega_max : float, rad/s
+
+    Returns
+    -------
+    terms : tuple of Term
+    matrices : tuple of LinearMatrix
+        ``M, K, C`` (with point masses and supports added) and any new matrix.
+
+    Raises
+    ------
+    ModelError
+        If a point or direction is bad, or the file has no inertia term (naming the field).
+    """
+    matrices = {m.name: m for m in structure.matrices}
+    terms: list[Term] = []
+    for spec in specs:
+        built = LAWS[spec.law].build(spec, structure, omega_max)
+        if built.term is not None:
+            terms.append(built.term)
+        for c in built.contributions:
+            if c.parameter is None:
+                n = c.part.shape[0]
+                matrices[c.matrix] = LinearMatrix(c.matrix, (), np.zeros((0, n, n)), constant=c.part)
+            else:
+                matrices[c.matrix] = matrices[c.matrix].with_part(c.parameter, c.part)
+    if not any(isinstance(t, Inertia) for t in terms):
+        raise ModelError('terms: the model has no inertia term ([[terms]] law = "inertia")')
+    return tuple(terms), tuple(matrices.values())

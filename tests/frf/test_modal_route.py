@@ -1,20 +1,25 @@
-"""The precomputed modal route (ModalEvaluator): fast and general paths against the direct solve."""
+"""The precomputed modal route (ModalEvaluator): fast and general paths against the direct solve, for the paper's
+model and the models that extend it (coupled mass matrix, output law, resonator)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import scipy.linalg
-from numpy.testing import assert_array_equal
+from numpy.testing import assert_allclose, assert_array_equal
 
 from bayespelvis.errors import DataError, ModelError, ParameterError
+from bayespelvis.frf.derivatives import modal_jacobian
 from bayespelvis.frf.grids import SCREENING_GRID, UPDATING_GRID
-from bayespelvis.frf.modal_route import ModalEvaluator, modal_evaluator
-from bayespelvis.frf.synthesis import frf_direct
+from bayespelvis.frf.modal_route import ModalEvaluator, modal_applicable, modal_basis, modal_evaluator
+from bayespelvis.frf.synthesis import frf, frf_direct
 from bayespelvis.model.assembly import LinearMatrix
 from bayespelvis.model.cases import CASES
 from bayespelvis.model.terms import Elastic, Term
+from tests.frf.extended import MODEL_NAMES, models_by_name, off_nominal
 from tests.frf.test_synthesis import ROUTES_RTOL, peak_relative_error
+
+extended = pytest.fixture(scope="module")(models_by_name)  # the example models by name
 
 
 class _LossFactorStiffness(Term):
@@ -193,3 +198,93 @@ def test_refuses_models_with_extra_matrices(model):
     other = model.with_terms(Elastic(name="support", matrix="K_support"), matrices=[extra])
     with pytest.raises(ModelError, match=r"the modal route needs a model with only M, K and a factored C"):
         ModalEvaluator(other, UPDATING_GRID.omega)
+
+
+# --------------------------------------------------------------------------- models beyond the paper's
+
+
+@pytest.mark.parametrize("name", ["paper", "sensors", "delay"])
+def test_example_models_take_the_fast_path(extended, name):
+    """A point mass off the centres of gravity (non-diagonal M) and an output law keep the real-arithmetic path."""
+    m = extended[name]
+    assert m.matrix_spec("M").diagonal == (name != "sensors")
+    assert modal_evaluator(m, UPDATING_GRID.omega).fast
+
+
+@pytest.mark.parametrize("grid", [SCREENING_GRID, UPDATING_GRID], ids=lambda g: g.name)
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_every_route_matches_the_direct_solve(extended, name, grid):
+    """frf (auto), the evaluator (fast and general paths), a batch, the Jacobian engine, the poles where they apply."""
+    m = extended[name]
+    theta = off_nominal(m)
+    ref = frf_direct(m, theta, grid.omega)
+    routes = {"auto": frf(m, theta, grid.omega)}
+    if modal_applicable(m):
+        ev = ModalEvaluator(m, grid.omega)
+        general = ModalEvaluator(m, grid.omega)
+        general.fast = False  # the general complex path on the same model
+        routes |= {
+            "evaluator": ev(theta),
+            "general": general(theta),
+            "batch": ev(np.array([off_nominal(m, 3), theta]))[1],
+            "jacobian engine": modal_jacobian(m, grid.omega).frf(theta),
+        }
+    if m.polynomial:
+        routes["poles"] = frf(m, theta, grid.omega, method="poles")
+    assert len(routes) == {"resonator": 1}.get(name, 6)  # the resonator: neither modal nor polynomial
+    for route, h in routes.items():
+        assert peak_relative_error(h, ref) < ROUTES_RTOL, route
+
+
+def test_non_diagonal_mass_on_an_undamped_natural_frequency(extended):
+    """The |D| guard of the fast path with a coupled M: lines exactly on two undamped modes go to the direct solve."""
+    m = extended["sensors"]
+    theta = off_nominal(m, 1)  # f_k = 0: c_K = 1
+    w_nat = _undamped_frequencies(m, theta)
+    omega = np.sort(np.r_[UPDATING_GRID.omega[1:20], w_nat[4], w_nat[12]])
+    ev = ModalEvaluator(m, omega)
+    assert ev.fast
+    h = ev(np.array([theta, off_nominal(m, 3)]))
+    assert np.all(np.isfinite(h))
+    assert peak_relative_error(h[0], frf_direct(m, theta, omega)) < ROUTES_RTOL
+    assert peak_relative_error(h[1], frf_direct(m, off_nominal(m, 3), omega)) < ROUTES_RTOL
+    assert modal_jacobian(m, omega).evaluator.factorize(theta) is None  # the Jacobian engine is guarded too
+
+
+def test_coupled_mass_basis_is_mass_normalised(extended):
+    """Phi^T M Phi = I and Phi^T K Phi = Lambda, against SciPy's generalized eigensolver, one vector and a batch."""
+    m = extended["sensors"]
+    thetas = np.array([off_nominal(m, c) for c in (1, 4, 7)])
+    for batch in (thetas[:1], thetas):
+        basis = modal_basis(m, batch)
+        for t, lam, p in zip(batch, basis.lam, basis.p, strict=True):
+            sm = m.system_matrices(t)
+            assert_allclose(p.T @ sm.M @ p, np.eye(18), rtol=0, atol=1e-12)
+            assert_allclose(p.T @ sm.K @ p, np.diag(lam), rtol=0, atol=1e-12 * lam.max())
+            assert_allclose(lam, scipy.linalg.eigh(sm.K, sm.M, eigvals_only=True), rtol=1e-12)
+
+
+def test_mass_matrix_not_positive_definite(extended):
+    m = extended["sensors"]
+    theta = off_nominal(m)
+    theta[m.parameters.index("m_sensor")] = -1.0  # a negative sensor mass outweighs the sacrum
+    with pytest.raises(ModelError, match="mass matrix is not positive definite"):
+        ModalEvaluator(m, UPDATING_GRID.omega)(theta)
+    with pytest.raises(ModelError, match="mass matrix is not positive definite"):
+        ModalEvaluator(m, UPDATING_GRID.omega)(np.array([theta, theta]))
+
+
+def test_general_path_is_guarded_too(model):
+    """A line exactly on an undamped natural frequency with a complex law on K (loss factor): the direct solve."""
+    other = model.with_terms(_LossFactorStiffness())
+    theta = CASES[1].theta(other)
+    w_nat = _undamped_frequencies(other, theta)
+    omega = np.sort(np.r_[UPDATING_GRID.omega[1:20], w_nat[5]])
+    ev = ModalEvaluator(other, omega)
+    assert not ev.fast
+    # c_K = 1 + 0.01 j: |D| >= 0.01 lambda there, Woodbury is safe and the guard must not trip ...
+    assert peak_relative_error(ev(theta), frf_direct(other, theta, omega)) < ROUTES_RTOL
+    # ... while the paper's laws on the general path (forced) meet D = 0 and go to the direct solve
+    paper = ModalEvaluator(model, omega)
+    paper.fast = False
+    assert peak_relative_error(paper(theta[:20]), frf_direct(model, theta[:20], omega)) < ROUTES_RTOL

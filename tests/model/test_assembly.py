@@ -8,7 +8,8 @@ from numpy.testing import assert_allclose
 
 from bayespelvis.errors import ModelError, ParameterError
 from bayespelvis.model.cases import CASES, get_case
-from bayespelvis.model.parameters import PAPER_PARAMETERS_18, PAPER_PARAMETERS_20, ParameterSpace
+from bayespelvis.model.paper import PAPER_PARAMETERS_18, PAPER_PARAMETERS_20
+from bayespelvis.model.parameters import ParameterSpace
 
 MATRIX_RTOL = 1e-13  # relative to the largest entry: assembly is a few sums of products
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import filecmp
 import json
 import tomllib
 from pathlib import Path
@@ -15,14 +14,23 @@ from numpy.testing import assert_allclose
 
 from bayespelvis.errors import ModelError
 from bayespelvis.model.geometry import mirror
-from bayespelvis.model.parameters import PAPER_PARAMETERS_20
+from bayespelvis.model.paper import PAPER_PARAMETERS_20
 from bayespelvis.model.spec import default_model_path, load_model, parse_model
 
 ROOT = Path(__file__).parents[2]
 
 
-def test_embedded_default_is_the_repository_model_file():
-    assert filecmp.cmp(default_model_path(), ROOT / "models" / "pelvis.toml", shallow=False)
+@pytest.mark.parametrize("path", sorted((ROOT / "models").glob("*.toml")), ids=lambda p: p.name)
+def test_every_model_file_is_shipped_with_the_package_and_loads(path):
+    """``--model NAME`` works for every file of models/ after an install (bayespelvis/data must ship it)."""
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import builtin_model_path
+
+    shipped = builtin_model_path(path.name)
+    assert shipped.is_file(), f"{path.name} is not in bayespelvis/data (package data)"
+    model = build_model(load_model(shipped))
+    assert model.parameters.names == build_model(load_model(path)).parameters.names
+    assert model.default_version in model.versions
 
 
 def test_default_model_holds_the_shared_geometry_unchanged(geometry_json):
@@ -95,7 +103,7 @@ def _set(raw: dict[str, Any], path: str, value: Any) -> dict[str, Any]:
         node = node[int(k)] if isinstance(node, list) else node[k]
     last = keys[-1]
     if value is _DELETE:
-        del node[last]
+        del node[int(last) if isinstance(node, list) else last]
     elif isinstance(node, list):
         node[int(last)] = value
     else:
@@ -147,10 +155,29 @@ BROKEN = [
     ("parameters.m_sac.value", 0.0, r"parameters\.m_sac\.value: a mass must be positive, got 0\.0"),
     ("parameters.k_ph.value", -1e5, r"parameters\.k_ph\.value: a stiffness must be positive"),
     ("parameters.c_p.value", -0.8, r"parameters\.c_p\.value: a damping must be positive"),
-    ("parameters.k_il_L.unit", "kN/m", r"parameters\.k_il_L\.unit: a stiffness is given in 'N/m', got 'kN/m'"),
-    ("parameters.f_k.value", -1.0, r"parameters\.f_k\.value: frequency factor must be >= 0"),
-    ("parameters.c_s_R", _DELETE, r"parameters\.c_s_R: missing"),
-    ("parameters.k_xx", {"value": 1.0, "unit": "N/m"}, r"parameters\.k_xx: unknown parameter"),
+    ("parameters.k_il_L.unit", "kN/m", r"parameters\.k_il_L\.unit: 'kN/m' is not an SI unit the model knows"),
+    ("parameters.k_il_L.unit", "kg", r"parameters\.k_il_L\.unit: the pelvis uses k_il_L as a stiffness, got unit 'kg'"),
+    ("parameters.f_k.value", -1.0, r"parameters\.f_k\.value: a factor must be >= 0, got -1\.0"),
+    ("parameters.c_s_R", _DELETE, r"parameters\.c_s_R: missing \(the pelvis geometry uses it\)"),
+    ("parameters.k_xx", {"value": 1.0, "unit": "N/m"}, r"parameters\.k_xx: declared but used by no term"),
+    ("parameters.k_xx", {"value": 1.0, "unit": "N/m", "colour": 1}, r"parameters\.k_xx\.colour: unknown key"),
+    ("parameters.k-xx", {"value": 1.0, "unit": "N/m"}, r"parameters\.k-xx: a parameter name must be an identifier"),
+    (
+        "parameters.k_ph.prior",
+        {"distribution": "uniform", "lower": 1.0, "upper": 2.0},
+        r"parameters\.k_ph\.value: the nominal 100000 lies outside its prior's support \[1, 2\]",
+    ),
+    ("parameters.m_sac.fixed", "yes", r"parameters\.m_sac\.fixed: expected true or false, got 'yes'"),
+    ("terms.2.law", "frequency_stifness", r"terms\[2\]\.law: unknown law 'frequency_stifness', expected one of"),
+    ("terms.2.parameter", "f_q", r"terms\[2\]\.parameter: 'f_q' is not a declared parameter"),
+    ("terms.2.parameter", "k_ph", r"terms\[2\]\.parameter: parameter 'k_ph' is a stiffness \(N/m\); law"),
+    ("terms.2.points", ["a"], r"terms\[2\]\.points: not a key of law 'frequency_stiffness'"),
+    ("terms", {"law": "inertia"}, r"terms: expected a list of \[\[terms\]\] tables"),
+    ("versions.A.free.3", "k_zz", r"versions\.A\.free\[3\]: 'k_zz' is not a declared parameter"),
+    ("versions.A.free.3", "m_ili_L", r"versions\.A\.free\[3\]: 'm_ili_L' is listed twice"),
+    ("versions.B.free", "everything", r"versions\.B\.free: expected a list of parameter names or \"all\""),
+    ("model.default_version", "C", r"model\.default_version: 'C' is not one of the versions \['A', 'B'\]"),
+    ("model.family", "beam", r"model\.family: unknown structure family 'beam'"),
     (
         "parameters.m_ili_L.prior",
         {"distribution": "beta", "a": 1},
@@ -164,12 +191,12 @@ BROKEN = [
     (
         "parameters.m_ili_L.prior",
         {"distribution": "uniform", "lower": -0.1, "upper": 0.8},
-        r"parameters\.m_ili_L\.prior\.lower: a mass must stay positive",
+        r"parameters\.m_ili_L\.prior\.lower: a mass must stay >= 0, got -0\.1",
     ),
     (
         "parameters.k_pv.prior",
-        {"distribution": "normal", "mean": 5e3, "sd": 1e3},
-        r"parameters\.k_pv\.prior\.distribution: a normal prior would allow a negative stiffness",
+        {"distribution": "halfnormal", "scale": -1e3},
+        r"parameters\.k_pv\.prior\.scale: must be positive",
     ),
     ("parameters.k_pv.prior", {"distribution": "lognormal", "median": 5e3}, r"parameters\.k_pv\.prior\.sigma: missing"),
     ("extra_section", {"a": 1}, r"extra_section: unknown section"),
@@ -207,3 +234,61 @@ def test_unparseable_model_file(tmp_path, content, suffix, message):
 def test_missing_model_file():
     with pytest.raises(ModelError, match=r"model file '/no/such\.toml' does not exist"):
         load_model("/no/such.toml")
+
+
+def _extended(tmp_path: Path, text: str) -> Path:
+    f = tmp_path / "extended.toml"
+    f.write_text('[model]\nextends = "pelvis.toml"\nf_max_hz = 550.0\n' + text)
+    return f
+
+
+ASSEMBLY_ERRORS = [
+    (
+        '[parameters.m_s]\nvalue = 0.004\nunit = "kg"\n[[terms]]\nlaw = "point_mass"\nparameter = "m_s"\n'
+        'points = ["sacrum.p7"]\n',
+        r"terms\[5\]\.points\[0\]: unknown point 'sacrum\.p7'",
+    ),
+    (
+        '[parameters.k_g]\nvalue = 1e3\nunit = "N/m"\n[[terms]]\nlaw = "grounded_spring"\nparameter = "k_g"\n'
+        'point = "sacrum.p1"\ndirection = [0, 0, 0]\n',
+        r"terms\[5\]\.direction: direction \[0, 0, 0\] has zero length",
+    ),
+    (
+        '[parameters.gain]\nvalue = 1.0\nunit = "1"\n[[output_laws]]\nlaw = "channel_gain"\nparameter = "gain"\n'
+        'channels = ["sacrum.p1.x", "sacrum.p9.x"]\n',
+        r"output_laws\[0\]\.channels\[1\]: no output is labelled 'sacrum\.p9\.x'",
+    ),
+    (
+        '[parameters.tau]\nvalue = 0.0\nunit = "s"\n[[output_laws]]\nlaw = "time_delay"\nparameter = "tau_x"\n',
+        r"output_laws\[0\]\.parameter: 'tau_x' is not a declared parameter",
+    ),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), ASSEMBLY_ERRORS)
+def test_bad_terms_and_output_laws_name_the_field(tmp_path, text, message):
+    from bayespelvis.model.assembly import build_model
+
+    with pytest.raises(ModelError, match=message) as info:
+        build_model(load_model(_extended(tmp_path, text)))
+    assert "\n" not in str(info.value)
+
+
+def test_a_model_without_inertia_is_refused():
+    from bayespelvis.model.assembly import build_model
+
+    raw = _set(_raw(), "terms.0", _DELETE)
+    with pytest.raises(ModelError, match=r"terms: the model has no inertia term"):
+        build_model(parse_model(raw))
+
+
+def test_an_extending_file_adds_its_parameters_to_every_version(tmp_path):
+    f = _extended(
+        tmp_path,
+        '[parameters.tau]\nvalue = 0.0\nunit = "s"\nprior = {distribution = "uniform", lower = 0.0, upper = 1e-3}\n'
+        '[[output_laws]]\nlaw = "time_delay"\nparameter = "tau"\n',
+    )
+    spec = load_model(f)
+    assert spec.version("A").free[-1] == "tau" and len(spec.version("A").free) == 19
+    assert spec.version("B").free == (*PAPER_PARAMETERS_20, "tau")
+    assert [t.law for t in spec.terms] == ["inertia", "elastic", "frequency_stiffness", "viscous", "hysteretic"]

@@ -1,46 +1,49 @@
-"""Model files: load and validate a pelvis model description (TOML or JSON).
+"""The pelvis family: 3 rigid bones joined by 12 ligament springs and 8 joint dashpots (the seed paper).
 
-A model file holds the geometry (centres of gravity, radii of gyration, spring
-end points, dashpot points and directions, measurement and drive points; left
-side only, the right ilium being the mirror image ``x -> -x``), the physical
-parameters with units and priors (Table 1 of the paper, plus ``f_k``, ``f_c``),
-and the model constants (``f_max_hz`` of Eqs. 2-3, the grounding of Section
-4.1). :func:`load_model` checks every field and raises :class:`ModelError`
-naming the first bad field by its dotted path in the file.
+This module is paper-specific: the parameter names of the bones, ligaments and
+joints (``m_ili_L``, ``k_il_L`` ... ``c_p``) are fixed here, derived from the
+ligament names of the geometry. Conventions (``shared/models/README.md``):
 
-The default model, ``models/pelvis.toml``, is the reconstructed geometry of
-``shared/models/pelvis-geometry.json`` (see ``models/README.md``).
+* bodies ``[ilium_L, ilium_R, sacrum]``, 6 dofs each; mass
+  ``diag(m, m, m, m r_x^2, m r_y^2, m r_z^2)`` per body;
+* spring between point ``a`` of body A and ``b`` of body B: ``n = (a - b)/|a - b|``,
+  ``g = g_A(a, n) - g_B(b, n)``, contribution ``k g g^T``;
+* dashpot at joint point ``p`` with direction ``d``: ``g = g_A(p, d) - g_B(p, d)``,
+  contribution ``c g g^T``; all sacroiliac dashpots of one side share ``c_s`` of
+  that side, the symphysis ones share ``c_p``;
+* grounding (Section 4.1): the 6 diagonal stiffness terms of the sacrum dofs
+  are multiplied by ``grounding_factor`` (1.01) -- linear in ``K``, so applied
+  to each basis matrix;
+* outputs: the 3 left-ilium points in x, y, z, the same mirrored on the right
+  ilium, the 3 sacrum points, then the drive point along the drive direction
+  (28); input: unit force on the left ilium at the drive point along the drive
+  direction. Named points: ``ilium_L.p1`` ... ``sacrum.p3`` and ``drive``; a
+  term may also give ``{body = "sacrum", at = [x, y, z]}``.
 """
 
 from __future__ import annotations
 
-import json
-import math
-import tomllib
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from importlib import resources
-from pathlib import Path
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bayespelvis.errors import ModelError
-from bayespelvis.model.parameters import KIND_UNITS, PAPER_PARAMETERS_20
+from bayespelvis.model.geometry import BODIES, DOF_LABELS, N_DOF, mirror, projection
+from bayespelvis.model.spec import ModelSpec, ParameterSpec, _direction, _get, _string, _table, _vec3
+from bayespelvis.model.structure import Channel, LinearMatrix, Structure
 
 __all__ = [
     "LIGAMENTS",
-    "PRIOR_DISTRIBUTIONS",
     "SYMPHYSIS_LIGAMENTS",
     "Dashpot",
     "Geometry",
-    "ModelSpec",
-    "ParameterSpec",
-    "Prior",
-    "default_model_path",
-    "load_model",
-    "parse_model",
+    "assemble",
+    "check_parameters",
+    "parameters",
+    "parse_geometry",
 ]
 
 #: Springs 1-5 of Fig. 3 (left ilium to sacrum, mirrored on the right), with the
@@ -57,49 +60,8 @@ SYMPHYSIS_LIGAMENTS: dict[str, str] = {
     "symphysis_horizontal": "ph",
     "symphysis_vertical": "pv",
 }
-#: Prior families a model file may declare, with their required keys.
-PRIOR_DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
-    "uniform": ("lower", "upper"),
-    "lognormal": ("median", "sigma"),
-    "normal": ("mean", "sd"),
-}
-
-_TOP_LEVEL = ("model", "geometry", "parameters", "reproduction")
-_EXPECTED_KIND = {
-    **{n: "mass" for n in ("m_ili_L", "m_ili_R", "m_sac")},
-    **{n: "stiffness" for n in PAPER_PARAMETERS_20 if n.startswith("k_")},
-    **{n: "damping" for n in ("c_s_L", "c_s_R", "c_p")},
-    "f_k": "factor",
-    "f_c": "factor",
-}
-
-
-@dataclass(frozen=True)
-class Prior:
-    """Prior of one parameter, as declared in the model file.
-
-    Parameters
-    ----------
-    distribution : {"uniform", "lognormal", "normal"}
-        Family.
-    params : dict of str to float
-        ``lower, upper`` (uniform), ``median, sigma`` (lognormal, sigma of the
-        natural log), or ``mean, sd`` (normal); SI units of the parameter.
-    """
-
-    distribution: str
-    params: dict[str, float]
-
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One physical parameter of the model file: value (SI), unit, kind, prior."""
-
-    name: str
-    value: float
-    unit: str
-    kind: str
-    prior: Prior | None
+_MASSES = ("m_ili_L", "m_ili_R", "m_sac")
+_DAMPERS = ("c_s_L", "c_s_R", "c_p")
 
 
 @dataclass(frozen=True)
@@ -150,193 +112,32 @@ class Geometry:
     drive_direction: NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class ModelSpec:
-    """A validated model file.
-
-    Attributes
-    ----------
-    name, description, source : str
-        Identification and provenance.
-    f_max_hz : float, Hz
-        Maximal frequency of the range of interest (``omega_max = 2 pi f_max_hz`` in Eqs. 2-3).
-    grounding_factor : float
-        Factor applied to the diagonal stiffness terms of the sacrum dofs (Section 4.1: 1.01).
-    geometry : Geometry
-    parameters : tuple of ParameterSpec
-        In the order of :data:`~bayespelvis.model.parameters.PAPER_PARAMETERS_20`.
-    path : str
-        File the spec was read from ("" if parsed from a mapping).
-    reproduction : dict of str to tuple of float
-        Optional ``[reproduction]`` table: how well the geometry reproduces the
-        paper's Tables 3-4 per case (``max_rel_freq_err_per_case``,
-        ``max_abs_damping_err_pp_per_case``).
-    """
-
-    name: str
-    description: str
-    source: str
-    f_max_hz: float
-    grounding_factor: float
-    geometry: Geometry
-    parameters: tuple[ParameterSpec, ...]
-    path: str = ""
-    reproduction: dict[str, tuple[float, ...]] = field(default_factory=dict)
-
-    def parameter(self, name: str) -> ParameterSpec:
-        """The :class:`ParameterSpec` called ``name``."""
-        for p in self.parameters:
-            if p.name == name:
-                return p
-        raise ModelError(f"parameters.{name}: not in the model")
+# --------------------------------------------------------------------------- parameters
 
 
-def default_model_path() -> Path:
-    """Path of the embedded default model, ``bayespelvis/data/pelvis.toml``.
-
-    The file is the same as ``models/pelvis.toml`` of the repository (a test
-    checks that they are identical).
-    """
-    return Path(str(resources.files("bayespelvis").joinpath("data", "pelvis.toml")))
+def parameters(geometry: Geometry | None = None) -> tuple[str, ...]:
+    """The 18 structural parameter names of the pelvis, in the paper's order (the same for every geometry)."""
+    springs = [f"k_{s}_{side}" for side in ("L", "R") for s in LIGAMENTS.values()]
+    return (*_MASSES, *springs, *(f"k_{s}" for s in SYMPHYSIS_LIGAMENTS.values()), *_DAMPERS)
 
 
-def load_model(path: str | Path | None = None) -> ModelSpec:
-    """Read and validate a model file.
-
-    Parameters
-    ----------
-    path : str or Path, optional
-        A ``.toml`` or ``.json`` model file; default :func:`default_model_path`.
-
-    Returns
-    -------
-    ModelSpec
-
-    Raises
-    ------
-    ModelError
-        If the file cannot be read or parsed, or a field is missing or invalid;
-        the message names the file and the field's dotted path.
-    """
-    p = default_model_path() if path is None else Path(path)
-    if not p.is_file():
-        raise ModelError(f"model file {str(p)!r} does not exist or is not a file")
-    suffix = p.suffix.lower()
-    if suffix not in (".toml", ".json"):
-        raise ModelError(f"model file {str(p)!r}: extension {suffix!r} must be .toml or .json")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelError(f"model file {str(p)!r} cannot be read: {exc}") from None
-    try:
-        raw = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        msg = str(exc).splitlines()[0]
-        raise ModelError(f"model file {str(p)!r} is not valid {suffix[1:].upper()}: {msg}") from None
-    try:
-        return parse_model(raw, path=str(p))
-    except ModelError as exc:
-        raise ModelError(f"{p.name}: {exc}") from None
+def check_parameters(declared: Mapping[str, ParameterSpec]) -> None:
+    """That the file declares the pelvis's 18 structural parameters with the right kinds."""
+    for name in parameters():
+        kind = "mass" if name.startswith("m_") else "damping" if name.startswith("c_") else "stiffness"
+        if name not in declared:
+            raise ModelError(f"parameters.{name}: missing (the pelvis geometry uses it)")
+        if declared[name].kind != kind:
+            raise ModelError(
+                f"parameters.{name}.unit: the pelvis uses {name} as a {kind}, got unit {declared[name].unit!r}"
+            )
 
 
-def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
-    """Validate a model description already parsed into nested mappings.
-
-    See :func:`load_model`; the error messages start with the dotted path of the bad field.
-    """
-    if not isinstance(raw, Mapping):
-        raise ModelError(f"<top>: expected a table, got {type(raw).__name__}")
-    for key in raw:
-        if key not in _TOP_LEVEL:
-            raise ModelError(f"{key}: unknown section, expected one of {list(_TOP_LEVEL)}")
-    model = _table(raw, "model")
-    f_max = _positive(_get(model, "f_max_hz", "model"), "model.f_max_hz")
-    grounding = _number(_get(model, "grounding_factor", "model"), "model.grounding_factor")
-    if not grounding >= 1.0:
-        raise ModelError(f"model.grounding_factor: must be >= 1 (1.01 in the paper), got {grounding}")
-    geometry = _parse_geometry(_table(raw, "geometry"))
-    parameters = _parse_parameters(_table(raw, "parameters"))
-    return ModelSpec(
-        name=_string(model.get("name", "unnamed"), "model.name"),
-        description=_string(model.get("description", ""), "model.description"),
-        source=_string(model.get("source", ""), "model.source"),
-        f_max_hz=f_max,
-        grounding_factor=grounding,
-        geometry=geometry,
-        parameters=parameters,
-        path=path,
-        reproduction=_parse_reproduction(raw.get("reproduction", {})),
-    )
-
-
-def _parse_reproduction(value: Any) -> dict[str, tuple[float, ...]]:
-    if not isinstance(value, Mapping):
-        raise ModelError(f"reproduction: expected a table, got {type(value).__name__}")
-    out = {}
-    for key, seq in value.items():
-        if not isinstance(seq, Sequence) or isinstance(seq, str):
-            raise ModelError(f"reproduction.{key}: expected a list of numbers, got {seq!r}")
-        out[key] = tuple(_number(x, f"reproduction.{key}[{i}]") for i, x in enumerate(seq))
-    return out
-
-
-# --------------------------------------------------------------------------- parsing helpers
-
-
-def _get(table: Mapping[str, Any], key: str, path: str) -> Any:
-    if key not in table:
-        raise ModelError(f"{path}.{key}: missing")
-    return table[key]
-
-
-def _table(parent: Mapping[str, Any], key: str, path: str = "") -> Mapping[str, Any]:
-    full = f"{path}.{key}" if path else key
-    if key not in parent:
-        raise ModelError(f"{full}: missing")
-    value = parent[key]
-    if not isinstance(value, Mapping):
-        raise ModelError(f"{full}: expected a table, got {type(value).__name__}")
-    return value
-
-
-def _string(value: Any, path: str) -> str:
-    if not isinstance(value, str):
-        raise ModelError(f"{path}: expected a string, got {value!r}")
-    return value
-
-
-def _number(value: Any, path: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ModelError(f"{path}: expected a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ModelError(f"{path}: must be finite, got {value!r}")
-    return x
-
-
-def _positive(value: Any, path: str) -> float:
-    x = _number(value, path)
-    if not x > 0.0:
-        raise ModelError(f"{path}: must be positive, got {value!r}")
-    return x
-
-
-def _vec3(value: Any, path: str) -> NDArray[np.float64]:
-    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 3:
-        raise ModelError(f"{path}: expected 3 numbers [x, y, z], got {value!r}")
-    return np.array([_number(v, f"{path}[{i}]") for i, v in enumerate(value)])
-
-
-def _direction(value: Any, path: str) -> NDArray[np.float64]:
-    v = _vec3(value, path)
-    norm = float(np.linalg.norm(v))
-    if norm < 1e-12:
-        raise ModelError(f"{path}: direction {value!r} has zero length and cannot be normalised")
-    return v / norm
+# --------------------------------------------------------------------------- geometry
 
 
 def _points(value: Any, path: str) -> NDArray[np.float64]:
-    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
+    if not isinstance(value, (list, tuple)) or len(value) == 0:
         raise ModelError(f"{path}: expected a non-empty list of points [[x, y, z], ...], got {value!r}")
     pts = np.array([_vec3(v, f"{path}[{i}]") for i, v in enumerate(value)])
     for i in range(len(pts)):
@@ -360,7 +161,7 @@ def _spring_pair(
 
 
 def _dashpots(value: Any, path: str) -> tuple[Dashpot, ...]:
-    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
+    if not isinstance(value, (list, tuple)) or len(value) == 0:
         raise ModelError(f"{path}: expected a non-empty list of {{point, direction}} tables")
     out = []
     for i, d in enumerate(value):
@@ -373,7 +174,14 @@ def _dashpots(value: Any, path: str) -> tuple[Dashpot, ...]:
     return tuple(out)
 
 
-def _parse_geometry(g: Mapping[str, Any]) -> Geometry:
+def _exact_keys(table: Mapping[str, Any], expected: Mapping[str, str], path: str) -> None:
+    for key in table:
+        if key not in expected:
+            raise ModelError(f"{path}.{key}: unknown ligament, expected one of {list(expected)}")
+
+
+def parse_geometry(g: Mapping[str, Any]) -> Geometry:
+    """Validate the pelvis ``[geometry]`` table (errors name the dotted field)."""
     units = _string(_get(g, "units", "geometry"), "geometry.units")
     if units != "m":
         raise ModelError(f"geometry.units: must be 'm' (SI), got {units!r}")
@@ -413,58 +221,131 @@ def _parse_geometry(g: Mapping[str, Any]) -> Geometry:
     )
 
 
-def _exact_keys(table: Mapping[str, Any], expected: Mapping[str, str], path: str) -> None:
-    for key in table:
-        if key not in expected:
-            raise ModelError(f"{path}.{key}: unknown ligament, expected one of {list(expected)}")
+# --------------------------------------------------------------------------- assembly
 
 
-def _parse_prior(value: Any, spec_value: float, kind: str, path: str) -> Prior:
-    if not isinstance(value, Mapping):
-        raise ModelError(f"{path}: expected a table like {{distribution = 'uniform', lower = ..., upper = ...}}")
-    dist = _string(_get(value, "distribution", path), f"{path}.distribution")
-    if dist not in PRIOR_DISTRIBUTIONS:
-        raise ModelError(f"{path}.distribution: {dist!r} must be one of {list(PRIOR_DISTRIBUTIONS)}")
-    keys = PRIOR_DISTRIBUTIONS[dist]
-    for key in value:
-        if key != "distribution" and key not in keys:
-            raise ModelError(f"{path}.{key}: not a parameter of a {dist} prior (expected {list(keys)})")
-    params = {k: _number(_get(value, k, path), f"{path}.{k}") for k in keys}
-    if dist == "uniform":
-        if not params["lower"] < params["upper"]:
-            raise ModelError(f"{path}: lower {params['lower']} must be below upper {params['upper']}")
-        if kind != "factor" and params["lower"] <= 0:
-            raise ModelError(f"{path}.lower: a {kind} must stay positive, got {params['lower']}")
-        if kind == "factor" and params["lower"] < 0:
-            raise ModelError(f"{path}.lower: a frequency factor must be >= 0, got {params['lower']}")
-    elif dist == "lognormal":
-        _positive(params["median"], f"{path}.median")
-        _positive(params["sigma"], f"{path}.sigma")
-    else:
-        _positive(params["sd"], f"{path}.sd")
-        if kind != "factor":
-            raise ModelError(f"{path}.distribution: a normal prior would allow a negative {kind}; use lognormal")
-    return Prior(dist, params)
+def _centres(g: Geometry) -> dict[str, NDArray[np.float64]]:
+    return {"ilium_L": g.cg_ilium, "ilium_R": mirror(g.cg_ilium), "sacrum": g.cg_sacrum}
 
 
-def _parse_parameters(t: Mapping[str, Any]) -> tuple[ParameterSpec, ...]:
-    for key in t:
-        if key not in _EXPECTED_KIND:
-            raise ModelError(f"parameters.{key}: unknown parameter, expected one of {list(PAPER_PARAMETERS_20)}")
+def _spring_vectors(g: Geometry) -> list[tuple[str, NDArray[np.float64]]]:
+    cg = _centres(g)
     out = []
-    for name in PAPER_PARAMETERS_20:
-        path = f"parameters.{name}"
-        entry = _table(t, name, "parameters")
-        kind = _EXPECTED_KIND[name]
-        unit = _string(_get(entry, "unit", path), f"{path}.unit")
-        if unit != KIND_UNITS[kind]:
-            raise ModelError(f"{path}.unit: a {kind} is given in {KIND_UNITS[kind]!r}, got {unit!r}")
-        value = _number(_get(entry, "value", path), f"{path}.value")
-        if kind == "factor":
-            if value < 0:
-                raise ModelError(f"{path}.value: frequency factor must be >= 0, got {value}")
-        elif not value > 0:
-            raise ModelError(f"{path}.value: a {kind} must be positive, got {value}")
-        prior = _parse_prior(entry["prior"], value, kind, f"{path}.prior") if "prior" in entry else None
-        out.append(ParameterSpec(name=name, value=value, unit=unit, kind=kind, prior=prior))
-    return tuple(out)
+    for side, body in (("L", "ilium_L"), ("R", "ilium_R")):
+        for lig, short in LIGAMENTS.items():
+            a, b = g.springs[lig]
+            if side == "R":
+                a, b = mirror(a), mirror(b)
+            n = (a - b) / np.linalg.norm(a - b)
+            out.append(
+                (f"k_{short}_{side}", projection(body, a, n, cg[body]) - projection("sacrum", b, n, cg["sacrum"]))
+            )
+    for lig, short in SYMPHYSIS_LIGAMENTS.items():
+        a, b = g.symphysis_springs[lig]
+        n = (a - b) / np.linalg.norm(a - b)
+        out.append(
+            (f"k_{short}", projection("ilium_L", a, n, cg["ilium_L"]) - projection("ilium_R", b, n, cg["ilium_R"]))
+        )
+    return out
+
+
+def _dashpot_vectors(g: Geometry) -> list[tuple[str, NDArray[np.float64]]]:
+    cg = _centres(g)
+    out = []
+    for side, body in (("L", "ilium_L"), ("R", "ilium_R")):
+        for d in g.dashpots_sacroiliac:
+            p, n = (d.point, d.direction) if side == "L" else (mirror(d.point), mirror(d.direction))
+            out.append((f"c_s_{side}", projection(body, p, n, cg[body]) - projection("sacrum", p, n, cg["sacrum"])))
+    for d in g.dashpots_symphysis:
+        gl = projection("ilium_L", d.point, d.direction, cg["ilium_L"])
+        out.append(("c_p", gl - projection("ilium_R", d.point, d.direction, cg["ilium_R"])))
+    return out
+
+
+def _named_points(g: Geometry) -> dict[str, tuple[str, NDArray[np.float64]]]:
+    out: dict[str, tuple[str, NDArray[np.float64]]] = {}
+    for body, pts in (
+        ("ilium_L", g.measurement_ilium),
+        ("ilium_R", mirror(g.measurement_ilium)),
+        ("sacrum", g.measurement_sacrum),
+    ):
+        for i, p in enumerate(pts):
+            out[f"{body}.p{i + 1}"] = (body, p)
+    out["drive"] = ("ilium_L", g.drive_point)
+    return out
+
+
+def _channels(g: Geometry) -> tuple[tuple[Channel, ...], Channel]:
+    axes = np.eye(3)
+    out: list[Channel] = []
+    node = 0
+    for name, (body, p) in _named_points(g).items():
+        if name == "drive":
+            continue
+        node += 1
+        for axis, n in zip("xyz", axes, strict=True):
+            out.append(Channel(f"{name}.{axis}", body, p, n, node))
+    drive = Channel("drive", "ilium_L", g.drive_point, g.drive_direction, node + 1)
+    return (*out, drive), drive
+
+
+def _point_rows_of(g: Geometry) -> Any:
+    cg = _centres(g)
+    named = _named_points(g)
+
+    def point_rows(ref: Any, path: str) -> NDArray[np.float64]:
+        if isinstance(ref, str):
+            if ref not in named:
+                raise ModelError(f"{path}: unknown point {ref!r}, expected one of {list(named)}")
+            body, p = named[ref]
+        elif isinstance(ref, Mapping):
+            body = _string(_get(ref, "body", path), f"{path}.body")
+            if body not in BODIES:
+                raise ModelError(f"{path}.body: {body!r} must be one of {list(BODIES)}")
+            p = _vec3(_get(ref, "at", path), f"{path}.at")
+        else:
+            raise ModelError(f"{path}: expected a point name or {{body = ..., at = [x, y, z]}}, got {ref!r}")
+        return np.array([projection(body, p, n, cg[body]) for n in np.eye(3)])
+
+    return point_rows
+
+
+def assemble(spec: ModelSpec) -> Structure:
+    """``M``, grounded ``K``, factored ``C``, the 28 outputs, the input and the point map of the pelvis."""
+    g: Geometry = spec.geometry
+    mass_basis = np.zeros((3, N_DOF, N_DOF))
+    for k, (body, gyr) in enumerate(
+        (("ilium_L", g.gyration_ilium), ("ilium_R", g.gyration_ilium), ("sacrum", g.gyration_sacrum))
+    ):
+        s = 6 * BODIES.index(body)
+        mass_basis[k, s : s + 6, s : s + 6] = np.diag(np.r_[1.0, 1.0, 1.0, gyr**2])
+    mass = LinearMatrix("M", _MASSES, mass_basis)
+
+    springs = _spring_vectors(g)
+    sac = np.arange(12, 18)
+    k_basis = np.array([np.outer(v, v) for _, v in springs])
+    k_basis[:, sac, sac] *= spec.grounding_factor
+    stiffness = LinearMatrix("K", tuple(n for n, _ in springs), k_basis)
+
+    dashpots = _dashpot_vectors(g)
+    factors = np.array([v for _, v in dashpots])
+    weights = np.array([[1.0 if n == grp else 0.0 for n, _ in dashpots] for grp in _DAMPERS])
+    c_basis = np.einsum("pi,ij,ik->pjk", weights, factors, factors)
+    damping = LinearMatrix("C", _DAMPERS, c_basis, factors=factors, weights=weights)
+
+    outputs, drive = _channels(g)
+    cg = _centres(g)
+    output_map = np.array([projection(c.body, c.point, c.direction, cg[c.body]) for c in outputs])
+    input_vector = projection(drive.body, drive.point, drive.direction, cg[drive.body])
+    named = tuple(_named_points(g))
+    return Structure(
+        matrices=(mass, stiffness, damping),
+        outputs=outputs,
+        output_map=output_map,
+        input_vector=input_vector,
+        drive=drive,
+        dof_labels=DOF_LABELS,
+        point_rows=_point_rows_of(g),
+        point_names=named,
+        measurement_points=tuple(n for n in named if n != "drive"),
+    )
