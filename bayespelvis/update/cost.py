@@ -36,45 +36,46 @@ from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.frf.grids import FrequencyGrid
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.model.parameters import PAPER_PARAMETERS_18, PAPER_PARAMETERS_20
-from bayespelvis.update.kernel import FRFKernel
+from bayespelvis.model.scales import RELATIVE_KINDS, parameter_scale
+from bayespelvis.update.kernel import FRFKernel, GeneralKernel, frf_kernel
 
 __all__ = [
     "DEFAULT_FACTOR_BOUNDS",
     "DEFAULT_RELATIVE_BOUNDS",
     "PAPER_WEIGHTS",
-    "VERSIONS",
     "UpdateCost",
     "on_grid",
+    "version_label",
     "version_parameters",
 ]
 
 #: Eq. 6 weights ``(a, b)`` of the real and imaginary parts (Section 3.3).
 PAPER_WEIGHTS: tuple[float, float] = (1.0, 10.0)
-#: Free parameters of the paper's versions A and B (Section 3.3.1).
-VERSIONS: dict[str, tuple[str, ...]] = {"A": PAPER_PARAMETERS_18, "B": PAPER_PARAMETERS_20}
 #: Bounds of masses, stiffnesses and damping coefficients, as multiples of nominal.
 DEFAULT_RELATIVE_BOUNDS: tuple[float, float] = (1e-2, 1e2)
 #: Bounds of the factors ``f_k``, ``f_c`` (absolute).
 DEFAULT_FACTOR_BOUNDS: tuple[float, float] = (0.0, 10.0)
 
 
-def version_parameters(version: str | Sequence[str]) -> tuple[str, ...]:
-    """Free parameter names of version ``"A"`` (18) or ``"B"`` (20), or an explicit list.
+def version_parameters(model: PelvisModel, version: str | Sequence[str] | None) -> tuple[str, ...]:
+    """Free parameter names of a version of the model file (``"A"``, ``"B"`` for the paper) or an explicit list.
 
     Parameters
     ----------
-    version : str or sequence of str
+    model : PelvisModel
+    version : str or sequence of str, optional
+        Default: the file's default version.
     """
+    return model.free_parameters(version)
+
+
+def version_label(model: PelvisModel, version: str | Sequence[str] | None) -> str:
+    """The name a result records for a version: the file's version name, or ``"custom"`` for a list."""
+    if version is None:
+        return model.default_version
     if isinstance(version, str):
-        key = version.strip().upper()
-        if key not in VERSIONS:
-            raise ParameterError(f"version {version!r} must be one of {sorted(VERSIONS)} or a list of names")
-        return VERSIONS[key]
-    names = tuple(version)
-    if not names:
-        raise ParameterError("the list of free parameters is empty")
-    return names
+        return next((v for v in model.versions if v.lower() == version.strip().lower()), version)
+    return "custom"
 
 
 def on_grid(data: FRFData, grid: FrequencyGrid | ArrayLike, atol_hz: float = 1e-6) -> FRFData:
@@ -103,28 +104,57 @@ def on_grid(data: FRFData, grid: FrequencyGrid | ArrayLike, atol_hz: float = 1e-
     return replace(data, frequency_hz=data.frequency_hz[idx], H=data.H[:, idx])
 
 
+def _parameter_box(
+    model: PelvisModel, name: str, relative_bounds: tuple[float, float], factor_bounds: tuple[float, float]
+) -> tuple[bool, float, float, float]:
+    """``(absolute, scale, lower, upper)`` of one free parameter, bounds in units of ``scale``.
+
+    Masses, stiffnesses, damping coefficients and frequencies are scaled by
+    their nominal and bounded by ``relative`` multiples of it; dimensionless
+    factors (``scale = 1``) by ``factor``; other absolute parameters (a delay)
+    by their prior's support, in units of its width (``[0, 10]`` x the nominal
+    or 1 when the prior is unbounded).
+    """
+    scale, relative = parameter_scale(model, name)
+    if relative:
+        return False, scale, relative_bounds[0], relative_bounds[1]
+    i = model.parameters.index(name)
+    kind = model.parameters.kinds[i]
+    if kind in RELATIVE_KINDS:  # a mass, stiffness, ... with nominal 0 cannot be scaled by it
+        raise ParameterError(f"parameter {name!r} has a nominal value <= 0 and cannot be scaled by it")
+    if kind == "factor":
+        return True, 1.0, factor_bounds[0], factor_bounds[1]
+    prior = model.spec.parameter(name).prior
+    lo, hi = prior.support() if prior is not None else (0.0, np.inf)
+    lo = max(lo, 0.0)
+    return True, scale, lo / scale, (hi / scale if np.isfinite(hi) else 10.0)
+
+
 class UpdateCost:
     """Residuals and Jacobian of Eq. 6 for one data set and one set of free parameters.
 
     Parameters
     ----------
     model : PelvisModel
-        The paper's model (:func:`~bayespelvis.update.kernel.kernel_applicable`).
+        Any model (the fast kernel of :func:`~bayespelvis.update.kernel.kernel_applicable`
+        when it has the form of Eq. 1, else the general one).
     data : FRFData
         Measured receptances, one per model output, in the model's output order.
-    version : {"A", "B"} or sequence of str
-        Free parameters (default ``"B"``, the 20 of Section 3.3.1).
+    version : str or sequence of str, optional
+        A version of the model file (default: its default version, ``"B"`` for the
+        paper's 20 parameters of Section 3.3.1) or a list of free parameter names.
     fixed : (n_param,) array_like, optional
         Full vector (SI) giving the parameters that are not free (default: the
-        model's nominal values, ``f_k = f_c = 0``).
+        model's nominal values).
     weights : (float, float)
         ``(a, b)`` of Eq. 6 (default ``(1, 10)``).
     residual_scale : float, optional, m/N
         ``s_r`` (default ``max |alpha_meas|``).
     relative_bounds : (float, float)
-        Bounds of physical parameters as multiples of nominal.
+        Bounds of masses, stiffnesses, damping and frequencies as multiples of nominal.
     factor_bounds : (float, float)
-        Bounds of ``f_k``, ``f_c``.
+        Bounds of dimensionless factors (the paper's ``f_k``, ``f_c``). Other absolute
+        parameters (a delay) are bounded by their prior's support.
 
     Raises
     ------
@@ -138,7 +168,7 @@ class UpdateCost:
         self,
         model: PelvisModel,
         data: FRFData,
-        version: str | Sequence[str] = "B",
+        version: str | Sequence[str] | None = None,
         fixed: ArrayLike | None = None,
         weights: tuple[float, float] = PAPER_WEIGHTS,
         residual_scale: float | None = None,
@@ -161,30 +191,27 @@ class UpdateCost:
         space = model.parameters
         self.model = model
         self.data = data
-        self.names = version_parameters(version)
+        self.names = version_parameters(model, version)
         self.free = space.subset(self.names)
         self._idx = space.indices(self.names)
         self.fixed = space.nominal.copy() if fixed is None else space.check(fixed).copy()
         if self.fixed.ndim != 1:
             raise ParameterError(f"fixed must be one full parameter vector, got shape {self.fixed.shape}")
         self.weights = (a, b)
-        is_factor = np.array([k == "factor" for k in self.free.kinds])
-        nominal = self.free.nominal
-        if np.any((nominal <= 0) & ~is_factor):
-            bad_name = self.names[int(np.argmax((nominal <= 0) & ~is_factor))]
-            raise ParameterError(f"parameter {bad_name!r} has a nominal value <= 0 and cannot be scaled by it")
-        #: dimensionless parameter scale s_i: theta_i = s_i x_i
-        self.scale = np.where(is_factor, 1.0, nominal)
         lo_r, hi_r = relative_bounds
         lo_f, hi_f = factor_bounds
         if not 0 < lo_r < 1 < hi_r:
             raise ParameterError(f"relative_bounds must satisfy 0 < lower < 1 < upper, got {relative_bounds}")
         if not 0 <= lo_f < hi_f:
             raise ParameterError(f"factor_bounds must satisfy 0 <= lower < upper, got {factor_bounds}")
-        self.lower = np.where(is_factor, lo_f, lo_r)
-        self.upper = np.where(is_factor, hi_f, hi_r)
-        self.is_factor = is_factor
-        self.kernel = FRFKernel(model, data.omega, self.names)
+        boxes = [_parameter_box(model, n, relative_bounds, factor_bounds) for n in self.names]
+        #: whether a parameter is absolute (a factor, a delay: may be 0) rather than scaled by its nominal
+        self.is_factor = np.array([b[0] for b in boxes])
+        #: dimensionless parameter scale s_i: theta_i = s_i x_i
+        self.scale = np.array([b[1] for b in boxes])
+        self.lower = np.array([b[2] for b in boxes])
+        self.upper = np.array([b[3] for b in boxes])
+        self.kernel: FRFKernel | GeneralKernel = frf_kernel(model, data.omega, self.names)
         h = data.H
         self.residual_scale = float(np.abs(h).max()) if residual_scale is None else float(residual_scale)
         if not (np.isfinite(self.residual_scale) and self.residual_scale > 0):

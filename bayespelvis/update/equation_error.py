@@ -1,39 +1,65 @@
-"""Equation-error (force-balance) estimate of the physical parameters: a start without multistart.
+"""Equation-error (force-balance) estimate of the parameters of any model: a start without multistart.
 
-The 28 receptances observe every one of the 18 rigid-body dofs (three
-non-collinear points per bone, ``rank T = 18``), so the dof response to the unit
-drive force can be reconstructed at every line, ``q_k = T^+ H_k``. Eq. 1 then
-reads ``Z(omega_k; theta) q_k = b`` and is *linear* in the matrix parameters
-for fixed ``f_k, f_c``:
+When the outputs observe every dof (``rank T = n_dof``; the pelvis: three
+non-collinear points per bone), the dof response to the unit drive force can be
+reconstructed at every line. The output laws act after ``T Z^-1 b``
+(``H_out = F(omega; r) T Z^-1 b``), so they are undone on the data first:
 
-    sum_p theta_p c_p(omega_k) (dA/dtheta_p) q_k = b,
+    x_k = T^+ (H_k / F(omega_k; r)).
 
-    c_p = -omega^2 (masses) | 1 + f_k omega / (4 omega_max) (springs) | j (omega + f_c omega_max / 4) (dashpots).
+The model's dynamic stiffness is a sum of terms, each a frequency law on one
+linear matrix (Eq. 1 for the paper, :mod:`bayespelvis.model.terms`),
 
-Its least-squares solution is unique: there are no walls between basins
+    Z(omega; p, q) = sum_A c_A(omega; q) A(p),   A(p) = A_0 + sum_i p_i B_{A,i},
+
+(``c_A`` the sum of the laws of the terms on ``A``), so for fixed law
+parameters ``q`` and output-law parameters ``r`` the force balance
+``Z(omega_k; p, q) x_k = b`` is *linear* in the matrix parameters ``p``:
+
+    sum_i p_i [sum_A c_A(omega_k; q) B_{A,i} x_k] = b - sum_A c_A(omega_k; q) A_fixed x_k,
+
+where ``A_fixed`` holds ``A_0`` and the matrix parameters that are not free.
+For the paper (Eqs. 1-3) the coefficients are ``-omega^2`` (M),
+``1 + f_k omega / (4 omega_max)`` (K) and ``j (omega + f_c omega_max / 4)`` (C).
+The least-squares solution is unique: there are no walls between basins
 because no resonance of the model is ever evaluated (the output error Eq. 6
-has them, see :mod:`bayespelvis.update.landscape`). The two factors are found
-by a profile: a grid over ``[f_k, f_c]`` with the linear problem solved at each
-node, then a Nelder-Mead refinement of the best node (variable projection).
+has them, see :mod:`bayespelvis.update.landscape`). The free nonlinear
+parameters ``(q, r)`` are found by a profile (variable projection): a grid over
+their bounds (their prior's support within the updating box; ``grid_points``
+per axis for one or two of them, fewer for more, so that the grid keeps about
+``grid_points^2`` nodes) with the linear problem solved at each node, then a
+Nelder-Mead refinement of the best node. Parameters that are not free keep
+their given values. For the paper's model this is the 21 x 21 grid over
+``f_k, f_c`` in ``[0, 2]``.
 
-Noise: ``q = T^+ H`` carries the measurement noise into the regressors, which
+Atoms. Each line's residual is assembled from *atoms*, vectors
+``v_{k,a} = W_k G_a x_c,k`` with ``G_a`` a basis matrix ``B_{A,i}`` of a free
+parameter or the fixed part ``A_fixed`` of a matrix, ``x_c,k = T^+_c H_c,k`` the
+part of the dof response seen by the channels of group ``c`` (channels that
+share one output-law factor ``F_c``: all of them for a delay), and the drive
+(``v = W_k b``). Each is multiplied by its matrix's coefficient
+``c_A(omega_k; q) / F_c(omega_k; r)`` (``-1`` for the drive). Their Gram matrices
+``v_k^H v_k`` are formed once per weighting, so that a profile node costs the
+``(n_atoms, n_atoms)`` sum over lines and one small solve.
+
+Noise: ``x = T^+ H_s`` carries the measurement noise into the regressors, which
 biases least squares towards zero (errors in variables). With the Eq. 8 noise
 amplitude known (the data's ``noise_g``), the expected noise part of the normal
 matrix is subtracted (bias-compensated least squares).
 
 Weighting: pass 1 divides each line by ``||Z(omega_k; theta_nominal)||_2``
 (no resonances in the weight) and, with known noise, multiplies it by
-``snr^2 / (1 + snr^2)`` (``snr`` of ``q_k``: lines buried in noise bring bias, not
-information); pass 2 whitens each line's force residual by
-its noise covariance ``Z_k (T^T T)^-1 Z_k^H`` with ``Z_k`` from pass 1, which
-turns the residual into the linearised output error ``R (q_k - q_model,k)``
-(``T^T T = R^T R``). The estimate is a start for the Eq. 6 fit, biased by
-noise in the regressors (errors in variables) and by model error.
+``snr^2 / (1 + snr^2)`` (``snr`` of ``x_k``: lines buried in noise bring bias, not
+information); pass 2 whitens each line's force residual with ``R Z_k^-1``,
+``Z_k`` from pass 1 and ``T^T T = R^T R``, which turns the residual into the
+linearised output error ``R (x_k - x_model,k)``. The estimate is a start for the
+Eq. 6 fit, biased by noise in the regressors and by model error.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,11 +68,24 @@ from scipy.optimize import lsq_linear, minimize
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.outputs import output_factor
+from bayespelvis.frf.stiffness import dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.update.cost import DEFAULT_RELATIVE_BOUNDS, version_parameters
-from bayespelvis.update.kernel import kernel_applicable
+from bayespelvis.update.cost import (
+    DEFAULT_FACTOR_BOUNDS,
+    DEFAULT_RELATIVE_BOUNDS,
+    _parameter_box,
+    version_parameters,
+)
 
-__all__ = ["EquationErrorEstimate", "equation_error_applicable", "equation_error_estimate"]
+__all__ = ["EquationErrorEstimate", "equation_error_applicable", "equation_error_estimate", "search_range"]
+
+#: Nodes of the pass-1 profile grid are at most ``grid_points ** 2`` (more than 2 profiled parameters: fewer per axis).
+_GRID_DIMENSIONS = 2
+#: Entries of the per-weighting cache of atoms (one per value of profiled parameters that a matrix depends on).
+_CACHE_SIZE = 32
+#: Squared residuals below this fraction of the weighted drive's energy ``sum ||W_k b||^2`` are round-off.
+_ROUND_OFF = 1e-20
 
 
 @dataclass(frozen=True)
@@ -59,11 +98,14 @@ class EquationErrorEstimate:
         Full parameter vector, SI units (non-free parameters from ``fixed``).
     names : tuple of str
         Free parameters.
-    residual : float
-        Weighted force-balance residual norm of the last pass (dimensionless).
-    f_k_grid, f_c_grid : (n,) ndarray
-        Nodes of the factor profile (empty for a factor that is not free).
-    profile : (n_k, n_c) ndarray
+    residual : float, m/N
+        Weighted force-balance residual norm of the last pass (pass 1: ``(Z x - b) / ||Z||``;
+        pass 2: the linearised output error ``R (x - Z^-1 b)``).
+    profile_names : tuple of str
+        The free nonlinear parameters (term and output laws) the profile ran over, in model order.
+    profile_grid : tuple of (n_i,) ndarray
+        Nodes of the profile along each of them, SI units.
+    profile : (n_1, ..., n_d) ndarray
         Squared residual of pass 1 at each node (the variable-projection profile; empty with ``reference``).
     passes : int
         Weighted solves made (1 or 2).
@@ -72,14 +114,14 @@ class EquationErrorEstimate:
     theta: NDArray[np.float64]
     names: tuple[str, ...]
     residual: float
-    f_k_grid: NDArray[np.float64]
-    f_c_grid: NDArray[np.float64]
+    profile_names: tuple[str, ...]
+    profile_grid: tuple[NDArray[np.float64], ...]
     profile: NDArray[np.float64]
     passes: int
 
 
 def equation_error_applicable(model: PelvisModel, tol: float = 1e-10) -> bool:
-    """Whether the outputs observe every dof (``rank T = n_dof``) and the model is the paper's.
+    """Whether the outputs observe every dof (``rank T = n_dof``), which the force balance needs.
 
     Parameters
     ----------
@@ -88,145 +130,570 @@ def equation_error_applicable(model: PelvisModel, tol: float = 1e-10) -> bool:
         Relative singular-value threshold of the rank.
     """
     s = np.linalg.svd(model.output_map, compute_uv=False)
-    return bool(kernel_applicable(model) and s.size >= model.n_dof and s[model.n_dof - 1] > tol * s[0])
+    return bool(s.size >= model.n_dof and s[model.n_dof - 1] > tol * s[0])
 
 
-class _Gram:
-    """Normal equations of the force balance in the 33 products ``(m, k, f_k k, c, f_c c)``.
+# --------------------------------------------------------------------------- which parameter enters how
 
-    The stacked real residual is ``P u - r`` with ``u = S(f_k, f_c) theta`` (18 matrix
-    parameters); ``G = P^T P``, ``h = P^T r`` and ``r^T r`` are formed once per weighting,
-    so that each profile node costs one 18 x 18 solve. With noisy data the regressors
-    ``P`` carry the noise of ``q = T^+ H``, which biases ``G`` by its expectation ``N``
-    (errors in variables); ``G - N`` is the bias-compensated normal matrix.
+
+@dataclass(frozen=True)
+class _Split:
+    """The free parameters split by how they enter the force balance.
+
+    Attributes
+    ----------
+    linear : tuple of str
+        Free matrix parameters ``p`` (solved by least squares).
+    scale, lower, upper : (n_lin,) ndarray
+        ``p = scale x`` (SI per unit), bounds of ``x`` (as in :class:`~bayespelvis.update.cost.UpdateCost`).
+    profiled : tuple of str
+        Free term-law and output-law parameters ``(q, r)`` (profiled).
+    low, high : (n_prof,) ndarray
+        Their bounds, SI units.
+    keyed : (n_key,) ndarray of int
+        Positions (full vector) of the profiled parameters the atoms depend on (those of a matrix).
+    groups : tuple of (n_c,) ndarray of int
+        Output channels that share one output-law factor per line (:func:`_channel_groups`).
     """
+
+    linear: tuple[str, ...]
+    scale: NDArray[np.float64]
+    lower: NDArray[np.float64]
+    upper: NDArray[np.float64]
+    profiled: tuple[str, ...]
+    low: NDArray[np.float64]
+    high: NDArray[np.float64]
+    keyed: NDArray[np.intp]
+    groups: tuple[NDArray[np.intp], ...]
+
+
+def search_range(model: PelvisModel, name: str) -> tuple[float, float]:
+    """The range (SI) a search explores for a parameter: its prior's support within the updating box.
+
+    The box is :class:`~bayespelvis.update.cost.UpdateCost`'s default bounds (e.g. ``[0, 10]`` for
+    a dimensionless factor, the prior's support for a delay); the paper's ``f_k, f_c`` get
+    their prior ``[0, 2]``.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    name : str
+
+    Returns
+    -------
+    (float, float)
+        Lower and upper bound, SI units.
+    """
+    _, scale, box_lo, box_hi = _parameter_box(model, name, DEFAULT_RELATIVE_BOUNDS, DEFAULT_FACTOR_BOUNDS)
+    prior = model.spec.parameter(name).prior
+    p_lo, p_hi = prior.support() if prior is not None else (-np.inf, np.inf)
+    return max(p_lo, scale * box_lo), min(p_hi, scale * box_hi)
+
+
+def _profile_bounds(model: PelvisModel, name: str, override: Mapping[str, tuple[float, float]]) -> tuple[float, float]:
+    """Bounds (SI) of a profiled parameter: ``override``, else :func:`search_range`."""
+    lo, hi = (float(v) for v in override[name]) if name in override else search_range(model, name)
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise ParameterError(f"profile bounds of {name!r} must be finite with lower < upper, got ({lo}, {hi})")
+    return lo, hi
+
+
+def _split_parameters(
+    model: PelvisModel,
+    names: Sequence[str],
+    relative_bounds: tuple[float, float],
+    profile_bounds: Mapping[str, tuple[float, float]],
+) -> _Split:
+    """Sort the free parameters into matrix parameters (linear) and law parameters (profiled).
+
+    A parameter of a term's law or of an output law is profiled even when a
+    matrix also depends on it; the others that a matrix depends on are linear.
+    """
+    law = {p for t in model.terms for p in t.parameters}
+    out = {p for ol in model.output_laws for p in ol.parameters}
+    in_matrix = {p for m in model.matrices for p in m.parameters}
+    unknown = sorted(set(profile_bounds) - (law | out))
+    if unknown:
+        raise ParameterError(f"profile_bounds names {unknown}, which are not parameters of a term or output law")
+    profiled = tuple(n for n in names if n in law or n in out)
+    linear = tuple(n for n in names if n in in_matrix and n not in profiled)
+    boxes = [_parameter_box(model, n, relative_bounds, DEFAULT_FACTOR_BOUNDS) for n in linear]
+    bounds = np.array([_profile_bounds(model, n, profile_bounds) for n in profiled]).reshape(-1, 2)
+    space = model.parameters
+    return _Split(
+        linear=linear,
+        scale=np.array([b[1] for b in boxes]),
+        lower=np.array([b[2] for b in boxes]),
+        upper=np.array([b[3] for b in boxes]),
+        profiled=profiled,
+        low=bounds[:, 0],
+        high=bounds[:, 1],
+        keyed=space.indices([n for n in profiled if n in in_matrix]),
+        groups=_channel_groups(model),
+    )
+
+
+def _channel_groups(model: PelvisModel) -> tuple[NDArray[np.intp], ...]:
+    """A partition of the outputs into channels that share one output-law factor ``F_c(omega; r)``.
+
+    With ``x_k = sum_c T^+_c H_c,k / F_c(omega_k; r)`` (``T^+_c`` the columns of the channels
+    of group ``c``), the atoms of each group are formed once and ``1 / F_c`` joins their
+    coefficients: no output-law parameter changes the atoms. Channels whose factors agree at
+    two points of the output-law parameters' search ranges (:func:`search_range`) form a group:
+    all channels for a delay, the named ones and the others for a gain.
+    """
+    channels = np.arange(model.n_out)
+    names = [p for law in model.output_laws for p in law.parameters]
+    if not names:
+        return (channels,)
+    idx = model.parameters.indices(names)
+    ranges = np.array([search_range(model, p) for p in names])
+    omega = model.omega_max * np.array([0.1, 0.5, 1.0])
+    samples = []
+    for blend in (0.3, 0.7):
+        theta = model.parameters.nominal.copy()
+        theta[idx] = (1.0 - blend) * ranges[:, 0] + blend * ranges[:, 1]
+        f = output_factor(model, theta, omega)
+        assert f is not None
+        samples.append(np.broadcast_to(f, (model.n_out, omega.size)))
+    signature = np.concatenate(samples, axis=1)
+    keys: dict[bytes, list[int]] = {}
+    for i in channels:
+        keys.setdefault(signature[i].tobytes(), []).append(int(i))
+    return tuple(np.array(rows, dtype=np.intp) for rows in keys.values())
+
+
+# --------------------------------------------------------------------------- atoms of one weighting
+
+
+@dataclass(frozen=True)
+class _Atoms:
+    """The atoms of the force balance for one weighting and one value of the keyed parameters.
+
+    Attributes
+    ----------
+    matrix : tuple of str or None
+        The matrix whose coefficient multiplies each atom (None: the drive, coefficient -1).
+    group : (n_atoms,) ndarray of int
+        The channel group (:attr:`_Split.groups`) whose response the atom carries (-1: the drive).
+    incidence : (n_atoms, n_lin + 1) ndarray
+        Atom -> column: a free parameter, or the last (known) column.
+    v : (n_freq, n_dof, n_atoms) complex ndarray
+        ``W_k G_a x_c,k`` with ``x_c,k = T^+_c H_c,k`` (force units), ``W_k b`` for the drive.
+    gram : (n_freq, n_atoms, n_atoms) complex ndarray
+        ``v_k^H v_k``.
+    noise : (n_freq, n_atoms, n_atoms) complex ndarray or None
+        ``tr(G_a W_k^H W_k G_b S_c)`` within a group, ``S_c = T^+_c T^+_c^T = E[dx_c dx_c^H] / g^2``
+        for Eq. 8 noise (circular, independent channels), zero between groups (None without compensation).
+    """
+
+    matrix: tuple[str | None, ...]
+    group: NDArray[np.intp]
+    incidence: NDArray[np.float64]
+    v: NDArray[np.complex128]
+    gram: NDArray[np.complex128]
+    noise: NDArray[np.complex128] | None
+
+
+def _atom_matrices(
+    model: PelvisModel, linear: Sequence[str], theta: NDArray[np.float64]
+) -> tuple[tuple[str | None, ...], NDArray[np.float64], NDArray[np.float64]]:
+    """The atoms' matrices ``G_a`` (n_atoms, n_dof, n_dof), their matrix names and incidence, drive last.
+
+    Matrices that no term multiplies do not enter ``Z`` and give no atom.
+    """
+    in_z = {t.matrix for t in model.terms}
+    known = theta.copy()
+    known[model.parameters.indices(linear)] = 0.0
+    names: list[str | None] = []
+    mats: list[NDArray[np.float64]] = []
+    cols: list[int] = []
+    for spec in model.matrices:
+        if spec.name not in in_z:
+            continue
+        for i, p in enumerate(spec.parameters):
+            if p in linear:
+                names.append(spec.name)
+                mats.append(spec.basis[i])
+                cols.append(linear.index(p))
+        fixed_part = model.matrix(spec.name, known)
+        if np.any(fixed_part):
+            names.append(spec.name)
+            mats.append(fixed_part)
+            cols.append(len(linear))
+    names.append(None)
+    mats.append(np.zeros((model.n_dof, model.n_dof)))
+    cols.append(len(linear))
+    incidence = np.zeros((len(cols), len(linear) + 1))
+    incidence[np.arange(len(cols)), cols] = 1.0
+    return tuple(names), np.array(mats), incidence
+
+
+def _build_atoms(
+    model: PelvisModel,
+    data: FRFData,
+    split: _Split,
+    theta: NDArray[np.float64],
+    whiten: NDArray[np.complex128],
+    compensate: bool,
+) -> _Atoms:
+    """Atoms, their Gram matrices and noise traces at one value of the keyed parameters.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    data : FRFData
+        Receptances (n_out, n_freq), m/N.
+    split : _Split
+        The free matrix parameters and the channel groups.
+    theta : (n_param,) ndarray
+        Values of the fixed matrix parameters (the output laws enter in :func:`_node`).
+    whiten : (n_freq, n_dof, n_dof) complex ndarray
+        ``W_k``: the line weights times the identity (pass 1) or ``R Z_k^-1`` (pass 2).
+    compensate : bool
+        Compute the noise traces of the bias compensation.
+    """
+    n_freq = data.omega.size
+    t_pinv = np.linalg.pinv(model.output_map)  # (n_dof, n_out)
+    names, mats, incidence = _atom_matrices(model, split.linear, theta)
+    body = mats[:-1]  # the drive's atom (last) carries no response
+    parts = [np.einsum("aij,jk->kia", body, t_pinv[:, rows] @ data.H[rows]) for rows in split.groups]
+    drive = np.broadcast_to(model.input_vector.astype(complex), (n_freq, model.n_dof))[:, :, None]
+    v = np.einsum("kij,kja->kia", whiten, np.concatenate([*parts, drive], axis=2))
+    gram = np.einsum("kia,kib->kab", v.conj(), v)
+    n_body, n_groups = body.shape[0], len(split.groups)
+    noise = None
+    if compensate:
+        q = np.swapaxes(whiten.conj(), -1, -2) @ whiten  # W^H W
+        gq = (body[None] @ q[:, None]).reshape(n_freq, n_body, -1)  # G_a W^H W
+        noise = np.zeros((n_freq, n_groups * n_body + 1, n_groups * n_body + 1), dtype=complex)
+        for c, rows in enumerate(split.groups):
+            s_c = t_pinv[:, rows] @ t_pinv[:, rows].T
+            gs = np.swapaxes(body @ s_c, -1, -2).reshape(n_body, -1)  # (G_b S_c)^T
+            block = slice(c * n_body, (c + 1) * n_body)
+            noise[:, block, block] = gq @ gs.T  # tr(G_a W^H W G_b S_c)
+    return _Atoms(
+        matrix=(*(names[:-1] * n_groups), None),
+        group=np.r_[np.repeat(np.arange(n_groups), n_body), -1],
+        incidence=np.vstack([*([incidence[:-1]] * n_groups), incidence[-1:]]),
+        v=v,
+        gram=gram,
+        noise=noise,
+    )
+
+
+class _Weighting:
+    """One weighting ``W_k`` of the force balance and its atoms, cached by the keyed parameters."""
 
     def __init__(
-        self, p: NDArray[np.complex128], r: NDArray[np.complex128], noise: NDArray[np.float64] | None = None
+        self, model: PelvisModel, data: FRFData, split: _Split, whiten: NDArray[np.complex128], g: float
     ) -> None:
-        pr = np.concatenate([p.real.reshape(-1, p.shape[-1]), p.imag.reshape(-1, p.shape[-1])])
-        rr = np.concatenate([r.real.ravel(), r.imag.ravel()])
-        self.norm = np.linalg.norm(pr, axis=0)
-        self.norm[self.norm == 0] = 1.0
-        pr = pr / self.norm
-        self.g = pr.T @ pr
-        #: expected contribution of the regressors' noise to g (errors in variables), same units
-        self.noise = None if noise is None else noise / np.outer(self.norm, self.norm)
-        if self.noise is not None:
-            corrected = self.g - self.noise
-            if np.min(np.linalg.eigvalsh(corrected)) <= 1e-12 * np.max(np.abs(self.g)):
-                self.noise = None  # the noise would dominate: keep the uncorrected (biased) normal equations
-            else:
-                self.g = corrected
-        self.h = pr.T @ rr
-        self.rr = float(rr @ rr)
-        self.pr = pr
-        self.r = rr
+        self.model, self.data, self.split, self.whiten, self.g = model, data, split, whiten, g
+        #: ``sum_k ||W_k b||^2``, the weighted drive's energy: the scale of the squared residuals
+        self.energy = float(np.sum(np.abs(whiten @ model.input_vector) ** 2))
+        self._cache: dict[bytes, _Atoms] = {}
+
+    def atoms(self, theta: NDArray[np.float64]) -> _Atoms:
+        """The atoms at ``theta`` (rebuilt only when a keyed parameter changed)."""
+        key = theta[self.split.keyed].tobytes()
+        if key not in self._cache:
+            if len(self._cache) >= _CACHE_SIZE:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = _build_atoms(self.model, self.data, self.split, theta, self.whiten, self.g > 0)
+        return self._cache[key]
 
 
-def _regressor_noise(
-    model: PelvisModel,
-    omega: NDArray[np.float64],
-    g: float,
-    line_w: NDArray[np.float64] | None = None,
-    whiten: NDArray[np.complex128] | None = None,
-) -> NDArray[np.float64]:
-    """Expected ``Re(dP^H dP)`` (33, 33) of the regressor noise for Eq. 8 noise of amplitude ``g``.
-
-    ``dq = T^+ n`` with ``E[n n^H] = g^2 I`` (Eq. 8 is circular in its second moments), so
-    ``E[dcol_j^H W^H W dcol_l] = g^2 conj(c_j) c_l tr(B_j W^H W B_l S)``, ``S = T^+ T^+T``, summed over the lines.
-    """
-    mats = {m.name: m for m in model.matrices}
-    basis = np.concatenate([mats[n].basis for n in "MKC"])  # (18, n, n)
-    n_m, n_k, n_c = (mats[n].basis.shape[0] for n in "MKC")
-    which = np.r_[
-        np.arange(n_m),
-        n_m + np.arange(n_k),
-        n_m + np.arange(n_k),
-        n_m + n_k + np.arange(n_c),
-        n_m + n_k + np.arange(n_c),
-    ]
-    wmax = model.omega_max
-    f = omega.size
-    coef = np.concatenate(
-        [
-            np.repeat(-(omega**2)[:, None], n_m, axis=1),
-            np.ones((f, n_k)),
-            np.repeat((omega / (4.0 * wmax))[:, None], n_k, axis=1),
-            np.repeat(1j * omega[:, None], n_c, axis=1),
-            np.full((f, n_c), 1j * wmax / 4.0),
-        ],
-        axis=1,
-    )  # (F, 33)
-    t_pinv = np.linalg.pinv(model.output_map)
-    s_mat = t_pinv @ t_pinv.T
-    bs = basis @ s_mat  # B_l S
-    if whiten is None:
-        lw2 = np.ones(f) if line_w is None else line_w**2
-        tr = np.einsum("jab,lba->jl", basis, bs)  # tr(B_j B_l S), real (18, 18)
-        cc = np.einsum("k,kj,kl->jl", lw2, coef.conj(), coef)  # (33, 33) complex
-        out = np.real(cc * tr[np.ix_(which, which)])
-    else:
-        q = np.swapaxes(whiten.conj(), -1, -2) @ whiten  # (F, n, n) = W^H W
-        qb = np.einsum("kab,lbc->klac", q, bs)  # W^H W B_l S
-        tr = np.einsum("jca,klac->kjl", basis, qb)  # tr(B_j W^H W B_l S), (F, 18, 18)
-        out = np.real(np.einsum("kj,kl,kjl->jl", coef.conj(), coef, tr[:, which][:, :, which]))
-    return np.asarray(g * g * out, dtype=float)
+# --------------------------------------------------------------------------- the linear solve at one node
 
 
-def _regressors(model: PelvisModel, q: NDArray[np.complex128], omega: NDArray[np.float64]) -> NDArray[np.complex128]:
-    """Force-balance columns ``(F, n, 33)``.
+@dataclass(frozen=True)
+class _Node:
+    """The linear problem at one node: ``min ||P u + d||^2`` in the free matrix parameters ``u``."""
 
-    ``-omega^2 B_m q | B_k q | omega / (4 omega_max) B_k q | j omega B_c q | j omega_max / 4 B_c q``.
-    """
-    mats = {m.name: m for m in model.matrices}
-    wmax = model.omega_max
-    bq = {n: np.einsum("pij,jf->fip", mats[n].basis, q) for n in "MKC"}  # (F, n, n_p)
-    return np.concatenate(
-        [
-            -(omega**2)[:, None, None] * bq["M"],
-            bq["K"].astype(complex),
-            (omega / (4.0 * wmax))[:, None, None] * bq["K"],
-            1j * omega[:, None, None] * bq["C"],
-            1j * (wmax / 4.0) * bq["C"],
-        ],
-        axis=-1,
+    gram: NDArray[np.float64]
+    noise: NDArray[np.float64] | None
+    coefficient: NDArray[np.complex128]
+    atoms: _Atoms
+
+
+def _node(weighting: _Weighting, theta: NDArray[np.float64]) -> _Node:
+    """Normal equations (augmented with the known column, Gram (n_lin + 1, n_lin + 1)) at ``theta``."""
+    atoms = weighting.atoms(theta)
+    coef = term_coefficients(weighting.model, theta, weighting.data.omega)
+    kappa = np.stack(
+        [-np.ones_like(weighting.data.omega, dtype=complex) if m is None else coef[m] for m in atoms.matrix]
     )
+    f = output_factor(weighting.model, theta, weighting.data.omega)
+    if f is not None:  # x_k = sum_c T^+_c H_c,k / F_c(omega_k; r): the output laws undone in the coefficients
+        f = np.broadcast_to(f, (weighting.model.n_out, weighting.data.omega.size))
+        kappa[:-1] /= np.stack([f[rows[0]] for rows in weighting.split.groups])[atoms.group[:-1]]
+    kk = kappa.conj()[:, None, :] * kappa[None, :, :]  # (a, b, F)
+    e = atoms.incidence
+    gram = e.T @ np.real(np.einsum("abk,kab->ab", kk, atoms.gram)) @ e
+    noise = None
+    if atoms.noise is not None:
+        noise = weighting.g**2 * (e.T @ np.real(np.einsum("abk,kab->ab", kk, atoms.noise)) @ e)
+    return _Node(gram, noise, kappa.T, atoms)
+
+
+def _design(node: _Node) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Stacked real design ``[Re P; Im P]`` (2 n_freq n_dof, n_lin) and right side ``-[Re d; Im d]``."""
+    p = (node.atoms.v * node.coefficient[:, None, :]).reshape(-1, node.atoms.incidence.shape[0]) @ node.atoms.incidence
+    stacked = np.concatenate([p.real, p.imag])
+    return stacked[:, :-1], -stacked[:, -1]
+
+
+def _solve(node: _Node, split: _Split, exact: bool) -> tuple[NDArray[np.float64], float]:
+    """Bounded linear least squares for the free matrix parameters at one node.
+
+    Parameters
+    ----------
+    node : _Node
+    split : _Split
+    exact : bool
+        QR on the stacked design (noise-free data, final solves) instead of the normal equations
+        (the grid, and always with bias compensation, which lives in the normal equations).
+
+    Returns
+    -------
+    x : (n_lin,) ndarray
+        Free matrix parameters in units of ``split.scale``.
+    residual : float
+        Squared weighted residual (compensated when the compensation applies).
+    """
+    n = split.scale.size
+    s = np.r_[split.scale, 1.0]
+    g_aug = node.gram * np.outer(s, s)
+    if node.noise is not None:
+        corrected = g_aug - node.noise * np.outer(s, s)
+        g_ff = corrected[:n, :n]
+        usable = n == 0 or np.min(np.linalg.eigvalsh(g_ff)) > 1e-12 * np.max(np.abs(g_aug[:n, :n]))
+        g_aug = corrected if usable else g_aug  # the noise would dominate: keep the uncorrected (biased) equations
+        exact = exact and not usable
+    norm = np.sqrt(np.diag(g_aug)[:n])
+    norm[norm == 0] = 1.0
+    if n == 0:
+        return np.zeros(0), max(float(g_aug[0, 0]), 0.0)
+    design: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    if exact:
+        design = _design(node)
+        y = np.linalg.lstsq(design[0] * (split.scale / norm), design[1], rcond=None)[0]
+    else:
+        gn = g_aug[:n, :n] / np.outer(norm, norm)
+        y = np.linalg.solve(gn, -g_aug[:n, n] / norm)
+    x = y / norm
+    if np.any(x < split.lower) or np.any(x > split.upper):
+        design = _design(node) if design is None else design
+        a_mat = design[0] * split.scale
+        x = lsq_linear(a_mat / norm, design[1], bounds=(split.lower * norm, split.upper * norm), method="bvls").x
+        x = x / norm
+    if exact and design is not None:
+        r = design[0] @ (x * split.scale) - design[1]
+        return x, float(r @ r)
+    u = np.r_[x, 1.0]
+    return x, max(float(u @ g_aug @ u), 0.0)
+
+
+# --------------------------------------------------------------------------- the profile over the nonlinear ones
+
+
+def _at(base: NDArray[np.float64], idx: NDArray[np.intp], values: ArrayLike) -> NDArray[np.float64]:
+    theta = base.copy()
+    theta[idx] = values
+    return theta
+
+
+def _profile_grid(
+    weighting: _Weighting, base: NDArray[np.float64], grid_points: int
+) -> tuple[tuple[NDArray[np.float64], ...], NDArray[np.float64]]:
+    """Pass-1 profile: the linear problem solved at every node of a grid over the profiled parameters.
+
+    Parameters
+    ----------
+    weighting : _Weighting
+    base : (n_param,) ndarray
+        Values of the parameters that are not profiled.
+    grid_points : int
+        Nodes per axis with 1 or 2 profiled parameters; with ``d > 2``,
+        ``floor(grid_points ** (2 / d))`` (at least 3), so that the grid keeps about ``grid_points ** 2`` nodes.
+
+    Returns
+    -------
+    grid : tuple of (n_i,) ndarray, SI units
+    profile : (n_1, ..., n_d) ndarray
+        Squared weighted residual at each node (normal equations).
+    """
+    split = weighting.split
+    d = len(split.profiled)
+    per_axis = grid_points if d <= _GRID_DIMENSIONS else max(3, int(np.floor(grid_points ** (_GRID_DIMENSIONS / d))))
+    grid = tuple(np.linspace(lo, hi, per_axis) for lo, hi in zip(split.low, split.high, strict=True))
+    idx = weighting.model.parameters.indices(split.profiled)
+    values = [
+        _solve(_node(weighting, _at(base, idx, node)), split, exact=False)[1] for node in itertools.product(*grid)
+    ]
+    return grid, np.array(values).reshape(tuple(g.size for g in grid))
+
+
+def _refine(
+    weighting: _Weighting, base: NDArray[np.float64], start: NDArray[np.float64], step: float
+) -> NDArray[np.float64]:
+    """Nelder-Mead over the profiled parameters from ``start`` (SI), within their bounds; returns the best (SI).
+
+    The search runs in units of each parameter's range (``v = (q - low) / (high - low)``,
+    a simplex of edge ``step`` pointing into the box); outside the box the objective is
+    the profile at the nearest point times a steep finite penalty. It stops when the
+    simplex spans 1e-7 of the range and its values agree to 1e-12 of the start's value or
+    to round-off (1e-20 of the weighted drive's energy: noise-free data fitted exactly).
+    """
+    split = weighting.split
+    if not split.profiled:
+        return start
+    idx = weighting.model.parameters.indices(split.profiled)
+    width = split.high - split.low
+
+    def objective(v: NDArray[np.float64]) -> float:
+        inside = np.clip(v, 0.0, 1.0)
+        out = float(np.sum((v - inside) ** 2))
+        value = _solve(_node(weighting, _at(base, idx, split.low + width * inside)), split, exact=True)[1]
+        return value * (1.0 + 1e6 * out) + 1e6 * out
+
+    v0 = (start - split.low) / width
+    simplex = np.vstack([v0, v0 + np.diag(np.where(v0 + step <= 1.0, step, -step))])
+    # stop when the simplex spans 1e-7 of the range and its values agree to 1e-12 of the start's (or to round-off)
+    fatol = max(1e-12 * objective(v0), _ROUND_OFF * weighting.energy)
+    options = {"xatol": 1e-7, "fatol": fatol, "maxiter": 200 * idx.size, "initial_simplex": simplex}
+    res = minimize(objective, v0, method="Nelder-Mead", options=options)
+    return np.asarray(split.low + width * np.clip(res.x, 0.0, 1.0), dtype=float)
+
+
+# --------------------------------------------------------------------------- the two passes
+
+
+def _noise_amplitude(data: FRFData, noise_g: float | str | None) -> float:
+    """The Eq. 8 ``g`` of the bias compensation (0: none), m/N."""
+    if noise_g == "data":
+        g = data.noise_g
+    elif noise_g is None or isinstance(noise_g, (int, float)):
+        g = None if noise_g is None else float(noise_g)
+    else:
+        raise ParameterError(f"noise_g {noise_g!r} must be a number, 'data' or None")
+    if g is not None and not (np.isfinite(g) and g >= 0):
+        raise ParameterError(f"noise_g must be a finite number >= 0, got {g}")
+    return float(g) if g else 0.0
+
+
+def _pass1_weights(model: PelvisModel, data: FRFData, base: NDArray[np.float64], g: float) -> NDArray[np.complex128]:
+    """Pass-1 ``W_k`` (n_freq, n_dof, n_dof): ``I / ||Z(omega_k; theta_nominal)||_2``, times ``snr^2 / (1 + snr^2)``."""
+    w = data.omega
+    line_w = 1.0 / np.linalg.norm(dynamic_stiffness(model, model.parameters.nominal, w), ord=2, axis=(1, 2))
+    if g > 0:
+        # lines whose dof response is buried in noise carry bias more than information: Wiener-like weights
+        t_pinv = np.linalg.pinv(model.output_map)
+        f = output_factor(model, base, w)
+        inv_f2 = np.ones_like(data.H.real) if f is None else np.broadcast_to(1.0 / np.abs(f) ** 2, data.H.shape)
+        x = t_pinv @ (data.H if f is None else data.H / f)  # (n_dof, F)
+        noise = np.sqrt(np.sum(t_pinv**2, axis=0) @ inv_f2)  # sqrt(tr E[dx dx^H]) / g per line
+        snr = np.linalg.norm(x, axis=0) / (g * noise)
+        line_w = line_w * snr**2 / (1.0 + snr**2)
+    return np.asarray(line_w[:, None, None] * np.eye(model.n_dof), dtype=complex)
+
+
+def _pass2_weights(
+    model: PelvisModel, theta: NDArray[np.float64], omega: NDArray[np.float64]
+) -> NDArray[np.complex128]:
+    """Pass-2 ``W_k = R Z_k^-1`` (n_freq, n_dof, n_dof), ``T^T T = R^T R``: the linearised output error."""
+    r_chol = np.linalg.cholesky(model.output_map.T @ model.output_map).T
+    return np.asarray(r_chol @ np.linalg.inv(dynamic_stiffness(model, theta, omega)), dtype=complex)
+
+
+def _pass_one(
+    model: PelvisModel, data: FRFData, split: _Split, base: NDArray[np.float64], g: float, grid_points: int
+) -> tuple[NDArray[np.float64], float, tuple[NDArray[np.float64], ...], NDArray[np.float64]]:
+    """Pass 1: the profile grid, Nelder-Mead from its best node, the linear solve there.
+
+    Returns
+    -------
+    theta : (n_param,) ndarray
+        The pass-1 estimate, SI units.
+    residual : float
+        Its squared weighted residual.
+    grid, profile
+        As :func:`_profile_grid`.
+    """
+    weighting = _Weighting(model, data, split, _pass1_weights(model, data, base, g), g)
+    grid, profile = _profile_grid(weighting, base, grid_points)
+    node = np.unravel_index(int(np.argmin(profile)), profile.shape)
+    best = np.array([axis[i] for axis, i in zip(grid, node, strict=True)])
+    theta, res = _finish(weighting, base, _refine(weighting, base, best, _step(grid_points)))
+    return theta, res, grid, profile
+
+
+def _step(grid_points: int) -> float:
+    """First simplex edge of the refinement: half a grid spacing, in units of each parameter's range."""
+    return 0.5 / (grid_points - 1)
+
+
+def _finish(
+    weighting: _Weighting, base: NDArray[np.float64], profiled: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float]:
+    """Full vector (SI) with the profiled values and the linear solution at them, and its squared residual."""
+    split = weighting.split
+    space = weighting.model.parameters
+    theta = _at(base, space.indices(split.profiled), profiled)
+    x, res = _solve(_node(weighting, theta), split, exact=True)
+    theta[space.indices(split.linear)] = x * split.scale
+    return theta, res
+
+
+def _check_options(
+    model: PelvisModel, data: FRFData, passes: int, reference: ArrayLike | None, grid_points: int
+) -> None:
+    if not equation_error_applicable(model):
+        raise DataError("the equation-error estimate needs outputs that observe every dof (rank T = n_dof)")
+    if data.kind != "receptance" or data.n_out != model.n_out:
+        raise DataError(f"need {model.n_out} receptances, got {data.n_out} FRFs of kind {data.kind!r}")
+    if passes not in (1, 2):
+        raise ParameterError(f"passes must be 1 or 2, got {passes!r}")
+    if reference is not None and passes != 2:
+        raise ParameterError("a reference model is used by pass 2: give passes=2")
+    if not (isinstance(grid_points, int) and grid_points >= 2):
+        raise ParameterError(f"grid_points must be an integer >= 2, got {grid_points!r}")
 
 
 def equation_error_estimate(
     model: PelvisModel,
     data: FRFData,
-    version: str | Sequence[str] = "B",
+    version: str | Sequence[str] | None = None,
     fixed: ArrayLike | None = None,
-    factor_range: tuple[float, float] = (0.0, 2.0),
+    profile_bounds: Mapping[str, tuple[float, float]] | None = None,
     grid_points: int = 21,
     passes: int = 2,
     relative_bounds: tuple[float, float] = DEFAULT_RELATIVE_BOUNDS,
     noise_g: float | str | None = "data",
     reference: ArrayLike | None = None,
 ) -> EquationErrorEstimate:
-    """Physical parameters from the linear force balance ``Z(omega; theta) T^+ H = b``.
+    """Parameters from the force balance ``Z(omega; p, q) T^+ (H / F(omega; r)) = b``, linear in ``p``.
 
     Parameters
     ----------
     model : PelvisModel
-        The paper's model, whose outputs observe every dof (:func:`equation_error_applicable`).
+        Any model whose outputs observe every dof (:func:`equation_error_applicable`).
     data : FRFData
-        Receptances, one per model output, in the model's output order.
-    version : {"A", "B"} or sequence of str
-        Free parameters (matrix parameters and, for the profile, ``f_k``/``f_c``).
+        Receptances (m/N), one per model output, in the model's output order.
+    version : str or sequence of str, optional
+        A version of the model file (default: its default version) or free parameter names.
+        Free matrix parameters are solved for; free term-law and output-law parameters are profiled.
     fixed : (n_param,) array_like, optional
-        Values of the parameters that are not free (default: nominal, ``f_k = f_c = 0``).
-    factor_range : (float, float)
-        Range of the factor profile grid.
+        Values (SI) of the parameters that are not free (default: nominal).
+    profile_bounds : mapping of str to (float, float), optional
+        Bounds (SI) of profiled parameters (default: each one's prior support within the updating box).
     grid_points : int
-        Nodes per free factor in the profile.
+        Nodes per profiled parameter in the pass-1 grid (fewer per axis with more than 2 of them).
     passes : int
-        1 (scalar line weights) or 2 (plus noise whitening with the pass-1 model).
+        1 (scalar line weights) or 2 (plus the whitening ``R Z_k^-1`` with the pass-1 model).
     relative_bounds : (float, float)
-        Bounds of the matrix parameters as multiples of nominal (a bounded linear
-        least squares is solved when the unbounded solution leaves them).
+        Bounds of the matrix parameters as multiples of their scale (nominal); a bounded
+        linear least squares is solved when the unbounded solution leaves them.
     noise_g : float, "data" or None, m/N
         Eq. 8 noise amplitude for the bias compensation of the normal equations
         (``"data"``: the data's ``noise_g``; None: no compensation).
@@ -242,161 +709,36 @@ def equation_error_estimate(
     ------
     DataError
         If the data are not receptances with one FRF per output, or the outputs do not observe every dof.
+    ParameterError
+        If an option is invalid.
     """
-    if not equation_error_applicable(model):
-        raise DataError("the equation-error estimate needs the paper's model with outputs that observe every dof")
-    if data.kind != "receptance" or data.n_out != model.n_out:
-        raise DataError(f"need {model.n_out} receptances, got {data.n_out} FRFs of kind {data.kind!r}")
-    if noise_g == "data":
-        g_noise = data.noise_g
-    elif noise_g is None or isinstance(noise_g, (int, float)):
-        g_noise = None if noise_g is None else float(noise_g)
-    else:
-        raise ParameterError(f"noise_g {noise_g!r} must be a number, 'data' or None")
-    if g_noise is not None and not (np.isfinite(g_noise) and g_noise >= 0):
-        raise ParameterError(f"noise_g must be a finite number >= 0, got {g_noise}")
-    compensate = bool(g_noise)
-    g_value = float(g_noise) if g_noise else 0.0
-    if passes not in (1, 2):
-        raise ParameterError(f"passes must be 1 or 2, got {passes!r}")
-    if reference is not None and passes != 2:
-        raise ParameterError("a reference model is used by pass 2: give passes=2")
-    if not (isinstance(grid_points, int) and grid_points >= 2):
-        raise ParameterError(f"grid_points must be an integer >= 2, got {grid_points!r}")
-    lo_f, hi_f = factor_range
-    if not 0 <= lo_f < hi_f:
-        raise ParameterError(f"factor_range must satisfy 0 <= lower < upper, got {factor_range}")
+    _check_options(model, data, passes, reference, grid_points)
+    g = _noise_amplitude(data, noise_g)
     space = model.parameters
-    names = version_parameters(version)
-    space.indices(names)
+    names = version_parameters(model, version)
+    split = _split_parameters(model, names, relative_bounds, profile_bounds or {})
     base = space.nominal.copy() if fixed is None else space.check(fixed).astype(float).copy()
-    t_map = model.output_map
-    w = data.omega
-    q = np.linalg.pinv(t_map) @ data.H  # (n, F): the dof response at every line
-    mats = {m.name: m for m in model.matrices}
-    n_m, n_k, n_c = (len(mats[x].parameters) for x in "MKC")
-    cols_names = (*mats["M"].parameters, *mats["K"].parameters, *mats["C"].parameters)
-    col_idx = space.indices(cols_names)
-    free_cols = np.array([n in names for n in cols_names])
-    nominal = space.nominal[col_idx]
-    regs = _regressors(model, q, w)  # (F, n, 33)
-    rhs: NDArray[np.complex128] = np.broadcast_to(model.input_vector.astype(complex), (w.size, model.n_dof))
-    theta_fixed = base[col_idx]
-    lo, hi = relative_bounds
-
-    def products(f_k: float, f_c: float) -> NDArray[np.float64]:
-        """S(f): (33, 18) map from the matrix parameters to the products ``u``."""
-        s_mat = np.zeros((n_m + 2 * n_k + 2 * n_c, n_m + n_k + n_c))
-        s_mat[:n_m, :n_m] = np.eye(n_m)
-        s_mat[n_m : n_m + n_k, n_m : n_m + n_k] = np.eye(n_k)
-        s_mat[n_m + n_k : n_m + 2 * n_k, n_m : n_m + n_k] = f_k * np.eye(n_k)
-        o = n_m + 2 * n_k
-        s_mat[o : o + n_c, n_m + n_k :] = np.eye(n_c)
-        s_mat[o + n_c :, n_m + n_k :] = f_c * np.eye(n_c)
-        return s_mat
-
-    def solve(f_k: float, f_c: float, gram: _Gram, exact: bool = True) -> tuple[NDArray[np.float64], float]:
-        """Linear least squares for given factors: normal equations (fast, for the grid) or QR (exact)."""
-        s_mat = products(f_k, f_c) * gram.norm[:, None]  # the normalised columns carry norm * u
-        s_free = s_mat[:, free_cols] * nominal[free_cols]
-        u_fixed = s_mat[:, ~free_cols] @ theta_fixed[~free_cols]
-        exact = exact and gram.noise is None  # the compensation lives in the normal equations
-        if exact:
-            a_mat, b_vec = gram.pr @ s_free, gram.r - gram.pr @ u_fixed
-            x = np.linalg.lstsq(a_mat, b_vec, rcond=None)[0]
-        else:
-            x = np.linalg.solve(s_free.T @ gram.g @ s_free, s_free.T @ (gram.h - gram.g @ u_fixed))
-        if np.any(x < lo) or np.any(x > hi):
-            x = lsq_linear(gram.pr @ s_free, gram.r - gram.pr @ u_fixed, bounds=(lo, hi), method="bvls").x
-        u = s_free @ x + u_fixed
-        if exact:
-            res_vec = gram.pr @ u - gram.r
-            res = float(res_vec @ res_vec)
-        else:
-            res = max(float(u @ gram.g @ u - 2.0 * u @ gram.h + gram.rr), 0.0)
-        theta_c = theta_fixed.copy()
-        theta_c[free_cols] = x * nominal[free_cols]
-        return theta_c, res
-
-    # pass-1 weights: one scalar per line, ||Z(omega_k)|| of the nominal constant model
-    z_nom = _dynamic_stiffness(model, space.nominal, w)
-    line_w = 1.0 / np.linalg.norm(z_nom, ord=2, axis=(1, 2))
-    if compensate:
-        # lines whose dof response is buried in noise carry bias more than information: Wiener-like weights
-        t_pinv = np.linalg.pinv(t_map)
-        snr = np.linalg.norm(q, axis=0) / (g_value * np.sqrt(np.trace(t_pinv @ t_pinv.T)))
-        line_w = line_w * snr**2 / (1.0 + snr**2)
-    noise1 = _regressor_noise(model, w, g_value, line_w=line_w) if compensate else None
-    gram1 = _Gram(regs * line_w[:, None, None], (rhs * line_w[:, None]).astype(complex), noise1)
-
-    free_k, free_c = "f_k" in names, "f_c" in names
-    gk = np.linspace(lo_f, hi_f, grid_points) if free_k else np.array([base[space.index("f_k")]])
-    gc = np.linspace(lo_f, hi_f, grid_points) if free_c else np.array([base[space.index("f_c")]])
-
-    def factors_of(v: NDArray[np.float64]) -> tuple[float, float]:
-        it = iter(v)
-        return (float(next(it)) if free_k else float(gk[0]), float(next(it)) if free_c else float(gc[0]))
-
-    def best_factors(gram: _Gram, start: tuple[float, float]) -> tuple[float, float]:
-        if not (free_k or free_c):
-            return start
-        v0 = [s for s, free in zip(start, (free_k, free_c), strict=True) if free]
-
-        def objective(v: NDArray[np.float64]) -> float:
-            inside = np.clip(v, lo_f, hi_f)
-            out = float(np.sum((v - inside) ** 2))  # a finite penalty outside the range
-            value = solve(*factors_of(inside), gram)[1]
-            return value * (1.0 + 1e6 * out) + 1e6 * out
-
-        res = minimize(objective, v0, method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 0.0, "maxiter": 400})
-        return factors_of(np.clip(res.x, lo_f, hi_f))
-
+    if base.ndim != 1:
+        raise ParameterError(f"fixed must be one full parameter vector, got shape {base.shape}")
     if reference is None:
-        profile = np.array([[solve(fk, fc, gram1, exact=False)[1] for fc in gc] for fk in gk])
-        i, j = np.unravel_index(int(np.argmin(profile)), profile.shape)
-        f_k, f_c = best_factors(gram1, (float(gk[i]), float(gc[j])))
-        theta_c, res2 = solve(f_k, f_c, gram1)
-        est = base.copy()
-        est[col_idx] = theta_c
-        est[space.index("f_k")], est[space.index("f_c")] = f_k, f_c
+        est, res, grid, profile = _pass_one(model, data, split, base, g, grid_points)
         done = 1
     else:
         est = space.check(reference).astype(float)
         if est.ndim != 1:
             raise ParameterError(f"reference must be one full parameter vector, got shape {est.shape}")
-        f_k, f_c = float(est[space.index("f_k")]), float(est[space.index("f_c")])
-        theta_c, res2 = est[col_idx], np.inf
-        profile = np.zeros((0, 0))
-        done = 0
-    if passes == 2:
-        z = _dynamic_stiffness(model, est, w)
-        r_chol = np.linalg.cholesky(t_map.T @ t_map).T  # T^T T = R^T R
-        whiten = r_chol @ np.linalg.inv(z)  # (F, n, n): R Z_k^-1
-        noise2 = _regressor_noise(model, w, g_value, whiten=whiten) if compensate else None
-        gram2 = _Gram(whiten @ regs, np.einsum("fij,fj->fi", whiten, rhs), noise2)
-        f_k, f_c = best_factors(gram2, (f_k, f_c))
-        theta_c, res2 = solve(f_k, f_c, gram2)
+        grid, profile = tuple(np.zeros(0) for _ in split.profiled), np.zeros((0,) * max(len(split.profiled), 1))
+        res, done = np.inf, 0
+    if passes == 2:  # whitened with the pass-1 (or the reference) model: the linearised output error
+        w2 = _Weighting(model, data, split, _pass2_weights(model, est, data.omega), g)
+        est, res = _finish(w2, base, _refine(w2, base, est[space.indices(split.profiled)], _step(grid_points)))
         done += 1
-    theta = base.copy()
-    theta[col_idx] = theta_c
-    if free_k:
-        theta[space.index("f_k")] = f_k
-    if free_c:
-        theta[space.index("f_c")] = f_c
     return EquationErrorEstimate(
-        theta=theta,
+        theta=est,
         names=names,
-        residual=float(np.sqrt(res2)),
-        f_k_grid=gk if free_k else np.zeros(0),
-        f_c_grid=gc if free_c else np.zeros(0),
+        residual=float(np.sqrt(res)),
+        profile_names=split.profiled,
+        profile_grid=grid,
         profile=profile,
         passes=done,
     )
-
-
-def _dynamic_stiffness(
-    model: PelvisModel, theta: NDArray[np.float64], omega: NDArray[np.float64]
-) -> NDArray[np.complex128]:
-    from bayespelvis.frf.stiffness import dynamic_stiffness
-
-    return dynamic_stiffness(model, theta, omega)

@@ -20,7 +20,9 @@ line), so the paper's ``1e-13`` can never be met. ``threshold="noise"`` uses
 ``1e-13`` plus 1.5 times that floor instead (see the notes of the report).
 
 Factors ``f_k, f_c`` (version B) are drawn like the other parameters,
-``centre (1 +- start_range)``, unless ``factor_range`` gives an absolute range.
+``centre (1 +- start_range)``, unless ``factor_range`` gives an absolute range
+(for them only: another absolute parameter, such as a delay, is drawn about
+its centre like the others).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.frf.grids import SCREENING_GRID, FrequencyGrid
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.update.cost import PAPER_WEIGHTS, UpdateCost, on_grid, version_parameters
+from bayespelvis.update.cost import PAPER_WEIGHTS, UpdateCost, on_grid, version_label, version_parameters
 from bayespelvis.update.local import PAPER_COST_TOL, local_fit
 from bayespelvis.update.result import Optimum, Trial, UpdateResult
 from bayespelvis.update.search import finish, noise_floor
@@ -46,6 +48,8 @@ __all__ = ["PAPER_MAX_TRIALS", "PAPER_THRESHOLD_B", "paper_procedure", "screenin
 PAPER_THRESHOLD_B = 1e-13
 #: Section 5.4: the screening was interrupted after 2000 unsuccessful trials.
 PAPER_MAX_TRIALS = 2000
+#: The paper's frequency-dependence factors (Eqs. 2-3).
+PAPER_FACTORS = ("f_k", "f_c")
 #: ``threshold="noise"``: accept below PAPER_THRESHOLD_B + this times the screening noise floor.
 NOISE_MARGIN = 1.5
 
@@ -85,7 +89,7 @@ def screening_threshold(
 def paper_procedure(
     model: PelvisModel,
     data: FRFData,
-    version: str | Sequence[str] = "B",
+    version: str | Sequence[str] | None = None,
     *,
     screening_grid: FrequencyGrid | ArrayLike = SCREENING_GRID,
     screening_data: FRFData | None = None,
@@ -108,7 +112,8 @@ def paper_procedure(
     model : PelvisModel
     data : FRFData
         Receptances on the full (56-line) grid.
-    version : {"A", "B"} or sequence of str
+    version : str or sequence of str, optional
+        A version of the model file (default: its default version) or free parameter names.
     screening_grid : FrequencyGrid or (n,) array_like, Hz
         Lines of ``data`` used for screening (default: every 50 Hz, 12 lines).
     screening_data : FRFData, optional
@@ -147,8 +152,8 @@ def paper_procedure(
         raise ParameterError(f"max_trials must be a positive integer, got {max_trials!r}")
     if factor_range is not None and not 0 <= factor_range[0] < factor_range[1]:
         raise ParameterError(f"factor_range must satisfy 0 <= lower < upper, got {factor_range}")
-    names = version_parameters(version)
-    label = version.strip().upper() if isinstance(version, str) else "custom"
+    names = version_parameters(model, version)
+    label = version_label(model, version)
     rng = np.random.default_rng() if rng is None else rng
     t0 = time.perf_counter()
     full = UpdateCost(model, data, names, weights=weights)
@@ -161,15 +166,16 @@ def paper_procedure(
     c_x = full.x_of(c_theta)
     if label == "A":  # version A's fixed factors are 0 whatever the centre says
         c_theta = c_theta.copy()
-        c_theta[space.indices(("f_k", "f_c"))] = 0.0
+        c_theta[space.indices(PAPER_FACTORS)] = 0.0
     thr = screening_threshold(screen, label, threshold, screen.x_of(c_theta))
+    factors = np.isin(full.names, PAPER_FACTORS)  # factor_range is for f_k, f_c only (not, e.g., a delay)
     trials: list[Trial] = []
     accepted = None
     best_screen = None
     for i in range(max_trials):
         x0 = c_x * rng.uniform(1 - start_range, 1 + start_range, c_x.size)
-        if factor_range is not None and np.any(full.is_factor):
-            x0[full.is_factor] = rng.uniform(*factor_range, int(np.sum(full.is_factor)))
+        if factor_range is not None and np.any(factors):
+            x0[factors] = rng.uniform(*factor_range, int(np.sum(factors)))
         s = local_fit(screen, x0, step=step, max_nfev=screening_max_nfev, stop_below=thr)
         ok = s.cost < thr
         if best_screen is None or s.cost < best_screen.cost:

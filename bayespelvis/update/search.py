@@ -9,17 +9,21 @@ from a +-10 % start most do not. The search therefore starts from a point that
 needs no luck:
 
 1. the equation-error estimate (:mod:`bayespelvis.update.equation_error`):
-   the force balance ``Z(omega; theta) T^+ H = b`` is linear in the parameters
-   (for fixed ``f_k, f_c``, which a profile finds), so its minimum is unique and
-   no resonance is ever crossed; one trust-region fit of Eq. 6 on the full
-   grid polishes it. The equation error is then repeated, whitened with the
+   the force balance ``Z(omega; p, q) T^+ (H / F(omega; r)) = b`` is linear in
+   the matrix parameters ``p`` (for fixed law parameters ``q`` and output-law
+   parameters ``r``, which a profile finds), so its minimum is unique and no
+   resonance is ever crossed; one trust-region fit of Eq. 6 on the full grid
+   polishes it. The equation error is then repeated, whitened with the
    latest optimum (iterative equation error), and polished again while that
    lowers the cost (with large noise the first estimate can miss the basin);
 2. ``n_starts`` Latin-hypercube starts within ``+-start_range`` of a centre
    (the polished optimum by default, or the nominal parameters), each
-   followed by one full fit. They map the secondary basins (for a posterior
-   sampler's multimodality study) and are a safety net: if one ends lower than
-   the equation-error optimum, it wins;
+   followed by one full fit (:func:`start_box`: parameters scaled by their
+   nominal get ``centre (1 +- start_range)``, absolute ones such as factors or
+   a delay ``+-start_range`` of their own range, the prior's support within the
+   updating box, or that whole range about the nominal). They map the
+   secondary basins (for a posterior sampler's multimodality study) and are a
+   safety net: if one ends lower than the equation-error optimum, it wins;
 3. end points closer than ``cluster_tol`` (infinity norm of the dimensionless
    parameters) are merged into one :class:`~bayespelvis.update.result.Optimum`.
 
@@ -39,12 +43,12 @@ from numpy.typing import ArrayLike, NDArray
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.update.cost import PAPER_WEIGHTS, UpdateCost
-from bayespelvis.update.equation_error import equation_error_applicable, equation_error_estimate
+from bayespelvis.update.cost import PAPER_WEIGHTS, UpdateCost, version_label
+from bayespelvis.update.equation_error import equation_error_applicable, equation_error_estimate, search_range
 from bayespelvis.update.local import LocalFit, local_fit
 from bayespelvis.update.result import Optimum, Trial, UpdateResult
 
-__all__ = ["cluster_optima", "finish", "fit", "global_search", "latin_hypercube", "noise_floor"]
+__all__ = ["cluster_optima", "finish", "fit", "global_search", "latin_hypercube", "noise_floor", "start_box"]
 
 _CENTRES = ("optimum", "nominal")
 # Eq. 6 below this fraction of the data's own weighted energy is round-off (noise-free data fitted exactly).
@@ -181,18 +185,51 @@ def finish(
     )
 
 
-def _version_label(version: str | Sequence[str]) -> str:
-    return version.strip().upper() if isinstance(version, str) else "custom"
+def start_box(
+    cost: UpdateCost, start_range: float, optimum: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Box of the Latin-hypercube starts, dimensionless (in the units of ``cost.x_of``).
+
+    Parameters scaled by their nominal get ``c (1 +- start_range)`` about the centre ``c``;
+    absolute ones (``cost.is_factor``: dimensionless factors, a delay) ``c +- start_range (hi - lo)``
+    within their own range ``[lo, hi]`` (:func:`~bayespelvis.update.equation_error.search_range`), or
+    the whole range about the nominal. Everything stays within the cost's bounds.
+
+    Parameters
+    ----------
+    cost : UpdateCost
+    start_range : float
+        Relative half-width, in (0, 1).
+    optimum : (n_free,) ndarray, optional
+        The centre (dimensionless); default: the nominal parameters (with ``cost.fixed`` for the others).
+
+    Returns
+    -------
+    lower, upper : (n_free,) ndarray
+    """
+    span = np.array([search_range(cost.model, n) for n in cost.names]).reshape(-1, 2) / cost.scale[:, None]
+    lo_abs, hi_abs = np.maximum(span[:, 0], cost.lower), np.minimum(span[:, 1], cost.upper)
+    if optimum is None:
+        c = cost.x_of(cost.fixed)
+        lower = np.where(cost.is_factor, lo_abs, c * (1 - start_range))
+        upper = np.where(cost.is_factor, hi_abs, c * (1 + start_range))
+    else:
+        c = np.asarray(optimum, dtype=float)
+        # an optimum outside an absolute parameter's range (f_k = 2.9 against [0, 2]) centres the box on its edge
+        c = np.where(cost.is_factor, np.clip(c, lo_abs, hi_abs), c)
+        half = np.where(cost.is_factor, start_range * (hi_abs - lo_abs), start_range * np.abs(c))
+        lower = np.where(cost.is_factor, np.maximum(c - half, lo_abs), c - half)
+        upper = np.where(cost.is_factor, np.minimum(c + half, hi_abs), c + half)
+    return np.maximum(lower, cost.lower), np.minimum(upper, cost.upper)
 
 
 def global_search(
     model: PelvisModel,
     data: FRFData,
-    version: str | Sequence[str] = "B",
+    version: str | Sequence[str] | None = None,
     *,
     n_starts: int = 8,
     start_range: float = 0.1,
-    factor_range: tuple[float, float] = (0.0, 1.0),
     centre: str = "optimum",
     equation_error: bool = True,
     fixed: ArrayLike | None = None,
@@ -209,22 +246,21 @@ def global_search(
     model : PelvisModel
     data : FRFData
         Receptances on the updating grid (any grid works), one per model output.
-    version : {"A", "B"} or sequence of str
+    version : str or sequence of str, optional
+        A version of the model file (default: its default version) or free parameter names.
         Free parameters (Section 3.3.1).
     n_starts : int
         Latin-hypercube starts after the equation-error start (one full fit each).
     start_range : float
-        Half-width of the start box, relative to the centre (0.1: +-10 %).
-    factor_range : (float, float)
-        Box of ``f_k``, ``f_c`` when ``centre="nominal"``; about the optimum the
-        factors get ``+-start_range (upper - lower)``.
+        Half-width of the start box, relative to the centre (0.1: +-10 %); absolute
+        parameters (factors, delays) get ``+-start_range`` of their range (:func:`start_box`).
     centre : {"optimum", "nominal"}
         Centre of the Latin-hypercube box: the equation-error optimum, or the
-        nominal parameters (Table 1; always used without the equation-error start).
+        nominal parameters of the model file (always used without the equation-error start).
     equation_error : bool
         Use the equation-error start (when the outputs observe every dof).
     fixed : (n_param,) array_like, optional
-        Values of the parameters that are not free (default nominal, ``f_k = f_c = 0``).
+        Values of the parameters that are not free (default: nominal).
     rng : numpy.random.Generator, optional
         For the Latin hypercube (default: fresh entropy).
     max_nfev : int
@@ -256,9 +292,6 @@ def global_search(
         raise ParameterError(f"cluster_tol must be a positive number, got {cluster_tol}")
     if not (isinstance(refine, int) and refine >= 0):
         raise ParameterError(f"refine must be an integer >= 0, got {refine!r}")
-    lo_f, hi_f = factor_range
-    if not 0 <= lo_f < hi_f:
-        raise ParameterError(f"factor_range must satisfy 0 <= lower < upper, got {factor_range}")
     use_ee = equation_error and equation_error_applicable(model)
     if not use_ee and n_starts == 0:
         raise ParameterError("n_starts is 0 and no equation-error start is available: nothing to search from")
@@ -288,28 +321,21 @@ def global_search(
             if not improved:
                 break
     if n_starts:
-        if use_ee and centre == "optimum":
-            c = min((f for _, f in fits), key=lambda f: f.cost).x
-            half = np.where(cost.is_factor, start_range * (hi_f - lo_f), start_range * np.abs(c))
-            lower, upper = np.maximum(c - half, cost.lower), c + half
-        else:
-            c = cost.x_of(cost.model.parameters.nominal if fixed is None else cost.fixed)
-            lower = np.where(cost.is_factor, lo_f, c * (1 - start_range))
-            upper = np.where(cost.is_factor, hi_f, c * (1 + start_range))
-        for x0 in latin_hypercube(n_starts, lower, upper, rng):
+        about = min((f for _, f in fits), key=lambda f: f.cost).x if use_ee and centre == "optimum" else None
+        for x0 in latin_hypercube(n_starts, *start_box(cost, start_range, about), rng):
             i = len(trials)
             f = local_fit(cost, x0, max_nfev=max_nfev)
             trials.append(Trial(i, "latin-hypercube", cost.clip(x0), None, None, f))
             fits.append((i, f))
     optima = cluster_optima(fits, cluster_tol)
     best = min((f for _, f in fits), key=lambda f: f.cost)
-    return finish(cost, _version_label(version), "global", best, optima, trials, t0, (0, 0), best.success)
+    return finish(cost, version_label(model, version), "global", best, optima, trials, t0, (0, 0), best.success)
 
 
 def fit(
     model: PelvisModel,
     data: FRFData,
-    version: str | Sequence[str] = "B",
+    version: str | Sequence[str] | None = None,
     *,
     n_starts: int = 4,
     rng: np.random.Generator | None = None,
@@ -321,7 +347,8 @@ def fit(
     ----------
     model : PelvisModel
     data : FRFData
-    version : {"A", "B"} or sequence of str
+    version : str or sequence of str, optional
+        A version of the model file (default: its default version) or free parameter names.
     n_starts : int
         Latin-hypercube starts about the equation-error optimum (default 4).
     rng : numpy.random.Generator, optional

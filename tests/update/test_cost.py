@@ -9,12 +9,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.grids import SCREENING_GRID
+from bayespelvis.frf.grids import MODAL_GRID, SCREENING_GRID, UPDATING_GRID
 from bayespelvis.frf.synthesis import frf
-from bayespelvis.model.cases import get_case
-from bayespelvis.model.parameters import PAPER_PARAMETERS_18
+from bayespelvis.model.paper import PAPER_PARAMETERS_18
 from bayespelvis.update.cost import UpdateCost, on_grid, version_parameters
-from tests.update.conftest import case_data
+from tests.update.conftest import case_data, case_truth
 
 #: Analytic against central finite differences (the issue's check), relative to the largest entry.
 JACOBIAN_RTOL = 1e-6
@@ -25,7 +24,7 @@ COST_RTOL = 1e-12
 def test_cost_is_eq6_with_a1_b10(model):
     data = case_data(7, seed=1)
     cost = UpdateCost(model, data, "B")
-    theta = get_case(7).theta(model) * np.random.default_rng(0).uniform(0.95, 1.05, 20)
+    theta = case_truth(7) * np.random.default_rng(0).uniform(0.95, 1.05, 20)
     ds = frf(model, theta, data.omega, method="direct") - data.H  # Eq. 7
     j6 = float(np.sum(1.0 * ds.real**2 + 10.0 * ds.imag**2))  # Eq. 6
     assert cost.cost_theta(theta) == pytest.approx(j6, rel=COST_RTOL)
@@ -34,22 +33,28 @@ def test_cost_is_eq6_with_a1_b10(model):
     assert cost.cost_of_residuals(r) == pytest.approx(j6, rel=COST_RTOL)
 
 
-def test_cost_at_the_truth_is_the_noise_floor(model):
-    """Eq. 8 noise with g = 5e-6 max|alpha| of the 56 lines: E[J(truth)] = n (a + b) g^2 / 2."""
-    data = case_data(7, seed=2)
-    cost = UpdateCost(model, data, "B")
-    floor = data.H.size * 11.0 * data.noise_g**2 / 2
-    j = cost.cost_theta(get_case(7).theta(model))
+@pytest.mark.parametrize(("reference", "grid"), [("recording", MODAL_GRID), ("grid", UPDATING_GRID)])
+def test_cost_at_the_truth_is_the_noise_floor(model, reference, grid):
+    """Eq. 8 noise with g = 5e-6 max|alpha| of the recording (0.05 Hz) or of the 56 lines: E[J(truth)] = n (a+b) g^2/2.
+
+    The floor is recomputed from its formula for the specimen (case 7: 1.62e-9 at the recording's g, 20 times the
+    per-grid g, whose floor is 3.96e-12; 4.11e-12 on the book values).
+    """
+    truth = case_truth(7)
+    data = case_data(7, seed=2, noise_reference=reference)
+    g = 5e-6 * float(np.abs(frf(model, truth, grid.omega)).max())
+    assert data.noise_g == pytest.approx(g, rel=1e-12)
+    floor = 28 * 56 * (1.0 + 10.0) * g**2 / 2
+    j = UpdateCost(model, data, "B").cost_theta(truth)
     # chi-square with ~1568 effective terms dominated by the b-weighted half: within 15 %
     assert j == pytest.approx(floor, rel=0.15)
-    assert floor == pytest.approx(4.11e-12, rel=0.01)
 
 
 @pytest.mark.parametrize("version", ["A", "B"])
 def test_jacobian_matches_central_differences(model, version):
     data = case_data(7, seed=1)
     cost = UpdateCost(model, data, version)
-    truth = get_case(7).theta(model)
+    truth = case_truth(7)
     x = cost.x_of(truth) * np.random.default_rng(5).uniform(0.97, 1.03, cost.n_free)
     jac = cost.jacobian(x)
     h = 1e-5
@@ -78,7 +83,7 @@ def test_versions_and_scaling(model):
     assert_allclose(b.scale[18:], [1.0, 1.0])  # f_k, f_c absolute (nominal 0)
     theta_a = a.theta(np.ones(18))
     assert theta_a[18] == 0 and theta_a[19] == 0  # version A: f_k = f_c = 0 fixed
-    truth = get_case(7).theta(model)
+    truth = case_truth(7)
     assert_allclose(b.theta(b.x_of(truth)), truth, rtol=1e-15)
     lo, hi = b.bounds
     assert_allclose(lo, [0.01] * 18 + [0.0, 0.0]) and assert_allclose(hi, [100.0] * 18 + [10.0, 10.0])
@@ -112,7 +117,7 @@ def _bad_data(model):
         ("kind", {}, DataError, "compares receptances"),
         ("count", {}, DataError, "27 FRFs, the model has 28 outputs"),
         ("labels", {}, DataError, "FRF 0 is labelled 'drive'"),
-        (None, {"version": "C"}, ParameterError, "version 'C' must be one of"),
+        (None, {"version": "C"}, ParameterError, "version 'C' is not in the model file"),
         (None, {"version": []}, ParameterError, "list of free parameters is empty"),
         (None, {"version": ["k_xx"]}, ParameterError, "unknown parameter 'k_xx'"),
         (None, {"weights": (-1.0, 10.0)}, ParameterError, "weights"),
@@ -135,4 +140,4 @@ def test_residuals_reject_bad_points(model):
         cost.residuals(np.ones(20))
     with pytest.raises(ParameterError, match="non-finite"):
         cost.residuals(np.r_[np.ones(17), np.nan])
-    assert version_parameters(("m_sac", "k_ph")) == ("m_sac", "k_ph")
+    assert version_parameters(model, ("m_sac", "k_ph")) == ("m_sac", "k_ph")

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.testing import assert_allclose
 
-from bayespelvis.model.cases import get_case
 from bayespelvis.update.evaluation import compare_to_truth, parameter_errors
+from tests.update.conftest import case_truth
 
 
 def test_truth_against_itself(model):
-    truth = get_case(7).theta(model)
+    truth = case_truth(7)
     c = compare_to_truth(model, truth, truth)
     assert_allclose(c.parameter_error, 0, atol=0)
     assert_allclose(c.frequency_error, 0, atol=1e-15)
@@ -20,7 +20,7 @@ def test_truth_against_itself(model):
 
 
 def test_parameter_errors_are_absolute_for_zero_truths(model):
-    truth = get_case(5).theta(model)  # f_c = 0
+    truth = case_truth(5)  # f_c = 0
     theta = truth.copy()
     theta[0] *= 1.02
     theta[19] = 0.05
@@ -29,8 +29,8 @@ def test_parameter_errors_are_absolute_for_zero_truths(model):
     assert e[19] == 0.05
 
 
-def test_version_a_model_of_a_case_7_truth_has_modal_errors(model):
-    truth = get_case(7).theta(model)
+def test_version_a_model_of_a_case_7_specimen_has_modal_errors(model):
+    truth = case_truth(7)
     const = truth.copy()
     const[18:] = 0.0  # the constant model with the true constant parameters
     c = compare_to_truth(model, const, truth)

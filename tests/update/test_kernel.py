@@ -1,8 +1,6 @@
-"""The fast kernel reproduces the forward model's FRFs and analytic derivatives."""
+"""The updating kernels reproduce the direct solve's FRFs and analytic derivatives, for every example model."""
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import pytest
@@ -13,8 +11,12 @@ from bayespelvis.frf.derivatives import frf_jacobian
 from bayespelvis.frf.grids import SCREENING_GRID, UPDATING_GRID
 from bayespelvis.frf.synthesis import frf_direct
 from bayespelvis.model.cases import get_case
-from bayespelvis.model.parameters import PAPER_PARAMETERS_18
-from bayespelvis.update.kernel import FRFKernel, kernel_applicable
+from bayespelvis.model.paper import PAPER_PARAMETERS_18
+from bayespelvis.update.kernel import FRFKernel, GeneralKernel, frf_kernel, kernel_applicable
+from tests.frf.extended import MODEL_NAMES, derivative_peak_error, models_by_name, off_nominal
+from tests.frf.test_synthesis import ROUTES_RTOL, peak_relative_error
+
+extended = pytest.fixture(scope="module")(models_by_name)  # the example models by name
 
 #: Agreement with the direct per-line solve, relative to each quantity's largest value.
 KERNEL_RTOL = 1e-9
@@ -49,11 +51,37 @@ def test_kernel_falls_back_to_the_direct_solve_on_an_undamped_resonance(model):
     assert_allclose(h, h0, rtol=0, atol=KERNEL_RTOL * np.abs(h0).max())
 
 
-def test_kernel_refuses_other_models(model):
-    other = dataclasses.replace(model, terms=model.terms[:4])
-    assert kernel_applicable(model) and not kernel_applicable(other)
-    with pytest.raises(ModelError, match="paper's model"):
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_kernel_of_every_model_matches_the_direct_solve(extended, name):
+    """frf_kernel: the modal engine for the example files, the direct solve for the resonator (an added matrix)."""
+    m = extended[name]
+    k = frf_kernel(m, UPDATING_GRID.omega)
+    assert isinstance(k, GeneralKernel if name == "resonator" else FRFKernel)
+    theta = off_nominal(m)
+    h0, dh0 = frf_jacobian(m, theta, UPDATING_GRID.omega, method="direct")
+    out = np.empty((28, UPDATING_GRID.size, m.parameters.size), dtype=complex)
+    h, dh = k.frf_jacobian_ofp(theta, out=out)
+    assert dh is out
+    assert peak_relative_error(k.frf(theta), h0) < ROUTES_RTOL
+    assert peak_relative_error(h, h0) < ROUTES_RTOL
+    assert derivative_peak_error(np.moveaxis(dh, -1, 0), dh0) < ROUTES_RTOL
+
+
+def test_kernel_refuses_models_off_the_modal_route(extended):
+    other = extended["resonator"]
+    assert kernel_applicable(extended["sensors"]) and not kernel_applicable(other)
+    with pytest.raises(ModelError, match="FRFKernel needs a model on the modal route"):
         FRFKernel(other, UPDATING_GRID.omega)
+
+
+def test_kernel_reuses_the_factors_of_the_same_vector(model, theta):
+    """Residuals then Jacobian at one point (least_squares): the second call starts from the first's factors."""
+    k = FRFKernel(model, UPDATING_GRID.omega)
+    h = k.frf(theta)
+    factors = k._engine.factors(theta)
+    h2, _ = k.frf_jacobian(theta)
+    assert k._engine.factors(theta.copy()) is factors
+    assert_allclose(h2, h, rtol=0, atol=0)
 
 
 @pytest.mark.parametrize(

@@ -8,9 +8,8 @@ from scipy.signal import find_peaks
 
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.grids import UPDATING_GRID
-from bayespelvis.model.cases import get_case
 from bayespelvis.update.landscape import line_crossings, mode_gaps, parameter_sweeps, sweep_minima
-from tests.update.conftest import case_data
+from tests.update.conftest import case_data, case_truth
 
 FRF_ROUTE_RTOL = 1e-10  # documented agreement of the direct, modal and pole routes (relative to peak |H|)
 PAPER_FIG12 = ("m_ili_L", "m_sac", "k_il_L", "k_ps_L")
@@ -18,7 +17,7 @@ PAPER_FIG12 = ("m_ili_L", "m_sac", "k_il_L", "k_ps_L")
 
 @pytest.fixture(scope="module")
 def sweep(model):
-    return parameter_sweeps(model, case_data(7), get_case(7).theta(model), n_points=161)
+    return parameter_sweeps(model, case_data(7), case_truth(7), n_points=161)
 
 
 def test_fig12_parameters_have_local_minima_away_from_the_truth(sweep):
@@ -43,15 +42,20 @@ def test_every_wall_of_m_ili_is_a_mode_crossing_a_grid_line(model, sweep):
     for k in walls:
         nearest = min(abs(c.offset - sweep.offset[k]) for c in crossings)
         assert nearest <= 1.5 * step
-    # mode 18 sits 0.02 Hz above the 430 Hz line: crossing it is no wall (the true peak is on that line)
-    c430 = [c for c in crossings if c.mode == 18 and c.line_hz == 430.0]
-    assert c430 and min(abs(c430[0].offset - sweep.offset[k]) for k in walls) > 3 * step
+    # a mode that sits on a line at the truth (crossing within 0.5 % of it; on case 7's specimen modes 13 and 16,
+    # 0.08 and 0.21 Hz above the 170 and 290 Hz lines; mode 18 at 430 Hz on the book values): crossing it is no wall,
+    # the true peak is on that line
+    on_line = [c for c in crossings if abs(c.offset) < 0.005]
+    assert {(c.mode, c.line_hz) for c in on_line} == {(13, 170.0), (16, 290.0)}
+    assert all(min(abs(c.offset - sweep.offset[k]) for k in walls) > 3 * step for c in on_line)
 
 
 def test_mode_gaps_of_the_close_pairs(model, sweep):
     gaps = mode_gaps(model, sweep, "k_ps_L", stride=8)
     assert set(gaps) == {(9, 10), (15, 16)}
-    assert 0 < gaps[(15, 16)][1] < 5.0 and 0 < gaps[(9, 10)][1] < 5.0
+    # on the book values (left = right) both pairs come within 5 Hz; the specimen draws left and right apart, which
+    # splits 15/16 (9.6 Hz at the truth, 9.0 Hz at least along the sweep, measured) but not 9/10 (0.40 Hz, 0.34 Hz)
+    assert 0 < gaps[(9, 10)][1] < 1.0 and 0 < gaps[(15, 16)][1] < 10.0
 
 
 def test_sweep_minima_on_a_known_curve():
@@ -67,7 +71,7 @@ def test_sweep_minima_on_a_known_curve():
 )
 def test_sweeps_reject_bad_options(model, kwargs, match):
     with pytest.raises(ParameterError, match=match):
-        parameter_sweeps(model, case_data(7), get_case(7).theta(model), **kwargs)
+        parameter_sweeps(model, case_data(7), case_truth(7), **kwargs)
 
 
 def test_sweep_minima_rejects_bad_curves():

@@ -8,16 +8,15 @@ from matplotlib.figure import Figure
 
 from bayespelvis.errors import DataError
 from bayespelvis.frf.grids import UPDATING_GRID
-from bayespelvis.model.cases import get_case
 from bayespelvis.plots.update import plot_bias, plot_landscape, plot_mac_cases, plot_search_log
 from bayespelvis.update.evaluation import compare_to_truth
 from bayespelvis.update.landscape import line_crossings, parameter_sweeps
 from bayespelvis.update.paper import paper_procedure
-from tests.update.conftest import case_data
+from tests.update.conftest import case_data, case_truth
 
 
 def test_landscape_figure(model):
-    truth = get_case(7).theta(model)
+    truth = case_truth(7)
     sw = parameter_sweeps(model, case_data(7), truth, names=["m_ili_L", "k_ps_L", "c_p"], n_points=41)
     cr = {"m_ili_L": line_crossings(model, sw, "m_ili_L", UPDATING_GRID.frequency_hz, stride=4)}
     fig = plot_landscape(sw, crossings=cr, ncols=2)
@@ -30,7 +29,7 @@ def test_landscape_figure(model):
 def test_bias_and_mac_figures(model):
     comps = {}
     for case in (1, 7):
-        truth = get_case(case).theta(model)
+        truth = case_truth(case)
         const = truth.copy()
         const[18:] = 0.0
         comps[case] = compare_to_truth(model, const, truth)
@@ -43,8 +42,6 @@ def test_bias_and_mac_figures(model):
 
 
 def test_search_log_figure(model):
-    r = paper_procedure(
-        model, case_data(3), "B", centre=get_case(3).theta(model), max_trials=5, rng=np.random.default_rng(0)
-    )
+    r = paper_procedure(model, case_data(3), "B", centre=case_truth(3), max_trials=5, rng=np.random.default_rng(0))
     fig = plot_search_log(r)
     assert fig.axes[0].get_yscale() == "log"
