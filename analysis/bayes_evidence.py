@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from bayespelvis.bayes.evidence import importance_log_evidence, laplace_log_evidence, nested_log_evidence
-from bayespelvis.bayes.likelihood import FRFLikelihood, free_names
+from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import Posterior, find_map
 from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
 from bayespelvis.frf.data import simulate
@@ -40,7 +40,7 @@ def main() -> None:
             model, truth, "screening", noise=True, rng=np.random.default_rng(40 + c), noise_factor=5e-6 * args.factor
         )
         for version in ("A", "B"):
-            names = free_names(version, model.parameters.names)
+            names = model.free_parameters(version)
             fixed = truth.copy()
             if version == "A":
                 fixed[-2:] = 0.0

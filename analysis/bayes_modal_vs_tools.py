@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bayespelvis.bayes.runs import load_run
 from bayespelvis.frf.data import simulate
 from bayespelvis.identify import polymax
 from bayespelvis.identify.evaluation import compare, pelvis_truths
 from bayespelvis.identify.poleres import poleres
-from bayespelvis.io.netcdf import load_run
 from bayespelvis.model.assembly import default_model
 from bayespelvis.model.cases import get_case
 from bayespelvis.model.paper import table4_percent

@@ -17,7 +17,7 @@ from update_common import case_data, save_json
 
 from bayespelvis.model.assembly import default_model
 from bayespelvis.model.cases import get_case
-from bayespelvis.model.parameters import PAPER_PARAMETERS_18
+from bayespelvis.model.paper import PAPER_PARAMETERS_18
 from bayespelvis.plots.update import plot_bias, plot_mac_cases
 from bayespelvis.update.evaluation import compare_to_truth
 from bayespelvis.update.search import global_search

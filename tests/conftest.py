@@ -42,5 +42,13 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(42)
 
 
+def specimen(model: PelvisModel, case: int, seed: int, spread: float = 0.15) -> np.ndarray:
+    """The truth of a synthetic test: case ``case``'s factors on a specimen drawn +-``spread`` about the nominal."""
+    from bayespelvis.model.cases import get_case
+    from bayespelvis.model.specimens import draw_specimen
+
+    return get_case(case).theta(model, draw_specimen(model, np.random.default_rng(seed), spread))
+
+
 def reference_case(reference: dict[str, Any], case: int) -> dict[str, Any]:
     return next(c for c in reference["cases"] if c["case"] == case)

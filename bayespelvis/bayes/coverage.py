@@ -1,8 +1,10 @@
 """Coverage study: does the posterior cover the truth, case by case and over all parameters?
 
-For each case of Table 2, data are simulated on the 56-line updating grid
-with Eq. 8 noise (seed ``base_seed + case``), the version-B posterior is
-sampled until converged, and the truth is located in it
+For each case of Table 2, a specimen (the physical parameters +-15 % about
+the nominal) with the case's factors is simulated on the 56 lines of the
+updating grid with the recording's Eq. 8 noise (seed ``base_seed + case`` for
+both), the version-B posterior is sampled from the updating optimum until
+converged, and the truth is located in it
 (:func:`~bayespelvis.bayes.checks.coverage`). Two tests:
 
 * per case, the truth's squared Mahalanobis distance under the posterior
@@ -39,6 +41,7 @@ from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.cases import get_case
+from bayespelvis.model.specimens import draw_specimen
 
 __all__ = ["CaseCoverage", "CoverageStudy", "correlated_p_value", "coverage_study", "format_coverage"]
 
@@ -97,9 +100,9 @@ def coverage_study(
     rows = []
     flats: list[NDArray[np.float64]] = []
     for c in cases:
-        case = get_case(c)
-        truth = case.theta(model)
-        data = simulate(model, truth, grid, noise=True, rng=np.random.default_rng(base_seed + c), meta={"case": c})
+        rng = np.random.default_rng(base_seed + c)
+        truth = get_case(c).theta(model, draw_specimen(model, rng))  # a specimen: the fit knows only the file
+        data = simulate(model, truth, grid, noise=True, rng=rng, meta={"case": c})
         s = settings if settings is not None else SamplerSettings(seed=base_seed + c)
         nc = None if out_dir is None else Path(out_dir) / f"case{c}_B.nc"
         if nc is not None:
@@ -142,7 +145,7 @@ def coverage_study(
 def coverage_from_runs(model: PelvisModel, paths: Sequence[str | Path], base_seed: int = 1000) -> CoverageStudy:
     """The coverage study's tests recomputed from saved version-B runs (netCDF with the truth in ``meta``)."""
     from bayespelvis.bayes.priors import model_prior
-    from bayespelvis.io.netcdf import load_run
+    from bayespelvis.bayes.runs import load_run
 
     rows, flats = [], []
     for path in paths:

@@ -26,7 +26,6 @@ call it with ``vectorize=True``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,7 +94,7 @@ class FRFLikelihood:
         Parameters of the likelihood's argument, in order (e.g. the 18 of version A).
     fixed : (n_param,) array_like, optional
         Full parameter vector giving the values of the other parameters
-        (default: the model's nominal values; version A fixes ``f_k = f_c = 0``).
+        (default: the model's nominal values).
     noise : {"gaussian", "jeffreys", "eq6", "eq8"}
         See the module docstring.
     g : float, optional, m/N
@@ -262,24 +261,3 @@ class FRFLikelihood:
         if self.noise in ("gaussian", "eq8"):
             out = out / (self.g / np.sqrt(2.0))
         return np.asarray(out)
-
-    def with_data(self, data: FRFData) -> FRFLikelihood:
-        """The same likelihood for other data (same outputs, e.g. a simulated replicate)."""
-        return FRFLikelihood(
-            self.model,
-            data,
-            self.free,
-            self.fixed,
-            self.noise,
-            None if self.g == self.data.noise_g else self.g,
-            self.require_all_outputs,
-        )
-
-
-def free_names(version: str, names: Sequence[str]) -> tuple[str, ...]:
-    """Free parameters of version ``"A"`` (18 constant) or ``"B"`` (all 20)."""
-    if version == "A":
-        return tuple(n for n in names if n not in ("f_k", "f_c"))
-    if version == "B":
-        return tuple(names)
-    raise ParameterError(f"version {version!r} must be 'A' or 'B'")

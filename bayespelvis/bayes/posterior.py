@@ -22,6 +22,7 @@ from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.priors import IndependentPrior, model_prior
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.derivatives import frf_jacobian
+from bayespelvis.model.scales import parameter_scale
 
 __all__ = ["MapResult", "Posterior", "find_map"]
 
@@ -46,8 +47,7 @@ class Posterior:
         prior = model_prior(lik.model, lik.free) if self.prior is None else self.prior
         if prior.names != lik.free:
             raise ParameterError(f"prior is over {prior.names}, the likelihood's free parameters are {lik.free}")
-        kinds = np.array(lik.space.kinds)
-        scale = np.where(kinds == "factor", 1.0, np.abs(lik.space.nominal))
+        scale = np.array([parameter_scale(lik.model, n)[0] for n in lik.free])
         object.__setattr__(self, "prior", prior)
         object.__setattr__(self, "scale", scale)
 

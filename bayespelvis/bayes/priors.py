@@ -2,10 +2,12 @@
 
 Each parameter's prior (``[parameters.<name>.prior]`` in the model file) is one
 of ``uniform(lower, upper)``, ``lognormal(median, sigma)`` (``sigma`` of the
-natural log) or ``normal(mean, sd)`` (only for the dimensionless factors; the
-factors are also kept >= 0). The default model uses uniform +-30 % about
-Table 1 for masses, stiffnesses and damping, wide enough to hold the local
-minima of the paper's Fig. 12, and uniform [0, 2] for ``f_k``, ``f_c``.
+natural log), ``normal(mean, sd)`` truncated to the physical support of the
+parameter's kind (a mass, a stiffness, a factor, a delay >= 0) or
+``halfnormal(scale)`` (a normal of mean 0 on ``[0, inf)``). The paper's model
+uses uniform +-30 % about Table 1 for masses, stiffnesses and damping, wide
+enough to hold the local minima of the paper's Fig. 12, and uniform [0, 2] for
+its frequency factors.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from scipy import special
 
 from bayespelvis.errors import ModelError, ParameterError
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.model.spec import Prior
+from bayespelvis.model.spec import KIND_LOWER, Prior
 
 __all__ = ["IndependentPrior", "model_prior"]
 
@@ -127,18 +129,6 @@ class IndependentPrior:
         """Whether points lie inside the support."""
         return np.asarray(np.isfinite(self.log_pdf(theta)))
 
-    def describe(self) -> dict[str, str]:
-        """Human-readable prior of each parameter."""
-        out = {}
-        for i, name in enumerate(self.names):
-            if self.kinds[i] == "uniform":
-                out[name] = f"uniform({self.a[i]:.6g}, {self.b[i]:.6g})"
-            elif self.kinds[i] == "lognormal":
-                out[name] = f"lognormal(median={np.exp(self.a[i]):.6g}, sigma={self.b[i]:.3g})"
-            else:
-                out[name] = f"normal({self.a[i]:.6g}, {self.b[i]:.6g}) on [{self.lower[i]:g}, {self.upper[i]:g}]"
-        return out
-
 
 def _normal_cdf(z: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(0.5 * (1.0 + special.erf(z / _SQRT2)))
@@ -161,21 +151,23 @@ def model_prior(model: PelvisModel, names: Sequence[str] | None = None) -> Indep
         if prior is None:
             raise ModelError(f"parameters.{name}.prior: missing (needed for sampling)")
         p = prior.params
-        kinds.append(prior.distribution)
-        factor = spec.kind == "factor"
+        floor = KIND_LOWER[spec.kind][0]
         if prior.distribution == "uniform":
+            kinds.append("uniform")
             a.append(p["lower"])
             b.append(p["upper"])
             lo.append(p["lower"])
             hi.append(p["upper"])
         elif prior.distribution == "lognormal":
+            kinds.append("lognormal")
             a.append(np.log(p["median"]))
             b.append(p["sigma"])
             lo.append(0.0)
             hi.append(np.inf)
-        else:
-            a.append(p["mean"])
-            b.append(p["sd"])
-            lo.append(0.0 if factor else -np.inf)
+        else:  # normal truncated to the kind's support; halfnormal = normal(0, scale) on [0, inf)
+            kinds.append("normal")
+            a.append(p["mean"] if prior.distribution == "normal" else 0.0)
+            b.append(p["sd"] if prior.distribution == "normal" else p["scale"])
+            lo.append(floor)
             hi.append(np.inf)
     return IndependentPrior(names, tuple(kinds), np.array(a), np.array(b), np.array(lo), np.array(hi))

@@ -110,8 +110,9 @@ def to_datatree(
         check_conventions=False,  # an ensemble sampler has more chains (walkers) than kept draws per chain
     )
     attrs = {
-        "bayespelvis": "posterior of the pelvis model parameters",
+        "bayespelvis": f"posterior of the parameters of model {lik.model.spec.name!r}",
         "parameters": _json(list(names)),
+        "units": _json(list(lik.space.units())),
         "noise_model": lik.noise,
         "noise_g": float(lik.g) if lik.g is not None else float("nan"),
         "fixed_theta": _json(lik.fixed),

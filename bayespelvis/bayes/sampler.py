@@ -33,12 +33,24 @@ step). A run whose file exists resumes where it stopped and, with the same
 seed and settings, continues exactly the chain an uninterrupted run would have
 made. SIGINT/SIGTERM stop the run between two steps, so the file is always
 consistent.
+
+A checkpoint belongs to one run at a time: the run holds an exclusive lock
+(``flock``) on a sidecar file ``<checkpoint>.lock`` from its first look at the
+checkpoint to its last read, released by the kernel when the process ends in
+any way (SIGKILL included). A second run on the same checkpoint stops at once
+with a one-line :class:`~bayespelvis.errors.ParameterError` naming the holder,
+before it touches the file. A resumed run logs (logger ``bayespelvis.bayes.sampler``,
+shown by the CLI) the step it resumed from, and records it as
+``SamplingResult.resumed_at``.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import os
 import signal
+import socket
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -55,7 +67,16 @@ from bayespelvis.bayes.diagnostics import Diagnostics, diagnose
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.errors import ParameterError
 
-__all__ = ["MOVES", "SamplerSettings", "SamplingResult", "initial_walkers", "sample_posterior"]
+__all__ = [
+    "MOVES",
+    "SamplerSettings",
+    "SamplingResult",
+    "ensure_checkpoint_free",
+    "initial_walkers",
+    "sample_posterior",
+]
+
+_log = logging.getLogger(__name__)
 
 #: Move mixes by name.
 MOVES = ("de", "stretch")
@@ -151,6 +172,9 @@ class SamplingResult:
     settings : SamplerSettings
     history : list of dict
         One record per round (steps, tau, max R-hat, min ESS).
+    resumed_at : int or None
+        Steps per ensemble (the fewest over the ensembles) found in the checkpoint
+        when the run resumed from one; ``None`` for a fresh run.
     """
 
     names: tuple[str, ...]
@@ -168,6 +192,7 @@ class SamplingResult:
     map: MapResult | None
     settings: SamplerSettings
     history: list[dict[str, Any]] = field(default_factory=list)
+    resumed_at: int | None = None
 
     def flat(self) -> NDArray[np.float64]:
         """All kept draws (n_chains * n_draws, n)."""
@@ -296,6 +321,84 @@ def _backend(path: Path | None, k: int) -> emcee.backends.Backend:
     return _PatientHDFBackend(str(path), name=f"ensemble_{k}")
 
 
+def _lock_path(path: Path) -> Path:
+    return path.with_name(path.name + ".lock")
+
+
+def _try_lock(path: Path) -> int | None:
+    """An open descriptor of the lock file holding the exclusive lock, or None when another process holds it."""
+    import fcntl
+
+    lock = _lock_path(path)
+    for _ in range(100):
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:  # not a lock file that its previous holder removed after we had opened it
+            os.ftruncate(fd, 0)
+            os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode())
+            return fd
+        os.close(fd)
+    raise AssertionError("the lock file keeps being replaced")
+
+
+@contextmanager
+def _checkpoint_lock(path: Path | None) -> Iterator[None]:
+    """Hold the checkpoint's lock for a block; a checkpoint locked by another run is a one-line error.
+
+    Raises
+    ------
+    ParameterError
+        If another process holds the lock (its pid and host are named), or the lock file cannot be created.
+    """
+    if path is None:
+        yield
+        return
+    try:
+        fd = _try_lock(path)
+    except OSError as exc:
+        raise ParameterError(f"checkpoint file {str(path)!r}: cannot create its lock file: {exc.strerror}") from None
+    if fd is None:
+        try:
+            holder = _lock_path(path).read_text().strip() or "another process"
+        except OSError:
+            holder = "another process"
+        raise ParameterError(
+            f"checkpoint file {str(path)!r} is in use by another run ({holder}); "
+            f"wait for it to end, or give another checkpoint file"
+        )
+    try:
+        yield
+    finally:
+        _lock_path(path).unlink(missing_ok=True)  # while still locked: a waiting opener sees another inode
+        os.close(fd)
+
+
+def ensure_checkpoint_free(path: str | Path) -> None:
+    """Refuse at once a checkpoint that another run is writing (for a command, before its heavy work).
+
+    A probe: the lock is taken and released. :func:`sample_posterior` takes it again
+    for the whole run, so a run started between the probe and the sampling is still refused.
+
+    Raises
+    ------
+    ParameterError
+        If another run holds the checkpoint's lock, or the path exists and is not a regular file.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_file():
+        raise ParameterError(f"checkpoint file {str(p)!r} exists and is not a regular file")
+    with _checkpoint_lock(p):
+        pass
+
+
 def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> bool:
 
     if not path.exists():
@@ -369,13 +472,30 @@ def sample_posterior(
     if settings.n_walkers < 2 * posterior.ndim:
         raise ParameterError(f"n_walkers {settings.n_walkers} must be at least twice the {posterior.ndim} parameters")
     p = None if path is None else Path(path)
+    if p is not None and p.exists() and not p.is_file():
+        raise ParameterError(f"checkpoint file {str(p)!r} exists and is not a regular file")
+    with _checkpoint_lock(p):
+        return _sample(posterior, start, settings, p, progress, on_round)
+
+
+def _sample(
+    posterior: Posterior,
+    start: MapResult,
+    settings: SamplerSettings,
+    p: Path | None,
+    progress: bool,
+    on_round: Callable[[dict[str, Any]], None] | None,
+) -> SamplingResult:
+    """:func:`sample_posterior` once the checkpoint is locked."""
     resume = p is not None and _check_resume(p, settings, posterior.names)
+    if p is not None:  # first, so that a file killed while it is being set up still resumes
+        _mark(p, settings, posterior.names)
     seeds = np.random.SeedSequence(settings.seed).spawn(settings.n_ensembles)
     samplers: list[emcee.EnsembleSampler] = []
     starts: list[NDArray[np.float64] | None] = []
     for k, ss in enumerate(seeds):
         backend = _backend(p, k)
-        fresh = not resume or backend.iteration == 0
+        fresh = not resume or not backend.initialized or backend.iteration == 0
         if fresh:
             backend.reset(settings.n_walkers, posterior.ndim)
         sampler = emcee.EnsembleSampler(
@@ -395,8 +515,10 @@ def sample_posterior(
         else:
             starts.append(None)  # continue from the stored last state and random state
         samplers.append(sampler)
-    if p is not None:
-        _mark(p, settings, posterior.names)
+    resumed_at = min(s.iteration for s in samplers) if resume else None
+    if resume:
+        steps = ", ".join(str(s.iteration) for s in samplers)
+        _log.info(f"resuming checkpoint {str(p)!r} at step {resumed_at} (ensembles at steps {steps})")
 
     history = _load_history(p) if resume else []
     clock = time.perf_counter()
@@ -469,6 +591,7 @@ def sample_posterior(
         map=start,
         settings=settings,
         history=history,
+        resumed_at=resumed_at,
     )
 
 
@@ -485,6 +608,20 @@ def _kept(
     return np.concatenate(chains), np.concatenate(lps), np.concatenate(ens)
 
 
+def _integrated_time(chain: NDArray[np.float64], n_par: int) -> NDArray[np.float64]:
+    """emcee's integrated autocorrelation time per parameter (n_par,); ``inf`` where it is undefined.
+
+    A walker that accepted no move in the window has a constant chain, whose
+    autocorrelation is 0/0: the run is then not converged (tau = inf), which the
+    convergence rule reports, rather than an error.
+    """
+    if len(chain) <= 10:
+        return np.full(n_par, np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = emcee.autocorr.integrated_time(chain, tol=0, quiet=True)
+    return np.where(np.isfinite(tau), tau, np.inf)
+
+
 def _round(
     samplers: list[emcee.EnsembleSampler],
     settings: SamplerSettings,
@@ -492,12 +629,7 @@ def _round(
     tau_prev: NDArray[np.float64] | None,
 ) -> tuple[Diagnostics, dict[str, Any]]:
     n_steps = min(s.iteration for s in samplers)
-    taus = []
-    for s in samplers:
-        chain = s.get_chain()[n_steps // 2 : n_steps]
-        taus.append(
-            emcee.autocorr.integrated_time(chain, tol=0, quiet=True) if len(chain) > 10 else np.full(len(names), np.inf)
-        )
+    taus = [_integrated_time(s.get_chain()[n_steps // 2 : n_steps], len(names)) for s in samplers]
     tau = np.mean(taus, axis=0)  # ensemble average per parameter
     tau_max = float(np.max(tau)) if np.all(np.isfinite(tau)) else float("inf")
     burn = int(min(np.ceil(settings.burn_factor * tau_max), n_steps // 2)) if np.isfinite(tau_max) else n_steps // 2

@@ -2,11 +2,15 @@
 
 Each replication draws a truth from the prior, simulates the data from the
 likelihood's own generative model (complex Gaussian noise with per-component
-variance ``g^2/2``, ``g = 5e-6 max|H|``; ``noise="eq8"`` uses the paper's Eq. 8
-noise instead, a robustness variant), samples the posterior with emcee from
-the MAP found near the truth, thins to ``n_ranks`` draws spread over the kept
-chain, and records the rank of the truth among them. If the computed
-posteriors are right, each parameter's ranks are uniform on ``0..n_ranks``.
+variance ``g^2/2``, ``g = 5e-6 max|H|`` over the 0.05 Hz recording, of which the
+grid's lines are a subset; ``noise="eq8"`` uses the paper's Eq. 8 noise
+instead, a robustness variant), samples the posterior with emcee from the
+MAP found from the updating optimum of the data (the sampler knows only the
+model file, as a user's run: :func:`bayespelvis.bayes.workflow.posterior_start`)
+until the run's own convergence rule is met (``max_steps`` bounds it), picks
+``n_ranks`` draws at random among the kept ones, and records the rank of the
+truth among them. If the computed posteriors are right, each parameter's
+ranks are uniform on ``0..n_ranks``.
 
 Test: per parameter, a chi-square test of the ranks in ``bins`` equal bins;
 the parameters pass together if the smallest p-value times the number of
@@ -22,19 +26,20 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from bayespelvis.bayes.likelihood import FRFLikelihood
-from bayespelvis.bayes.posterior import Posterior, find_map
 from bayespelvis.bayes.priors import model_prior
 from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
+from bayespelvis.bayes.workflow import posterior_start
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
+from bayespelvis.frf.grids import MODAL_GRID
 from bayespelvis.frf.noise import eq8_noise, noise_scale
+from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import default_model
 
 __all__ = ["SBCResult", "rank_uniformity", "sbc"]
 
-#: Sampler settings of one replication: fixed length, no convergence stop (ranks need a fixed budget).
-SBC_SETTINGS = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=400, min_steps=800, max_steps=800)
+#: Sampler settings of one replication: the default convergence rule, at most ``max_steps``.
+SBC_SETTINGS = SamplerSettings(n_walkers=48, n_ensembles=2, chunk=400, min_steps=800, max_steps=6000)
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,8 @@ class SBCResult:
     truths : (n_replications, n) ndarray
     max_rhat : (n_replications,) ndarray
     min_ess : (n_replications,) ndarray
+    converged : (n_replications,) ndarray of bool
+        Whether each replication met the run's convergence rule within ``max_steps``.
     n_ranks : int
     p_values : (n,) ndarray
         Chi-square uniformity p-value per parameter.
@@ -59,6 +66,7 @@ class SBCResult:
     truths: NDArray[np.float64]
     max_rhat: NDArray[np.float64]
     min_ess: NDArray[np.float64]
+    converged: NDArray[np.bool_]
     n_ranks: int
     p_values: NDArray[np.float64]
     bins: int
@@ -78,7 +86,7 @@ def rank_uniformity(ranks: NDArray[np.int_], n_ranks: int, bins: int) -> NDArray
 
 def _replication(
     args: tuple[int, int, str, str, int, str | None],
-) -> tuple[NDArray[np.int_], NDArray[np.float64], float, float]:
+) -> tuple[NDArray[np.int_], NDArray[np.float64], float, float, bool]:
     seed, n_ranks, grid, noise, steps, model_path = args
     from bayespelvis.model.assembly import build_model
     from bayespelvis.model.spec import load_model
@@ -88,15 +96,15 @@ def _replication(
     prior = model_prior(model)
     truth = prior.sample(rng, 1)[0]
     clean = simulate(model, truth, grid)
-    g = noise_scale(clean.H)
+    g = noise_scale(frf(model, truth, MODAL_GRID.omega))  # the recording's g (Eq. 8 refers to 0.05 Hz lines)
     if noise == "gaussian":
         e = (rng.standard_normal(clean.H.shape) + 1j * rng.standard_normal(clean.H.shape)) * (g / np.sqrt(2))
     else:
         e = eq8_noise(clean.H.shape, g, rng)
     data = replace(clean, H=clean.H + e, noise_g=g)
-    post = Posterior(FRFLikelihood(model, data, model.parameters.names), prior)
-    start = find_map(post, truth)
-    settings = replace(SBC_SETTINGS, seed=int(rng.integers(2**31)), min_steps=steps, max_steps=steps)
+    sampler_seed = int(rng.integers(2**31))
+    post, start = posterior_start(model, data, model.parameters.names, seed=sampler_seed)
+    settings = replace(SBC_SETTINGS, seed=sampler_seed, max_steps=steps)
     res = sample_posterior(post, start, settings)
     flat = res.flat()
     if flat.shape[0] < n_ranks:
@@ -104,7 +112,7 @@ def _replication(
     # a random subset of the kept draws (thinned by tau/4, over 80 walkers): close to independent draws
     ranks = np.sum(flat[rng.choice(flat.shape[0], size=n_ranks, replace=False)] < truth, axis=0)
     d = res.diagnostics
-    return ranks.astype(int), truth, d.max_rhat_between, min(d.min_ess_bulk, d.min_ess_tail)
+    return ranks.astype(int), truth, d.max_rhat_between, min(d.min_ess_bulk, d.min_ess_tail), bool(res.converged)
 
 
 def sbc(
@@ -112,9 +120,9 @@ def sbc(
     seed: int = 0,
     n_ranks: int = 99,
     bins: int = 10,
-    grid: str = "screening",
+    grid: str = "updating",
     noise: str = "gaussian",
-    steps: int = 800,
+    steps: int = 6000,
     n_workers: int = 1,
     model_path: str | None = None,
 ) -> SBCResult:
@@ -138,6 +146,7 @@ def sbc(
         truths=np.array([o[1] for o in out]),
         max_rhat=np.array([o[2] for o in out]),
         min_ess=np.array([o[3] for o in out]),
+        converged=np.array([o[4] for o in out]),
         n_ranks=n_ranks,
         p_values=rank_uniformity(ranks, n_ranks, bins),
         bins=bins,

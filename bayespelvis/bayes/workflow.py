@@ -6,6 +6,7 @@ numerical steps live in the modules it calls.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ import xarray as xr
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.bayes.checks import PredictiveCheck, predictive_check
-from bayespelvis.bayes.likelihood import FRFLikelihood, free_names
+from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.modal_posterior import ModalPosterior, modal_posterior
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.bayes.prior_predictive import PriorPredictive, prior_predictive
@@ -25,8 +26,9 @@ from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.io.netcdf import save_datatree
 from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.update.cost import version_label
 
-__all__ = ["StudyResult", "posterior_summary", "run_study"]
+__all__ = ["StudyResult", "posterior_start", "posterior_summary", "run_study"]
 
 
 @dataclass(frozen=True)
@@ -96,11 +98,69 @@ def _into_prior(post: Posterior, theta: NDArray[np.float64], info: dict[str, Any
     return clipped
 
 
+def posterior_start(
+    model: PelvisModel,
+    data: FRFData,
+    names: Sequence[str],
+    start: ArrayLike | None = None,
+    fixed: Mapping[str, float] | None = None,
+    noise: str = "gaussian",
+    seed: int | None = None,
+    info: dict[str, Any] | None = None,
+) -> tuple[Posterior, MapResult]:
+    """The posterior of ``names`` for the data and its MAP, from the updating optimum of the data (or ``start``).
+
+    Parameters
+    ----------
+    model : PelvisModel
+    data : FRFData
+    names : sequence of str
+        Free parameters.
+    start : (n_param,) array_like, optional
+        Full vector to start the MAP search from; default the updating optimum
+        (:func:`bayespelvis.update.search.fit`: no knowledge of the truth),
+        projected into the prior when it lies outside. The parameters that are
+        not free take their nominal values (or ``fixed``) whatever ``start`` says.
+    fixed : mapping of str to float, optional
+        Values (SI) of parameters that are not free, instead of their nominal.
+    noise : str
+        Noise model of the likelihood.
+    seed : int, optional
+        Seed of the updating search's Latin hypercube.
+    info : dict, optional
+        Provenance, updated in place (``start``, ``start_outside_prior``).
+    """
+    info = {} if info is None else info
+    names = tuple(names)
+    held = model.parameters.vector(fixed or {})
+    if fixed and set(fixed) & set(names):
+        raise ParameterError(f"fixed names free parameters: {sorted(set(fixed) & set(names))}")
+    if start is None:
+        from bayespelvis.update.search import fit
+
+        upd = fit(model, _thinned(data, _START_LINES), names, rng=np.random.default_rng(seed), fixed=held)
+        base = upd.theta.copy()
+        info.setdefault(
+            "start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)"
+        )
+    else:
+        base = model.parameters.check(start).copy()
+        info.setdefault("start", "given")
+    other = np.setdiff1d(np.arange(base.size), model.parameters.indices(names))
+    base[other] = held[other]  # parameters that are not free keep their nominal (or given) values
+    post = Posterior(FRFLikelihood(model, data, names, fixed=base, noise=noise))
+    theta0 = base[model.parameters.indices(names)]
+    if start is None:
+        theta0 = _into_prior(post, theta0, info)
+    return post, find_map(post, theta0)
+
+
 def run_study(
     model: PelvisModel,
     data: FRFData,
-    version: str = "B",
+    version: str | Sequence[str] | None = None,
     start: ArrayLike | None = None,
+    fixed: Mapping[str, float] | None = None,
     settings: SamplerSettings | None = None,
     noise: str = "gaussian",
     checkpoint: str | Path | None = None,
@@ -117,13 +177,17 @@ def run_study(
     ----------
     model : PelvisModel
     data : FRFData
-    version : {"A", "B"}
-        A: the 18 constant parameters (``f_k = f_c = 0``); B: all 20.
+    version : str or sequence of str, optional
+        A version of the model file (default: its default version; the paper's
+        A: the 18 constant parameters, B: all 20) or a list of free parameter names.
     start : (n_param,) array_like, optional
         Full parameter vector to start the MAP search from. Default: the
         updating optimum of the data (:func:`bayespelvis.update.search.fit`,
         the equation-error global search with Latin-hypercube starts), which
-        needs no knowledge of the truth.
+        needs no knowledge of the truth. The parameters that are not free take
+        their nominal values (or ``fixed``) whatever ``start`` says.
+    fixed : mapping of str to float, optional
+        Values (SI) of parameters that are not free, instead of their nominal.
     settings : SamplerSettings, optional
     noise : str
         Noise model of the likelihood (:data:`~bayespelvis.bayes.likelihood.NOISE_MODELS`).
@@ -144,27 +208,10 @@ def run_study(
         if rng is None
         else rng
     )
-    names = free_names(version, model.parameters.names)
-    info: dict[str, Any] = {"version": version, **(meta or {})}
-    if start is None:
-        from bayespelvis.update.search import fit
-
-        upd = fit(model, _thinned(data, _START_LINES), version, rng=np.random.default_rng(settings.seed))
-        base = upd.theta.copy()
-        info.setdefault(
-            "start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)"
-        )
-    else:
-        base = model.parameters.check(start).copy()
-        info.setdefault("start", "given")
-    if version == "A":
-        base[model.parameters.indices(["f_k", "f_c"])] = 0.0
-    lik = FRFLikelihood(model, data, names, fixed=base, noise=noise)
-    post = Posterior(lik)
-    theta0 = base[model.parameters.indices(names)]
-    if start is None:
-        theta0 = _into_prior(post, theta0, info)
-    mapres = find_map(post, theta0)
+    names = model.free_parameters(version)
+    info: dict[str, Any] = {"version": version_label(model, version), **(meta or {})}
+    post, mapres = posterior_start(model, data, names, start, fixed, noise, settings.seed, info)
+    lik = post.likelihood
     sampling = sample_posterior(post, mapres, settings, path=checkpoint, progress=progress)
     truth_full: NDArray[np.float64] | None = None
     if truth is not None:
@@ -231,10 +278,3 @@ def posterior_summary(result: StudyResult) -> dict[str, Any]:
     if result.path is not None:
         out["netcdf"] = str(result.path)
     return out
-
-
-def check_version(version: str) -> str:
-    """Validate ``A``/``B``."""
-    if version not in ("A", "B"):
-        raise ParameterError(f"--version {version!r} must be A or B")
-    return version

@@ -11,10 +11,24 @@ from typing import Any
 import numpy as np
 
 from bayespelvis.errors import ParameterError
+from bayespelvis.io.files import check_output_path
 from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.spec import load_model
 
-__all__ = ["add_model_option", "mode_records", "model_from_args", "output_path", "parse_case", "print_json"]
+__all__ = [
+    "add_model_option",
+    "add_specimen_options",
+    "add_version_options",
+    "figure_path",
+    "free_from_args",
+    "mode_records",
+    "model_from_args",
+    "output_path",
+    "parse_assignments",
+    "parse_case",
+    "print_json",
+    "truth_from_args",
+]
 
 
 def add_model_option(parser: argparse.ArgumentParser) -> None:
@@ -39,15 +53,35 @@ def parse_case(text: str) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def output_path(text: str) -> Path:
-    """Check that an output file can be created (its folder exists)."""
-    p = Path(text)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise ParameterError(f"--out {text!r}: folder {str(parent)!r} does not exist")
-    if p.is_dir():
-        raise ParameterError(f"--out {text!r} is a folder, expected a file name")
+def output_path(text: str, option: str = "--out") -> Path:
+    """Check an output file before any work: its folder exists and is writable, and it is not a device or folder.
+
+    Returns
+    -------
+    Path
+        The path as given (a writer later replaces it atomically, following a symbolic link).
+
+    Raises
+    ------
+    ParameterError
+        Naming the option and the value (:func:`bayespelvis.io.files.check_output_path`).
+    """
+    check_output_path(text, option)
+    return Path(text)
+
+
+def figure_path(text: str, option: str = "--plot") -> Path:
+    """:func:`output_path` for a figure, whose extension must be a format matplotlib writes (png, pdf, svg, ...)."""
+    p = output_path(text, option)
+    fmt = p.suffix.lstrip(".").lower()
+    if fmt not in _FIGURE_FORMATS:
+        raise ParameterError(
+            f"{option} {text!r}: format {fmt or '(none)'!r} is not one of {', '.join(_FIGURE_FORMATS)}"
+        )
     return p
+
+
+_FIGURE_FORMATS = ("eps", "jpeg", "jpg", "pdf", "pgf", "png", "ps", "raw", "rgba", "svg", "svgz", "tif", "tiff", "webp")
 
 
 def print_json(obj: dict[str, Any]) -> None:
@@ -85,3 +119,122 @@ def mode_records(result: Any, exact: Any | None = None) -> list[dict[str, Any]]:
             rec["exact_damping_ratio"] = float(exact.damping_ratio[idx[r]])
         out.append(rec)
     return out
+
+
+# --------------------------------------------------------------------------- free parameters and specimens
+
+
+def add_version_options(parser: argparse.ArgumentParser) -> None:
+    """``--version NAME`` (a version of the model file), ``--free a,b``, ``--fix name=value,...``."""
+    parser.add_argument(
+        "--version",
+        metavar="NAME",
+        help="free-parameter set of the model file (default: the file's default version; the paper's: A, B)",
+    )
+    parser.add_argument(
+        "--free", metavar="A,B,...", help="free exactly these parameters (instead of a version of the file)"
+    )
+    parser.add_argument(
+        "--fix",
+        metavar="NAME=VALUE,...",
+        help="hold these parameters at the given values (SI units) and take them out of the free set",
+    )
+
+
+def parse_assignments(text: str | None, model: PelvisModel, option: str) -> dict[str, float]:
+    """``name=value,name=value`` -> {name: value}, names checked against the model, values finite."""
+    if not text:
+        return {}
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ParameterError(f"{option} {text!r}: expected name=value pairs separated by commas, got {item!r}")
+        if name not in model.parameters.names:
+            raise ParameterError(f"{option}: {name!r} is not a parameter of the model; known: {model.parameters.names}")
+        try:
+            x = float(value)
+        except ValueError:
+            raise ParameterError(f"{option}: value {value!r} of {name} is not a number") from None
+        if not np.isfinite(x):
+            raise ParameterError(f"{option}: value {value!r} of {name} is not finite")
+        out[name] = x
+    return out
+
+
+def free_from_args(args: argparse.Namespace, model: PelvisModel) -> tuple[tuple[str, ...], dict[str, float], str]:
+    """Free parameter names, held values and the version label from ``--version``/``--free``/``--fix``.
+
+    Returns
+    -------
+    names : tuple of str
+    fixed : dict of str to float
+        Parameters held at a given value (the other non-free ones keep their nominal).
+    label : str
+        The version name, or ``"custom"`` when ``--free`` or ``--fix`` changed it.
+    """
+    if args.free and args.version:
+        raise ParameterError("give --version or --free, not both")
+    if args.free:
+        names = model.free_parameters([n.strip() for n in args.free.split(",") if n.strip()])
+        label = "custom"
+    else:
+        names = model.free_parameters(args.version)
+        label = model.default_version if args.version is None else args.version
+    fixed = parse_assignments(args.fix, model, "--fix")
+    if fixed:
+        names = tuple(n for n in names if n not in fixed)
+        label = "custom"
+        if not names:
+            raise ParameterError("--fix holds every free parameter: nothing left to fit")
+    return names, fixed, label
+
+
+def add_specimen_options(parser: argparse.ArgumentParser) -> None:
+    """``--specimen SEED``, ``--spread S``, ``--set name=value,...`` for synthetic data."""
+    parser.add_argument(
+        "--specimen",
+        type=int,
+        metavar="SEED",
+        help="draw the physical parameters of a specimen away from the nominal (seeded); default: the nominal",
+    )
+    parser.add_argument(
+        "--spread", type=float, default=None, help="specimen: nominal x U(1 - spread, 1 + spread) (default 0.15)"
+    )
+    parser.add_argument(
+        "--set",
+        dest="set_values",
+        metavar="NAME=VALUE,...",
+        help="set parameters of the truth (SI units), e.g. a concealed sensor mass: --set m_sensor=0.004",
+    )
+
+
+def truth_from_args(args: argparse.Namespace, model: PelvisModel, case: Any) -> tuple[Any, dict[str, Any]]:
+    """The true parameter vector of synthetic data: the case on a specimen (or the nominal), with ``--set``.
+
+    Returns
+    -------
+    theta : (n_param,) ndarray
+    meta : dict
+        Provenance: the case's settings, the specimen seed and spread (never the drawn values).
+    """
+    from bayespelvis.model.specimens import DEFAULT_SPREAD, draw_specimen
+
+    meta: dict[str, Any] = {"case": case.number, **case.settings}
+    if args.spread is not None and args.specimen is None:
+        raise ParameterError("--spread needs --specimen SEED")
+    if args.specimen is not None and args.specimen < 0:
+        raise ParameterError(f"--specimen {args.specimen}: must be >= 0")
+    base = None
+    if args.specimen is not None:
+        spread = DEFAULT_SPREAD if args.spread is None else args.spread
+        base = draw_specimen(model, np.random.default_rng(args.specimen), spread)
+        meta.update({"specimen": args.specimen, "spread": spread})
+    theta = case.theta(model, base)
+    values = parse_assignments(args.set_values, model, "--set")
+    for name, value in values.items():
+        theta[model.parameters.index(name)] = value
+    if values:
+        meta["set"] = values
+    return theta, meta

@@ -1,11 +1,15 @@
 """``bayespelvis demo``: the main job on the embedded default model.
 
-1. Simulates a case on the 0.05 Hz grid with Eq. 8 noise, prints its modal
-   table (fixed point and exact poles), and writes the data (UFF 58) and the
-   drive-point figure (Fig. 4 analog).
-2. Samples the posterior of version B on the 56-point updating grid (Eq. 8
-   noise) until the stated diagnostics are met, pushes 1000 draws through the
-   fixed-point solver, and writes the run (netCDF) and its report.
+1. Draws a specimen (``--specimen``, default 1: the physical parameters
+   +-15 % about the nominal; ``--nominal`` for the book values), simulates a
+   case on the 0.05 Hz grid with Eq. 8 noise, prints its modal table (fixed
+   point and exact poles), and writes the data (UFF 58) and the drive-point
+   figure (Fig. 4 analog).
+2. Samples the posterior of the model's default version (B: 20 parameters) on
+   the 56 lines of the updating grid taken from that recording (its noise)
+   until the stated diagnostics are met, from the updating optimum (the fit
+   knows only the model file), pushes 1000 draws through the fixed-point
+   solver, and writes the run (netCDF) and its report.
 """
 
 from __future__ import annotations
@@ -15,10 +19,19 @@ from pathlib import Path
 
 import numpy as np
 
-from bayespelvis.cli.common import add_model_option, mode_records, model_from_args, parse_case
+from bayespelvis.cli.common import (
+    add_model_option,
+    add_specimen_options,
+    mode_records,
+    model_from_args,
+    parse_case,
+    truth_from_args,
+)
 from bayespelvis.cli.modes import format_table
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
+from bayespelvis.frf.grids import UPDATING_GRID
+from bayespelvis.io.files import save_figure
 from bayespelvis.io.uff import write_uff
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import fixed_point_modes
@@ -33,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--seed", type=int, default=2007, help="noise seed (default 2007)")
     p.add_argument("--out", default="out", help="output folder (created; default ./out)")
     p.add_argument("--no-sample", action="store_true", help="skip the posterior sampling (forward model only)")
+    add_specimen_options(p)
+    p.add_argument("--nominal", action="store_true", help="simulate the book values instead of a specimen")
+    p.set_defaults(specimen=1)
     add_model_option(p)
     p.set_defaults(run=run)
 
@@ -44,14 +60,19 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ParameterError(f"--out {args.out!r} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
+    if args.seed < 0:
+        raise ParameterError(f"--seed {args.seed}: must be >= 0")
     model = model_from_args(args)
     case = get_case(args.case)
-    theta = case.theta(model)
+    if args.nominal:
+        args.specimen = None
+    theta, meta = truth_from_args(args, model, case)
+    meta["seed"] = args.seed
     modes = fixed_point_modes(model, theta)
-    exact = exact_poles(model, theta)
-    header = f"case {case.number} ({case.label}), model {model.spec.name}: fixed point Eqs. 9-15 vs exact poles"
+    exact = exact_poles(model, theta) if model.polynomial else None
+    who = f"specimen {args.specimen}" if args.specimen is not None else "nominal parameters"
+    header = f"case {case.number} ({case.label}), {who}, model {model.spec.name}: fixed point Eqs. 9-15 vs exact poles"
     print(format_table(mode_records(modes, exact), header))
-    meta = {"case": case.number, "f_k": case.f_k, "f_c": case.f_c, "seed": args.seed}
     noisy = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(args.seed), meta=meta)
     clean = simulate(model, theta, "modal", meta=meta)
     uff = write_uff(out / f"case{case.number}_noisy.uff", noisy)
@@ -62,25 +83,30 @@ def run(args: argparse.Namespace) -> int:
         title=f"Drive-point receptance, case {case.number} ({case.label})",
     )
     png = out / f"case{case.number}_drive_point.png"
-    fig.savefig(png, dpi=130)
+    save_figure(fig, png, dpi=130)
     print(f"\nEq. 8 noise g = {noisy.noise_g:.3e} m/N (5e-6 x max|alpha|), seed {args.seed}")
     print(f"outputs: {uff} (28 receptances, 11001 lines, UFF 58b)")
     print(f"         {png} (drive-point receptance, Fig. 4 analog)")
     if args.no_sample:
         return 0
+    from bayespelvis.bayes.runs import load_run
     from bayespelvis.bayes.sampler import SamplerSettings
     from bayespelvis.bayes.workflow import run_study
-    from bayespelvis.io.netcdf import load_run
     from bayespelvis.model.paper import table4_percent
     from bayespelvis.plots.report import write_report
+    from bayespelvis.update.cost import on_grid
 
-    data = simulate(model, theta, "updating", noise=True, rng=np.random.default_rng(args.seed), meta=meta)
-    print(f"\nsampling version B on the 56-line grid (g = {data.noise_g:.3e} m/N) ...", flush=True)
-    ckpt = out / f"case{case.number}_B.h5"
+    data = on_grid(noisy, UPDATING_GRID)
+    version = model.default_version
+    print(
+        f"\nsampling version {version} on the 56 lines of the updating grid (g = {data.noise_g:.3e} m/N) ...",
+        flush=True,
+    )
+    ckpt = out / f"case{case.number}_{version}.h5"
     result = run_study(
         model,
         data,
-        "B",
+        version,
         settings=SamplerSettings(seed=args.seed),
         checkpoint=ckpt,
         netcdf=ckpt.with_suffix(".nc"),
@@ -99,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         load_run(result.path),
         out / "report",
         modal=result.modal,
-        table4_percent=table4_percent()[:, case.number - 1],
+        table4_percent=table4_percent()[:, case.number - 1] if args.specimen is None else None,
         prior_check=result.prior_check,
     )
     print(f"         {result.path} (posterior, netCDF)")

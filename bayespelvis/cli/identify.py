@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from bayespelvis.cli.common import output_path, print_json
+from bayespelvis.cli.common import figure_path, print_json
 from bayespelvis.errors import ParameterError
-from bayespelvis.identify.results import IdentifiedModes
+from bayespelvis.identify.results import IdentifiedModes, ModeWarning
+from bayespelvis.io.files import save_figure
 
 __all__ = ["METHODS", "add_parser", "format_table", "mode_table", "run"]
 
@@ -33,11 +34,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--partner",
         choices=("conjugate", "free"),
-        default="conjugate",
-        help="partner poles: conjugate (a real system, default) or free (e.g. hysteretic damping); "
+        default="free",
+        help="partner poles: free (default; any system, e.g. hysteretic damping) or conjugate (a real system); "
         "for polymax/rfp 'free' gives the LSFD step independent partner residues",
     )
-    p.add_argument("--add-modes", type=int, default=0, help="poleres: modes that may be added from the fit error")
+    p.add_argument(
+        "--add-modes",
+        type=int,
+        default=2,
+        help="modes that may be added where the fit error exceeds the noise (default 2; 0: report only)",
+    )
+    p.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="polymax/rfp: keep the poles of the stabilization diagram (no output-error refinement)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE.png", help="write the stabilization diagram (with the CMIF)")
     p.set_defaults(run=run)
@@ -80,6 +91,7 @@ def format_table(result: IdentifiedModes, source: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from bayespelvis.identify import polymax, rfp
+    from bayespelvis.identify.options import RationalOptions
     from bayespelvis.identify.poleres import poleres
     from bayespelvis.io.uff import read_uff
 
@@ -91,22 +103,25 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--add-modes {args.add_modes}: must be >= 0")
     if args.band is not None and not args.band[0] < args.band[1]:
         raise ParameterError(f"--band {args.band[0]:g} {args.band[1]:g}: lower edge must be below upper edge")
-    plot = output_path(args.plot) if args.plot else None
+    if args.band is not None and not args.band[0] >= 0:
+        raise ParameterError(f"--band {args.band[0]:g} {args.band[1]:g}: frequencies must be >= 0 Hz")
+    plot = figure_path(args.plot) if args.plot else None
     data = read_uff(args.data)
     band = tuple(args.band) if args.band is not None else None
-    opts: dict[str, Any] = {
-        "band": band,
-        "order_max": args.order_max,
-        "order_min": args.order_min,
-        "subbands": "auto" if args.subbands == "auto" else None,
-        "lsfd_partner": "independent" if args.partner == "free" else "conjugate",
-    }
+    opts = RationalOptions(
+        order_max=args.order_max,
+        order_min=args.order_min,
+        subbands="auto" if args.subbands == "auto" else None,
+        lsfd_partner="independent" if args.partner == "free" else "conjugate",
+        refine=not args.no_refine,
+        add_modes=args.add_modes,
+    )
     if args.method == "polymax":
-        result = polymax(data, **opts)
+        result = polymax(data, band, opts)
     elif args.method == "rfp":
-        result = rfp(data, **opts)
+        result = rfp(data, band, opts)
     else:
-        start = polymax(data, **{**opts, "uncertainty": False})
+        start = polymax(data, band, opts, uncertainty=False)
         result = poleres(data, start=start, band=band, partner=args.partner, add_modes=args.add_modes)
     if plot is not None:
         from bayespelvis.identify._input import prepare
@@ -118,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         fig = plot_stabilization(
             result, indicator=(b.frequency_hz, cmif(b)[0]), title=f"{args.method}: {args.data}", log_frequency=split
         )
-        fig.savefig(plot, dpi=120)
+        save_figure(fig, plot, dpi=120)
     if args.json:
         print_json(
             {
@@ -129,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
                 "order_max": args.order_max,
                 "labels": list(result.labels),
                 "modes": mode_table(result),
-                "warnings": list(result.warnings),
+                "warnings": [str(w) for w in result.warnings],
+                "warnings_detail": [ModeWarning.of(w).as_dict() for w in result.warnings],
             }
         )
     else:

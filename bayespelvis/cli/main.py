@@ -2,20 +2,29 @@
 
 Every user error (bad argument, bad model or data file) prints one line
 ``bayespelvis: error: ...`` on stderr and exits with status 2; an interrupt exits
-with 130 without a traceback.
+with 130 without a traceback. A command runs under the package's BLAS thread
+policy (:mod:`bayespelvis._threads`: one thread for the small-matrix hot loops,
+unless the user set ``OPENBLAS_NUM_THREADS`` or ``OMP_NUM_THREADS``), so a command
+typed in a shell is as fast as one run through ``make``. Notices of the library
+(e.g. "resumed checkpoint ... at step N") go to stderr as
+``bayespelvis <command>: ...`` lines.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
-from collections.abc import Sequence
-from typing import NoReturn
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any, NoReturn
 
 from bayespelvis import __version__
-from bayespelvis.cli import demo, identify, modes, report, sample, simulate, study, update
-from bayespelvis.errors import BayespelvisError
+from bayespelvis._threads import blas_threads
+from bayespelvis.cli import demo, diagnose, identify, modes, report, sample, simulate, study, update
+from bayespelvis.errors import BayespelvisError, first_line
 
 __all__ = ["build_parser", "main"]
 
@@ -32,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="bayespelvis", description="System identification of the frequency-dependent pelvis model.")
     parser.add_argument("--version", action="version", version=f"bayespelvis {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for module in (demo, simulate, modes, identify, update, sample, report, study):
+    for module in (demo, simulate, modes, identify, update, sample, report, study, diagnose):
         module.add_parser(sub)
     return parser
 
@@ -41,20 +50,55 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    with blas_threads(children=True), _notices(args.command):
+        return _run(args)
+
+
+@contextmanager
+def _notices(command: str) -> Iterator[None]:
+    """One-line notices on stderr for the command's duration.
+
+    INFO records of the ``bayespelvis`` loggers as ``bayespelvis CMD: ...`` and
+    warnings (shown per the warning filters) as ``bayespelvis CMD: warning: ...``,
+    instead of Python's two-line ``file:line: Category: message`` form.
+    """
+    logger = logging.getLogger("bayespelvis")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"bayespelvis {command}: %(message)s"))
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    show = warnings.showwarning
+
+    def one_line(message: Warning | str, *args: Any, **kwargs: Any) -> None:
+        text = first_line(message) if isinstance(message, BaseException) else str(message).strip()
+        print(f"bayespelvis {command}: warning: {text}", file=sys.stderr)
+
+    warnings.showwarning = one_line
+    try:
+        yield
+    finally:
+        warnings.showwarning = show
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.run(args))
     except BayespelvisError as exc:
-        print(f"bayespelvis {args.command}: error: {exc}", file=sys.stderr)
+        print(f"bayespelvis {args.command}: error: {first_line(exc)}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         # the reader of our output went away (e.g. `| head`): stop quietly
         sys.stdout = open(os.devnull, "w")
         return 0
     except OSError as exc:
-        print(
-            f"bayespelvis {args.command}: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
-            file=sys.stderr,
-        )
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"bayespelvis {args.command}: error: {exc.strerror or first_line(exc)}{where}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"bayespelvis {args.command}: error: out of memory (reduce the sizes given)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"bayespelvis {args.command}: interrupted", file=sys.stderr)

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     exact = exact_poles(model, theta) if args.exact else None
     records = mode_records(result, exact)
     if args.json:
-        print_json({"case": case.number, "f_k": case.f_k, "f_c": case.f_c, "modes": records})
+        print_json({"case": case.number, **case.settings, "modes": records})
     else:
         header = f"case {case.number} ({case.label}), model {model.spec.name}: fixed point Eqs. 9-15, tol {args.tol:g}"
         print(format_table(records, header))

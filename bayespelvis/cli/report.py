@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bayespelvis.bayes.runs import load_run
 from bayespelvis.errors import ParameterError
-from bayespelvis.io.netcdf import load_run
 
 __all__ = ["add_parser", "run"]
 

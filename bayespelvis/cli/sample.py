@@ -1,6 +1,7 @@
-"""``bayespelvis sample``: emcee posterior of the pelvis parameters for a case or for your own UFF data.
+"""``bayespelvis sample``: emcee posterior of a model's free parameters for a case or for your own UFF data.
 
-Synthetic: ``bayespelvis sample --case 7 --version B`` simulates the case on the
+Synthetic: ``bayespelvis sample --case 7 --version B [--specimen SEED]`` simulates the
+case (on a specimen drawn away from the nominal with ``--specimen``) on the
 chosen grid with Eq. 8 noise (seeded), samples, and writes the checkpoint
 (``--out run.h5``, resumed when it exists) and the run's netCDF beside it
 (``run.nc``). Your recordings: ``bayespelvis sample data.uff --version B``
@@ -18,9 +19,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayespelvis.bayes.likelihood import NOISE_MODELS
-from bayespelvis.bayes.sampler import MOVES, SamplerSettings
+from bayespelvis.bayes.sampler import MOVES, SamplerSettings, ensure_checkpoint_free
 from bayespelvis.bayes.workflow import posterior_summary, run_study
-from bayespelvis.cli.common import add_model_option, model_from_args, output_path, parse_case, print_json
+from bayespelvis.cli.common import (
+    add_model_option,
+    add_specimen_options,
+    add_version_options,
+    free_from_args,
+    model_from_args,
+    output_path,
+    parse_case,
+    print_json,
+    truth_from_args,
+)
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.grids import GRIDS
@@ -32,10 +43,13 @@ __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
-    p = sub.add_parser("sample", help="emcee posterior of the 18 (A) or 20 (B) parameters", description=__doc__)
+    p = sub.add_parser(
+        "sample", help="emcee posterior of the free parameters (a version of the model file)", description=__doc__
+    )
     p.add_argument("data", nargs="?", help="UFF 58 file of receptances (omit with --case)")
     p.add_argument("--case", type=parse_case, help="synthetic case of Table 2, 1-7")
-    p.add_argument("--version", choices=["A", "B"], default="B", help="A: 18 constant parameters; B: + f_k, f_c")
+    add_version_options(p)
+    add_specimen_options(p)
     p.add_argument(
         "--grid",
         choices=list(GRIDS),
@@ -80,6 +94,11 @@ def run(args: argparse.Namespace) -> int:
     if (args.data is None) == (args.case is None):
         raise ParameterError("give either a data file or --case N")
     out = output_path(args.out)
+    if args.max_steps < 1:
+        raise ParameterError(f"--max-steps {args.max_steps}: must be >= 1")
+    if args.modal_draws < 0:
+        raise ParameterError(f"--modal-draws {args.modal_draws}: must be >= 0")
+    ensure_checkpoint_free(out)  # another run writing this checkpoint: refuse before any work
     if out.suffix not in (".h5", ".hdf5"):
         raise ParameterError(f"--out {args.out!r}: the checkpoint must end in .h5 or .hdf5")
     settings = SamplerSettings(
@@ -92,22 +111,15 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     model = model_from_args(args)
-    meta: dict[str, object] = {"seed": args.seed}
+    names, held, label = free_from_args(args, model)
+    meta: dict[str, object] = {"seed": args.seed, "version": label}
     truth = None
+    if args.case is None and (args.specimen is not None or args.set_values):
+        raise ParameterError("--specimen and --set apply to --case only")
     if args.case is not None:
-        case = get_case(args.case)
-        truth = case.theta(model)
-        data = simulate(
-            model, truth, args.grid, noise=True, rng=np.random.default_rng(args.seed), meta={"case": case.number}
-        )
-        meta.update(
-            {
-                "case": case.number,
-                "f_k": case.f_k,
-                "f_c": case.f_c,
-                "grid": args.grid,
-            }
-        )
+        truth, truth_meta = truth_from_args(args, model, get_case(args.case))
+        data = simulate(model, truth, args.grid, noise=True, rng=np.random.default_rng(args.seed), meta=truth_meta)
+        meta.update({**truth_meta, "grid": args.grid})
     else:
         data = read_uff(args.data)
         meta.update({"data": str(args.data)})
@@ -120,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
     result = run_study(
         model,
         data,
-        version=args.version,
+        version=names,
+        fixed=held,
         start=start,
         settings=settings,
         noise=noise,

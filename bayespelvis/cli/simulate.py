@@ -1,16 +1,35 @@
-"""``bayespelvis simulate``: the 28 receptances of a case as a UFF 58 file (optionally with Eq. 8 noise)."""
+"""``bayespelvis simulate``: the receptances of a case as a UFF 58 file (optionally with Eq. 8 noise).
+
+``--specimen SEED`` draws the physical parameters of a specimen (nominal x
+U(1 - spread, 1 + spread), ``--spread`` default 0.15) instead of the book
+values; ``--set name=value`` sets any parameter of the truth (e.g. a sensor
+mass of ``--model models/pelvis-sensors.toml``). The recording does not say
+what its truth is: ``--record-truth`` writes it (every parameter, the case,
+the specimen's seed and spread) beside it, as ``OUT.truth.json``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 import numpy as np
 
-from bayespelvis.cli.common import add_model_option, model_from_args, output_path, parse_case, print_json
+from bayespelvis.cli.common import (
+    add_model_option,
+    add_specimen_options,
+    model_from_args,
+    output_path,
+    parse_case,
+    print_json,
+    truth_from_args,
+)
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.grids import GRIDS
 from bayespelvis.frf.noise import PAPER_NOISE_FACTOR
+from bayespelvis.io.files import write_text
 from bayespelvis.io.uff import write_uff
 from bayespelvis.model.cases import get_case
 
@@ -23,6 +42,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--grid", choices=list(GRIDS), default="modal", help="frequency grid (default modal: 0-550 Hz, 0.05 Hz)"
     )
+    add_specimen_options(p)
+    p.add_argument("--record-truth", action="store_true", help="write the true parameter values to OUT.truth.json")
     p.add_argument("--noise", action="store_true", help="add Eq. 8 noise")
     p.add_argument("--seed", type=int, default=None, help="seed of the noise (required with --noise)")
     p.add_argument("--noise-factor", type=float, default=PAPER_NOISE_FACTOR, help="g / max|alpha| (default 5e-6)")
@@ -39,25 +60,32 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError("--noise needs --seed N (noise is always seeded)")
     if args.seed is not None and args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
-    if not args.noise_factor >= 0:
-        raise ParameterError(f"--noise-factor {args.noise_factor}: must be >= 0")
+    if not args.noise and args.noise_factor != PAPER_NOISE_FACTOR:
+        raise ParameterError(f"--noise-factor {args.noise_factor} applies with --noise only")
+    if not 0 < args.noise_factor < 1:
+        raise ParameterError(f"--noise-factor {args.noise_factor}: must lie in (0, 1) (g / max|alpha|)")
     model = model_from_args(args)
     case = get_case(args.case)
+    theta, meta = truth_from_args(args, model, case)
+    truth_record = {**meta, "model": model.spec.name, "truth": model.parameters.as_dict(theta)}
+    meta = {k: v for k, v in meta.items() if k not in ("specimen", "spread", "set")}
     rng = np.random.default_rng(args.seed) if args.noise else None
     data = simulate(
         model,
-        case.theta(model),
+        theta,
         grid=args.grid,
         noise=args.noise,
         rng=rng,
         noise_factor=args.noise_factor,
-        meta={"case": case.number, "f_k": case.f_k, "f_c": case.f_c, "seed": args.seed if args.noise else None},
+        meta={**meta, "seed": args.seed if args.noise else None},
     )
     write_uff(out, data, binary=not args.ascii)
+    if args.record_truth:
+        write_text(Path(f"{out}.truth.json"), json.dumps(truth_record, indent=1) + "\n", "truth file")
     summary = {
-        "case": case.number,
-        "f_k": case.f_k,
-        "f_c": case.f_c,
+        **meta,
+        "model": model.spec.name,
+        "specimen": args.specimen,
         "grid": args.grid,
         "n_frf": data.n_out,
         "n_freq": int(data.frequency_hz.size),

@@ -7,6 +7,8 @@ import sys
 
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.errors import ParameterError
+from bayespelvis.model.assembly import build_model
+from bayespelvis.model.spec import load_model
 
 __all__ = ["add_parser", "parse_cases", "run"]
 
@@ -40,7 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--ensembles", type=int, default=2)
     p.add_argument("--max-steps", type=int, default=20000)
     p.add_argument("--grid", choices=["updating", "screening", "modal"], default="updating")
-    p.add_argument("--seed", type=int, default=1000, help="data seed of case c: seed + c")
+    p.add_argument("--seed", type=int, default=1000, help="specimen and data seed of case c: seed + c")
     p.add_argument("--no-report", action="store_true")
     p.add_argument(
         "--modal-draws", type=int, default=1000, help="posterior draws through the fixed-point solver per run"
@@ -50,13 +52,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from bayespelvis.bayes.batch import format_summary, run_batch
+    from bayespelvis.workflows.batch import format_summary, run_batch
 
     cases = parse_cases(args.cases)
     versions = [v.strip() for v in args.versions.split(",") if v.strip()]
-    bad = [v for v in versions if v not in ("A", "B")]
+    model = build_model(load_model(args.model))
+    bad = [v for v in versions if v not in model.versions]
     if bad or not versions:
-        raise ParameterError(f"--versions {args.versions!r}: each must be A or B")
+        raise ParameterError(
+            f"--versions {args.versions!r}: each must be a version of the model file {list(model.versions)}"
+        )
     if args.workers < 1:
         raise ParameterError(f"--workers {args.workers}: must be >= 1")
     settings = SamplerSettings(

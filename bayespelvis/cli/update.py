@@ -1,24 +1,40 @@
-"""``bayespelvis update``: fit the physical parameters to FRFs (Eq. 6, versions A and B).
+"""``bayespelvis update``: fit the model's free parameters to FRFs (Eq. 6; the paper's versions A and B).
 
 ``bayespelvis update data.uff --version B --out fit.json`` updates the model on
-measured (or simulated) receptances; ``bayespelvis update --case 7 --version B``
-runs the synthetic study: the case is simulated on the 56-line grid with Eq. 8
-noise (``--seed``), updated, and compared with the truth.
+measured (or simulated) receptances; ``bayespelvis update --case 7 --specimen 3``
+runs the synthetic study: a specimen (the physical parameters drawn +-15 %
+about the nominal) with the case's factors is simulated on the 56-line grid
+with Eq. 8 noise (``--seed``), updated from the model file alone, and compared
+with the truth. ``--version`` names a version of the model file; ``--free`` and
+``--fix`` choose the free parameters by hand.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bayespelvis.cli.common import add_model_option, mode_records, model_from_args, output_path, parse_case, print_json
+from bayespelvis.cli.common import (
+    add_model_option,
+    add_specimen_options,
+    add_version_options,
+    free_from_args,
+    mode_records,
+    model_from_args,
+    output_path,
+    parse_case,
+    print_json,
+    truth_from_args,
+)
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData, simulate
 from bayespelvis.frf.grids import UPDATING_GRID
+from bayespelvis.io.files import write_text
 from bayespelvis.io.uff import read_uff
 from bayespelvis.modal.fixed_point import fixed_point_modes
 from bayespelvis.model.assembly import PelvisModel
@@ -36,7 +52,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser("update", help="fit the physical parameters to FRFs (Eq. 6)", description=__doc__)
     p.add_argument("data", nargs="?", help="UFF file of the 28 receptances (or use --case)")
     p.add_argument("--case", type=parse_case, help="synthetic study: simulate this case of Table 2 (1-7)")
-    p.add_argument("--version", choices=("A", "B"), default="B", help="A: 18 constant parameters; B: + f_k, f_c")
+    add_version_options(p)
+    add_specimen_options(p)
     p.add_argument(
         "--method", choices=("global", "paper"), default="global", help="global search (default) or the paper's"
     )
@@ -67,15 +84,18 @@ def _check(args: argparse.Namespace) -> None:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
     if args.noise_free and args.case is None:
         raise ParameterError("--noise-free applies to --case only")
+    if args.method == "paper" and (args.fix or args.free):
+        raise ParameterError("--method paper runs the paper's versions; --free and --fix need --method global")
+    if args.case is None and (args.specimen is not None or args.set_values):
+        raise ParameterError("--specimen and --set apply to --case only")
 
 
 def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.ndarray | None]:
     if args.case is not None:
-        case = get_case(args.case)
-        theta = case.theta(model)
+        theta, meta = truth_from_args(args, model, get_case(args.case))
         noisy = not args.noise_free
         rng = np.random.default_rng(args.seed) if noisy else None
-        data = simulate(model, theta, "updating", noise=noisy, rng=rng, meta={"case": case.number})
+        data = simulate(model, theta, "updating", noise=noisy, rng=rng, meta=meta)
         return data, theta
     data = read_uff(args.data)
     if data.kind != "receptance":
@@ -125,13 +145,16 @@ def run(args: argparse.Namespace) -> int:
     _check(args)
     out: Path | None = output_path(args.out) if args.out else None
     model = model_from_args(args)
+    names, held, label = free_from_args(args, model)
     data, truth = _load(args, model)
     rng = np.random.default_rng(args.seed)
+    version = names if label == "custom" else label
+    fixed = model.parameters.vector(held)
     if args.method == "paper":
         centre = truth if truth is not None else None
-        result = paper_procedure(model, data, args.version, centre=centre, max_trials=args.max_trials, rng=rng)
+        result = paper_procedure(model, data, version, centre=centre, max_trials=args.max_trials, rng=rng)
     else:
-        result = global_search(model, data, args.version, n_starts=args.starts, rng=rng)
+        result = global_search(model, data, version, n_starts=args.starts, rng=rng, fixed=fixed)
     record = result_record(result, model)
     if truth is not None:
         cmp = compare_to_truth(model, result.theta, truth)
@@ -141,12 +164,13 @@ def run(args: argparse.Namespace) -> int:
         record["frequency_error"] = cmp.frequency_error.tolist()
         record["damping_error"] = cmp.damping_error.tolist()
     if out is not None:
-        out.write_text(json.dumps(record, indent=1))
+        write_text(out, json.dumps(record, indent=1) + "\n", "fit file")
     if args.json:
-        print_json({k: record[k] for k in ("version", "parameters", "cost", "trials", "modes")})
-        return 0
+        print_json({k: record[k] for k in ("version", "parameters", "cost", "success", "trials", "modes")})
+        return 0 if result.success else 1
+    specimen = f", specimen {args.specimen}" if args.specimen is not None else ", nominal parameters"
     src = (
-        f"case {args.case} ({'noise-free' if args.noise_free else f'Eq. 8 noise, seed {args.seed}'})"
+        f"case {args.case}{specimen} ({'noise-free' if args.noise_free else f'Eq. 8 noise, seed {args.seed}'})"
         if truth is not None
         else args.data
     )
@@ -165,4 +189,7 @@ def run(args: argparse.Namespace) -> int:
         print(line)
     if out is not None:
         print(f"wrote {out}")
+    if not result.success:
+        print(f"bayespelvis update: the search did not succeed ({result.message}); exit status 1", file=sys.stderr)
+        return 1
     return 0

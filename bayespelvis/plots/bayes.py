@@ -22,8 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
+from bayespelvis.bayes.runs import RunData
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.io.netcdf import RunData
 
 __all__ = [
     "deviations",
@@ -35,17 +35,27 @@ __all__ = [
     "plot_trace",
 ]
 
-_FACTORS = ("f_k", "f_c")
 
+def deviations(
+    names: Sequence[str], values: ArrayLike, reference: ArrayLike, units: Sequence[str] | None = None
+) -> tuple[NDArray[np.float64], list[str]]:
+    """Deviations of draws from a reference, in ppm (relative) or 1e-6 (dimensionless factors), with axis labels.
 
-def deviations(names: Sequence[str], values: ArrayLike, reference: ArrayLike) -> tuple[NDArray[np.float64], list[str]]:
-    """Deviations of draws from a reference, in ppm (relative) or 1e-6 (factors), with axis labels."""
+    Parameters
+    ----------
+    names : sequence of str
+    values : (..., n) array_like
+    reference : (n,) array_like
+    units : sequence of str, optional
+        SI unit per parameter; dimensionless ones (``"1"``) and zero references get absolute deviations.
+    """
     v = np.asarray(values, dtype=float)
     ref = np.asarray(reference, dtype=float)
+    units = ("",) * len(names) if units is None else tuple(units)
     out = np.empty_like(v)
     labels = []
     for i, n in enumerate(names):
-        if n in _FACTORS or ref[i] == 0:
+        if units[i] == "1" or ref[i] == 0:
             out[..., i] = (v[..., i] - ref[i]) * 1e6
             labels.append(f"{n} - ref (x1e-6)")
         else:
@@ -67,7 +77,7 @@ def plot_corner(run: RunData, names: Sequence[str] | None = None, max_points: in
     if flat.shape[0] > max_points:
         flat = flat[:: int(np.ceil(flat.shape[0] / max_points))]
     ref = _reference(run)
-    dev, labels = deviations(run.names, flat, ref)
+    dev, labels = deviations(run.names, flat, ref, run.units)
     truths = np.zeros(len(idx)) if run.truth is not None else None
     size = max(6.0, 1.1 * len(idx))
     fig = Figure(figsize=(size, size))
@@ -93,7 +103,7 @@ def plot_corner(run: RunData, names: Sequence[str] | None = None, max_points: in
 def plot_trace(run: RunData, walkers_per_ensemble: int = 3) -> Figure:
     """Traces of a few walkers per ensemble, one row per parameter, with each ensemble's marginal."""
     ref = _reference(run)
-    dev, labels = deviations(run.names, run.draws, ref)
+    dev, labels = deviations(run.names, run.draws, ref, run.units)
     n = len(run.names)
     fig = Figure(figsize=(10, 1.2 * n + 0.6), layout="constrained")
     axes = fig.subplots(n, 2, gridspec_kw={"width_ratios": [4, 1]}, squeeze=False)

@@ -10,7 +10,8 @@ import numpy as np
 
 from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
-from bayespelvis.io.netcdf import RunData
+from bayespelvis.bayes.runs import RunData
+from bayespelvis.io.files import save_figure, write_text
 from bayespelvis.plots.bayes import (
     plot_corner,
     plot_modal_posterior,
@@ -60,9 +61,7 @@ def summary_paragraph(run: RunData, modal: ModalPosterior | None) -> str:
     rows = parameter_table(run)
     conv = bool(run.attrs.get("converged", 0))
     rel = [
-        f / abs(m)
-        for f, m, n in zip(_col(rows, "sd"), _col(rows, "mean"), run.names, strict=True)
-        if n not in ("f_k", "f_c") and m
+        f / abs(m) for f, m, u in zip(_col(rows, "sd"), _col(rows, "mean"), run.units, strict=True) if u != "1" and m
     ]
     text = [
         f"Sampled {len(run.names)} parameters ({', '.join(run.names[:3])}, ...) with {run.draws.shape[0]} chains "
@@ -139,19 +138,19 @@ def write_report(
     if modal is not None:
         figures["modal.png"] = ("Modal posteriors", plot_modal_posterior(modal, table4_percent=table4_percent))
     for name, (_, fig) in figures.items():
-        fig.savefig(d / name, dpi=110)
+        save_figure(fig, d / name, dpi=110)
     rows = parameter_table(run)
     cols = list(rows[0])
     md = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         md.append("| " + " | ".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
     table = "\n".join(md)
-    (d / "diagnostics.md").write_text(table + "\n")
+    write_text(d / "diagnostics.md", table + "\n")
     summary = summary_paragraph(run, modal)
     index_md = [f"# Posterior report: {Path(run.path).name}", "", summary, "", "## Parameters", "", table, ""]
     for name, (title, _) in figures.items():
         index_md += [f"## {title}", "", f"![{title}]({name})", ""]
-    (d / "index.md").write_text("\n".join(index_md))
+    write_text(d / "index.md", "\n".join(index_md))
     body = [f"<h1>Posterior report: {html.escape(Path(run.path).name)}</h1>", f"<p>{html.escape(summary)}</p>"]
     body.append("<h2>Parameters</h2><table border='1' cellspacing='0' cellpadding='3'><tr>")
     body.append("".join(f"<th>{html.escape(c)}</th>" for c in cols) + "</tr>")
@@ -166,9 +165,10 @@ def write_report(
     body.append("</table>")
     for name, (title, _) in figures.items():
         body.append(f"<h2>{html.escape(title)}</h2><img src='{name}' style='max-width:100%'>")
-    (d / "index.html").write_text(
+    write_text(
+        d / "index.html",
         "<!doctype html><html><head><meta charset='utf-8'><title>bayespelvis report</title></head><body>"
         + "\n".join(body)
-        + "</body></html>\n"
+        + "</body></html>\n",
     )
     return d / "index.html"

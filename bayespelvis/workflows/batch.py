@@ -1,11 +1,13 @@
 """The whole study (cases x versions) in parallel with dask.distributed.
 
-Each task simulates one case's data (seed ``base_seed + case``: versions A and
-B see the same data), samples one version's posterior, writes its netCDF and
-report, and returns a summary row: convergence, coverage of the truth
-(version B), the posterior-predictive check, and Laplace and importance-sampling
-evidences. When both versions of a case are done, they are compared by
-PSIS-LOO (:mod:`bayespelvis.bayes.compare`). Runs on a ``LocalCluster`` (one
+Each task draws the case's specimen (the physical parameters +-15 % about the
+nominal, seed ``base_seed + case``) and simulates its data (the same seed:
+every version sees the same data), samples one version's posterior from the
+updating optimum (the fit knows only the model file), writes its netCDF and
+report, and returns a summary row: convergence, coverage of the truth, the
+posterior-predictive check, and Laplace and importance-sampling evidences.
+When the first two versions of a case (by name) are done, they are compared by PSIS-LOO
+(:mod:`bayespelvis.bayes.compare`). Runs on a ``LocalCluster`` (one
 single-threaded process per worker) or on an existing scheduler.
 """
 
@@ -18,9 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.errors import first_line
+from bayespelvis.io.files import write_text
 
 __all__ = ["format_summary", "run_batch", "study_task"]
 
@@ -36,25 +40,24 @@ def study_task(
     report: bool = True,
     modal_draws: int = 1000,
 ) -> dict[str, Any]:
-    """One (case, version) run; returns its summary row (plain types, for the scheduler)."""
+    """One (case, version) run on the case's specimen; returns its summary row (plain types, for the scheduler)."""
     import os
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from bayespelvis.bayes.checks import coverage
-    from bayespelvis.bayes.evidence import importance_log_evidence, laplace_log_evidence
     from bayespelvis.bayes.workflow import run_study
     from bayespelvis.frf.data import simulate
-    from bayespelvis.io.netcdf import load_run
     from bayespelvis.model.assembly import build_model
     from bayespelvis.model.cases import get_case
-    from bayespelvis.model.paper import table4_percent
     from bayespelvis.model.spec import load_model
+    from bayespelvis.model.specimens import draw_specimen
 
     model = build_model(load_model(model_path))
-    c = get_case(case)
-    truth = c.theta(model)
-    data = simulate(model, truth, grid, noise=True, rng=np.random.default_rng(base_seed + case), meta={"case": case})
-    s = SamplerSettings(**{**settings, "seed": base_seed + 10 * case + (0 if version == "A" else 1)})
+    rng = np.random.default_rng(base_seed + case)
+    truth = get_case(case).theta(model, draw_specimen(model, rng))
+    data = simulate(model, truth, grid, noise=True, rng=rng, meta={"case": case, "specimen": base_seed + case})
+    model.free_parameters(version)  # an unknown version fails here, before any work
+    index = list(model.versions).index(version) if version in model.versions else 0
+    s = SamplerSettings(**{**settings, "seed": base_seed + 10 * case + index})
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     nc = out / f"case{case}_{version}.nc"
@@ -69,19 +72,32 @@ def study_task(
         modal_draws=modal_draws,
         meta={"case": case, "grid": grid},
     )
-    rng = np.random.default_rng(base_seed + case)
+    row = _summary_row(res, model, truth, case, version, np.random.default_rng(base_seed + case))
+    row["netcdf"] = str(nc)
+    if report:
+        _report(res, nc, out / f"report_case{case}_{version}", case)
+    return row
+
+
+def _summary_row(
+    res: Any, model: Any, truth: NDArray[np.float64], case: int, version: str, rng: np.random.Generator
+) -> dict[str, Any]:
+    """Convergence, coverage, predictive check, evidences and modal spread of one run."""
+    from bayespelvis.bayes.checks import coverage
+    from bayespelvis.bayes.evidence import importance_log_evidence, laplace_log_evidence
+
     post = res.posterior
     flat = res.sampling.flat()
     names = res.sampling.names
+    d = res.sampling.diagnostics
     row: dict[str, Any] = {
         "case": case,
         "version": version,
-        "netcdf": str(nc),
         "converged": bool(res.sampling.converged),
         "n_steps": int(res.sampling.n_steps),
         "tau_max": float(np.max(res.sampling.tau)),
-        "max_rhat": float(res.sampling.diagnostics.max_rhat_between),
-        "min_ess": float(min(res.sampling.diagnostics.min_ess_bulk, res.sampling.diagnostics.min_ess_tail)),
+        "max_rhat": float(d.max_rhat_between),
+        "min_ess": float(min(d.min_ess_bulk, d.min_ess_tail)),
         "elapsed_s": float(res.sampling.history[-1].get("elapsed_s", np.nan)) if res.sampling.history else float("nan"),
     }
     assert post.prior is not None
@@ -108,17 +124,14 @@ def study_task(
         row["frequency_bias_rel"] = (
             res.modal.frequency_hz.mean(axis=0) / res.modal.reference.frequency_hz - 1
         ).tolist()
-    if report:
-        from bayespelvis.plots.report import write_report
-
-        write_report(
-            load_run(nc),
-            out / f"report_case{case}_{version}",
-            modal=res.modal,
-            table4_percent=table4_percent()[:, case - 1],
-            prior_check=res.prior_check,
-        )
     return row
+
+
+def _report(res: Any, nc: Path, folder: Path, case: int) -> None:
+    from bayespelvis.bayes.runs import load_run
+    from bayespelvis.plots.report import write_report
+
+    write_report(load_run(nc), folder, modal=res.modal, table4_percent=None, prior_check=res.prior_check)
 
 
 def run_batch(
@@ -186,8 +199,8 @@ def run_batch(
         "comparisons": comparisons,
         "failed": sorted(failed, key=lambda r: (r["case"], r["version"])),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    (out / "summary.md").write_text(format_summary(summary) + "\n")
+    write_text(out / "summary.json", json.dumps(summary, indent=1))
+    write_text(out / "summary.md", format_summary(summary) + "\n")
     return summary
 
 
@@ -201,20 +214,14 @@ def _compare(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for r in rows:
         by_case.setdefault(r["case"], {})[r["version"]] = r
     for case, runs in sorted(by_case.items()):
-        if "A" not in runs or "B" not in runs:
+        if len(runs) < 2:
             continue
+        a, b = (runs[v] for v in sorted(runs)[:2])  # the first two versions by name (the paper's A, then B)
         with (
-            xr.open_datatree(runs["A"]["netcdf"], engine="h5netcdf") as da,
-            xr.open_datatree(runs["B"]["netcdf"], engine="h5netcdf") as db,
+            xr.open_datatree(a["netcdf"], engine="h5netcdf") as da,
+            xr.open_datatree(b["netcdf"], engine="h5netcdf") as db,
         ):
-            comp = compare_versions(
-                da,
-                db,
-                runs["A"]["log_z_laplace"],
-                runs["B"]["log_z_laplace"],
-                runs["A"]["ppc_flagged"],
-                runs["B"]["ppc_flagged"],
-            )
+            comp = compare_versions(da, db, a["log_z_laplace"], b["log_z_laplace"], a["ppc_flagged"], b["ppc_flagged"])
         out.append({"case": case, **asdict(comp), "sentence": comp.sentence()})
     return out
 

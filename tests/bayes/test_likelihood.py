@@ -7,18 +7,18 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy import integrate, stats
 
-from bayespelvis.bayes.likelihood import FRFLikelihood, free_names, match_outputs
+from bayespelvis.bayes.likelihood import FRFLikelihood, match_outputs
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import simulate
-from bayespelvis.model.cases import CASES
+from tests.conftest import specimen
 
 LOGL_RTOL = 1e-12
 # Two exact FRF routes agree to ~1e-12 of the peak; against residuals of noise size that is ~1e-7 nats.
 LOGL_ROUTES_ATOL = 1e-5
 
 
-def test_gaussian_is_the_formula(model, case7_screening):
-    data, theta = case7_screening
+def test_gaussian_is_the_formula(model, case7_updating):
+    data, theta = case7_updating
     lik = FRFLikelihood(model, data, model.parameters.names)
     r = lik.residuals(theta)
     var = data.noise_g**2 / 2
@@ -27,11 +27,11 @@ def test_gaussian_is_the_formula(model, case7_screening):
     assert_allclose(lik.pointwise(theta).sum(), expect, rtol=LOGL_RTOL)
 
 
-def test_fast_path_on_reordered_subset_of_outputs_is_the_formula(model, case7_screening):
+def test_fast_path_on_reordered_subset_of_outputs_is_the_formula(model, case7_updating):
     """The precomputed modal route with the data's own outputs (a subset, shuffled) against a direct solve."""
     from bayespelvis.frf.synthesis import frf_direct
 
-    data, theta = case7_screening
+    data, theta = case7_updating
     rows = [27, 3, 14, 0, 9]
     sub = data.select(rows)
     lik = FRFLikelihood(model, sub, model.parameters.names, require_all_outputs=False)
@@ -47,7 +47,7 @@ def test_fine_grids_use_the_pole_residue_route(model):
     """Above 600 lines the likelihood evaluates as frf(method='auto') does: poles, not the modal evaluator."""
     from bayespelvis.frf.synthesis import frf
 
-    theta = CASES[7].theta(model)
+    theta = specimen(model, 7, seed=3)
     data = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(3))
     lik = FRFLikelihood(model, data, model.parameters.names)
     assert lik._evaluator is None
@@ -62,16 +62,16 @@ def test_fine_grids_use_the_pole_residue_route(model):
         (np.r_[np.ones(2), np.nan, np.ones(17)], r"parameter 'm_sac' is not finite: nan"),
     ],
 )
-def test_bad_parameter_vectors(model, case7_screening, theta, message):
-    data, _ = case7_screening
+def test_bad_parameter_vectors(model, case7_updating, theta, message):
+    data, _ = case7_updating
     lik = FRFLikelihood(model, data, model.parameters.names)
     with pytest.raises(ParameterError, match=message):
         lik(theta)
 
 
-def test_at_the_truth_the_standardised_residuals_are_chi_square(model, case7_screening):
+def test_at_the_truth_the_standardised_residuals_are_chi_square(model, case7_updating):
     """sum |r|^2 / (g^2/2) has mean 2N and, for Eq. 8 noise, variance 8N (kurtosis of the half-normal modulus)."""
-    data, theta = case7_screening
+    data, theta = case7_updating
     lik = FRFLikelihood(model, data, model.parameters.names)
     r = lik.residuals(theta)
     t = np.sum(np.abs(r) ** 2) / (data.noise_g**2 / 2)
@@ -80,8 +80,8 @@ def test_at_the_truth_the_standardised_residuals_are_chi_square(model, case7_scr
 
 
 @pytest.mark.parametrize("noise", ["gaussian", "jeffreys", "eq6", "eq8"])
-def test_batch_equals_single_evaluations(model, case7_screening, noise):
-    data, theta = case7_screening
+def test_batch_equals_single_evaluations(model, case7_updating, noise):
+    data, theta = case7_updating
     lik = FRFLikelihood(model, data, model.parameters.names, noise=noise)
     batch = theta * np.random.default_rng(0).normal(1.0, 1e-5, (4, theta.size))
     values = lik(batch)
@@ -93,7 +93,7 @@ def test_batch_equals_single_evaluations(model, case7_screening, noise):
 
 def test_jeffreys_marginal_is_the_integral_over_g(model):
     """exp(log L_jeffreys) = integral of the Gaussian likelihood times 1/g dg (one FRF, 3 lines)."""
-    theta = CASES[2].theta(model)
+    theta = specimen(model, 2, seed=4)
     data = simulate(model, theta, "screening", noise=True, rng=np.random.default_rng(3)).select([27]).band(50, 150)
     lik = FRFLikelihood(model, data, model.parameters.names, noise="jeffreys", require_all_outputs=False)
     r = lik.residuals(theta * 1.0001)
@@ -109,8 +109,8 @@ def test_jeffreys_marginal_is_the_integral_over_g(model):
     assert_allclose(value, 1.0, rtol=1e-8)  # d(log g) = dg / g: the Jeffreys prior
 
 
-def test_eq6_weights_the_imaginary_part_tenfold(model, case7_screening):
-    data, theta = case7_screening
+def test_eq6_weights_the_imaginary_part_tenfold(model, case7_updating):
+    data, theta = case7_updating
     eq6 = FRFLikelihood(model, data, model.parameters.names, noise="eq6")
     r = eq6.residuals(theta * 1.0001)
     s = np.sum(r.real**2 + 10 * r.imag**2)
@@ -139,14 +139,14 @@ def test_eq8_exact_density_integrates_to_one_and_matches_samples(rng):
 
 
 def test_version_free_parameters(model):
-    assert len(free_names("A", model.parameters.names)) == 18
-    assert free_names("B", model.parameters.names) == model.parameters.names
-    with pytest.raises(ParameterError, match=r"version 'C' must be 'A' or 'B'"):
-        free_names("C", model.parameters.names)
+    assert len(model.free_parameters("A")) == 18
+    assert model.free_parameters("B") == model.parameters.names
+    with pytest.raises(ParameterError, match=r"version 'C' is not in the model file; its versions: \['A', 'B'\]"):
+        model.free_parameters("C")
 
 
-def test_missing_outputs_are_a_clear_error(model, case7_screening):
-    data, _ = case7_screening
+def test_missing_outputs_are_a_clear_error(model, case7_updating):
+    data, _ = case7_updating
     partial = data.select(list(range(20)))
     with pytest.raises(DataError, match=r"data lack 8 of the model's 28 outputs: sacrum\.p1\.z, sacrum\.p2\.x"):
         FRFLikelihood(model, partial, model.parameters.names)
@@ -162,8 +162,8 @@ def test_missing_outputs_are_a_clear_error(model, case7_screening):
         ({"free": ("m_sac", "zeta")}, ParameterError, r"unknown parameter 'zeta'"),
     ],
 )
-def test_bad_likelihood_options(model, case7_screening, kwargs, exc, message):
-    data, _ = case7_screening
+def test_bad_likelihood_options(model, case7_updating, kwargs, exc, message):
+    data, _ = case7_updating
     args = {"free": model.parameters.names, **kwargs}
     with pytest.raises(exc, match=message):
         FRFLikelihood(model, data, **args)
@@ -177,10 +177,10 @@ def test_gaussian_needs_g(model):
         FRFLikelihood(model, data, model.parameters.names)
 
 
-def test_unknown_channel_label(model, case7_screening):
+def test_unknown_channel_label(model, case7_updating):
     from dataclasses import replace
 
-    data, _ = case7_screening
+    data, _ = case7_updating
     bad = replace(data, labels=("hip.x", *data.labels[1:]))
     with pytest.raises(DataError, match=r"data FRF 'hip\.x' is not an output of model"):
         FRFLikelihood(model, bad, model.parameters.names)

@@ -10,6 +10,7 @@ from bayespelvis.bayes.multimodal import Basin, locate_basins, weigh_basins
 from bayespelvis.bayes.posterior import MapResult
 from bayespelvis.bayes.priors import IndependentPrior
 from bayespelvis.bayes.sampler import SamplerSettings
+from tests.conftest import specimen
 
 WEIGHT_ATOL = 0.03  # absolute, on weights of 0.75 / 0.25
 
@@ -75,10 +76,9 @@ def test_locate_basins_clusters_end_points(model):
     from bayespelvis.bayes.likelihood import FRFLikelihood
     from bayespelvis.bayes.posterior import Posterior
     from bayespelvis.frf.data import simulate
-    from bayespelvis.model.cases import CASES
 
-    theta = CASES[7].theta(model)
-    data = simulate(model, theta, "screening", noise=True, rng=np.random.default_rng(2))
+    theta = specimen(model, 7, seed=2)
+    data = simulate(model, theta, "updating", noise=True, rng=np.random.default_rng(2))
     post = Posterior(FRFLikelihood(model, data, model.parameters.names))
     starts = theta * np.array([[1.0] * 20, [1.002] * 18 + [1.0, 1.0], [0.998] * 18 + [1.0, 1.0]])
     basins = locate_basins(post, starts)

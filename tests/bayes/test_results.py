@@ -10,10 +10,11 @@ from numpy.testing import assert_allclose
 
 from bayespelvis.bayes.modal_posterior import modal_posterior
 from bayespelvis.bayes.results import add_modal_posterior, to_datatree
+from bayespelvis.bayes.runs import load_run
 from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
 from bayespelvis.cli.main import main
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.io.netcdf import load_run, save_datatree
+from bayespelvis.io.netcdf import save_datatree
 
 FAST = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=100, seed=5)
 
@@ -23,8 +24,8 @@ def short_run(posterior7, map7):
     return sample_posterior(posterior7, map7, FAST)
 
 
-def test_datatree_round_trip(tmp_path, short_run, posterior7, case7_screening):
-    _, theta = case7_screening
+def test_datatree_round_trip(tmp_path, short_run, posterior7, case7_updating):
+    _, theta = case7_updating
     dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, meta={"case": 7, "truth": theta})
     modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:10], theta, n_draws=None)
     dt = add_modal_posterior(dt, modal)
@@ -42,7 +43,7 @@ def test_datatree_round_trip(tmp_path, short_run, posterior7, case7_screening):
     assert run.names == posterior7.names
     assert_allclose(run.draws, short_run.draws, rtol=0, atol=0)  # few draws: stored without further thinning
     assert_allclose(run.observed, posterior7.likelihood.observed)
-    assert run.predictive.shape == (20, 28, 12)
+    assert run.predictive.shape == (20, 28, 56)
     assert_allclose(run.truth, theta)
     assert run.meta["case"] == 7 and run.attrs["noise_model"] == "gaussian"
     assert run.modal is not None and run.modal.frequency_hz.shape == (10, 18)
@@ -68,10 +69,10 @@ def test_loo_runs_on_the_stored_run(tmp_path, short_run, posterior7):
     assert np.isfinite(res.elpd) and 0 < res.p < 60
 
 
-def test_report_writes_every_figure(tmp_path, short_run, posterior7, case7_screening):
+def test_report_writes_every_figure(tmp_path, short_run, posterior7, case7_updating):
     from bayespelvis.plots.report import write_report
 
-    _, theta = case7_screening
+    _, theta = case7_updating
     dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, meta={"truth": theta})
     modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:8], theta, n_draws=None)
     run = load_run(save_datatree(add_modal_posterior(dt, modal), tmp_path / "run.nc"))
@@ -82,10 +83,10 @@ def test_report_writes_every_figure(tmp_path, short_run, posterior7, case7_scree
     assert "NOT converged" in text and "truths lie outside" in text
 
 
-def test_modal_plot_draws_the_tools_errors_beside_the_posterior_spread(short_run, posterior7, case7_screening):
+def test_modal_plot_draws_the_tools_errors_beside_the_posterior_spread(short_run, posterior7, case7_updating):
     from bayespelvis.plots.bayes import plot_modal_posterior
 
-    _, theta = case7_screening
+    _, theta = case7_updating
     modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:8], theta, n_draws=None)
     errors = {"per-mode tool": np.linspace(0.1, 5.0, 18), "paper tools (max)": np.array([13.0])}
     fig = plot_modal_posterior(modal, table4_percent=np.full(18, 1.0), tool_errors_percent=errors)

@@ -14,15 +14,15 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import Posterior, find_map
-from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
+from bayespelvis.bayes.sampler import SamplerSettings, ensure_checkpoint_free, sample_posterior
 from bayespelvis.errors import ParameterError
 from bayespelvis.model.terms import Term
 
 FAST = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=150, seed=3)
 
 
-def test_log_prob_is_minus_inf_outside_the_prior(posterior7, case7_screening):
-    _, theta = case7_screening
+def test_log_prob_is_minus_inf_outside_the_prior(posterior7, case7_updating):
+    _, theta = case7_updating
     x = posterior7.to_x(theta)
     out = x.copy()
     out[0] *= 1.5  # m_ili_L at +50 %, prior +-30 %
@@ -30,25 +30,25 @@ def test_log_prob_is_minus_inf_outside_the_prior(posterior7, case7_screening):
     assert np.isfinite(lp[0]) and lp[1] == -np.inf
 
 
-def test_map_recovers_the_truth_within_its_laplace_sd(map7, case7_screening):
-    _, theta = case7_screening
+def test_map_recovers_the_truth_within_its_laplace_sd(map7, case7_updating):
+    _, theta = case7_updating
     z = (map7.theta - theta) / (map7.sd * np.abs(np.where(theta == 0, 1.0, theta)))
     assert map7.success
     assert np.max(np.abs(z)) < 5
 
 
-def test_map_from_a_perturbed_start_is_the_same_point(posterior7, map7, case7_screening):
-    _, theta = case7_screening
+def test_map_from_a_perturbed_start_is_the_same_point(posterior7, map7, case7_updating):
+    _, theta = case7_updating
     again = find_map(posterior7, theta * np.r_[np.full(18, 1.002), 1.0, 1.0])
     assert_allclose(again.x, map7.x, rtol=0, atol=1e-3 * map7.sd.min())
 
 
-def test_start_outside_the_prior_is_a_clear_error(posterior7, case7_screening):
-    _, theta = case7_screening
+def test_start_outside_the_prior_is_a_clear_error(posterior7, case7_updating):
+    _, theta = case7_updating
     bad = theta.copy()
     bad[2] *= 2.0
     with pytest.raises(
-        ParameterError, match=r"start point lies outside the prior: m_sac=0\.72 not in \[0\.252, 0\.468\]"
+        ParameterError, match=rf"start point lies outside the prior: m_sac={bad[2]:.6g} not in \[0\.252, 0\.468\]"
     ):
         find_map(posterior7, bad)
 
@@ -68,11 +68,13 @@ class _NaNStiffness(Term):
 
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
-def test_a_likelihood_returning_nan_is_a_clear_error(model, case7_screening):
-    data, theta = case7_screening
+def test_a_likelihood_returning_nan_is_a_clear_error(model, case7_updating):
+    data, theta = case7_updating
     broken = model.with_terms(_NaNStiffness())
     post = Posterior(FRFLikelihood(broken, data, model.parameters.names))
-    with pytest.raises(ParameterError, match=r"log-likelihood is NaN at m_ili_L=0\.61, m_ili_R=0\.61"):
+    with pytest.raises(
+        ParameterError, match=rf"log-likelihood is NaN at m_ili_L={theta[0]:.6g}, m_ili_R={theta[1]:.6g}"
+    ):
         post.log_prob(post.to_x(theta))
 
 
@@ -175,3 +177,118 @@ def test_bad_sampler_settings(kwargs, message):
 def test_too_few_walkers(posterior7, map7):
     with pytest.raises(ParameterError, match=r"n_walkers 30 must be at least twice the 20 parameters"):
         sample_posterior(posterior7, map7, SamplerSettings(n_walkers=30))
+
+
+# A sampling run in a process of its own, on the same posterior as the fixtures (case 7 on specimen 7, updating
+# grid, seed 11: tests/bayes/conftest.py):
+# argv = checkpoint, max_steps. It prints "round N" after each round, so that a test can act on a run in progress,
+# and "resumed_at N" at the end; the library's notices (logging) go to stderr.
+_CHILD = """
+import logging, sys
+import numpy as np
+from bayespelvis.bayes.likelihood import FRFLikelihood
+from bayespelvis.bayes.posterior import Posterior, find_map
+from bayespelvis.bayes.sampler import SamplerSettings, ensure_checkpoint_free, sample_posterior
+from bayespelvis.frf.data import simulate
+from bayespelvis.model.assembly import default_model
+from bayespelvis.model.cases import CASES
+from bayespelvis.model.specimens import draw_specimen
+
+logging.basicConfig(stream=sys.stderr, level=logging.INFO, format="%(message)s")
+model = default_model()
+theta = CASES[7].theta(model, draw_specimen(model, np.random.default_rng(7)))
+data = simulate(model, theta, "updating", noise=True, rng=np.random.default_rng(11))
+post = Posterior(FRFLikelihood(model, data, model.parameters.names))
+settings = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=int(sys.argv[2]), seed=3)
+res = sample_posterior(
+    post, find_map(post, theta), settings, path=sys.argv[1], on_round=lambda r: print("round", r["steps"], flush=True)
+)
+print("resumed_at", res.resumed_at, flush=True)
+"""
+
+
+def _child(path, max_steps=150):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}
+    return subprocess.Popen(
+        [sys.executable, "-c", _CHILD, str(path), str(max_steps)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def _wait_for_line(proc, line):
+    assert proc.stdout is not None
+    for got in proc.stdout:
+        if got.strip() == line:
+            return
+    raise AssertionError(f"the run ended before printing {line!r}: {proc.communicate()[1]}")
+
+
+def test_resume_after_sigkill_gives_the_uninterrupted_chain(tmp_path, posterior7, map7):
+    """SIGKILL (no handler, no clean-up) in the second round, then the same run again: the same chain."""
+    import time
+
+    sample_posterior(posterior7, map7, FAST, path=tmp_path / "whole.h5")
+    path = tmp_path / "killed.h5"
+    proc = _child(path)
+    _wait_for_line(proc, "round 50")
+    time.sleep(0.3)  # into the second round: a part of a round is on disk
+    proc.kill()
+    proc.communicate(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    killed_at = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).iteration for k in (0, 1)]
+    assert 50 <= min(killed_at) < 150  # really cut inside the run
+    again = _child(path)
+    out, err = again.communicate(timeout=120)
+    assert again.returncode == 0, err
+    assert f"resumed_at {min(killed_at)}" in out
+    assert f"resuming checkpoint {str(path)!r} at step {min(killed_at)}" in err
+    for a, b in zip(_chains(tmp_path / "whole.h5", 2), _chains(path, 2), strict=True):
+        assert_array_equal(a, b)
+    assert not (tmp_path / "killed.h5.lock").exists()
+
+
+def test_a_second_run_on_a_checkpoint_in_use_is_a_one_line_error_and_the_file_stays_intact(tmp_path, posterior7, map7):
+    whole = sample_posterior(posterior7, map7, FAST, path=tmp_path / "whole.h5")
+    path = tmp_path / "shared.h5"
+    first = _child(path)
+    try:
+        _wait_for_line(first, "round 50")
+        with pytest.raises(ParameterError, match=r"is in use by another run \(pid \d+ on .*\); wait for it") as info:
+            sample_posterior(posterior7, map7, FAST, path=path)
+        assert "\n" not in str(info.value)
+        with pytest.raises(ParameterError, match=r"is in use by another run"):
+            ensure_checkpoint_free(path)
+    finally:
+        out, err = first.communicate(timeout=120)
+    assert first.returncode == 0, err
+    assert "resumed_at None" in out  # the first run was not disturbed
+    for a, b in zip(_chains(tmp_path / "whole.h5", 2), _chains(path, 2), strict=True):
+        assert_array_equal(a, b)
+    ensure_checkpoint_free(path)  # free again once the run ended
+    again = sample_posterior(posterior7, map7, FAST, path=path)
+    assert again.resumed_at == 150 and again.n_steps == 150
+    assert_array_equal(again.draws, whole.draws)
+
+
+def test_a_checkpoint_that_is_not_a_regular_file_is_refused(tmp_path, posterior7, map7):
+    (tmp_path / "dir.h5").mkdir()
+    with pytest.raises(ParameterError, match=r"checkpoint file '.*dir\.h5' exists and is not a regular file"):
+        sample_posterior(posterior7, map7, FAST, path=tmp_path / "dir.h5")
+
+
+def test_a_run_killed_while_setting_up_its_file_still_resumes(tmp_path, posterior7, map7):
+    """A file that holds the settings but no ensemble yet (killed right after creating it) starts afresh."""
+    from dataclasses import replace
+
+    from bayespelvis.bayes.sampler import _mark
+
+    settings = replace(FAST, max_steps=100)
+    path = tmp_path / "early.h5"
+    _mark(path, settings, posterior7.names)
+    res = sample_posterior(posterior7, map7, settings, path=path)
+    fresh = sample_posterior(posterior7, map7, settings)
+    assert res.n_steps == 100 and res.resumed_at == 0
+    assert_array_equal(res.draws, fresh.draws)

@@ -14,7 +14,7 @@ from bayespelvis.bayes.coverage import coverage_study, format_coverage
 from bayespelvis.bayes.sbc import sbc
 from bayespelvis.bayes.workflow import run_study
 from bayespelvis.frf.data import simulate
-from bayespelvis.model.cases import CASES
+from tests.conftest import specimen
 
 pytestmark = pytest.mark.slow
 
@@ -31,18 +31,19 @@ def test_mcmc_posterior_covers_the_truth_in_all_seven_cases(model, capsys):
 def test_simulation_based_calibration_of_version_b(capsys):
     result = sbc(n_replications=100, seed=20261214, n_workers=2)
     with capsys.disabled():
-        print("\nSBC (100 replications, screening grid): p-values per parameter")
+        print(f"\nSBC (100 replications, updating grid, {result.converged.sum()} converged): p-values per parameter")
         for n, p in zip(result.names, result.p_values, strict=True):
             print(f"{n:>8}: {p:.3f}")
         print(
             f"min p x 20 = {result.p_values.min() * 20:.3f}; max R-hat {result.max_rhat.max():.4f}; "
             f"min ESS {result.min_ess.min():.0f}"
         )
+    assert result.converged.all()  # every replication met the run's own convergence rule
     assert result.passes(alpha=0.01)
 
 
 def test_version_a_posterior_is_flagged_and_its_bias_reported(model, capsys):
-    theta = CASES[7].theta(model)
+    theta = specimen(model, 7, seed=1007)
     data = simulate(model, theta, "updating", noise=True, rng=np.random.default_rng(1007))
     res = run_study(model, data, "A", truth=theta, modal_draws=0)  # from the updating optimum, as the study
     check = res.check
@@ -57,7 +58,7 @@ def test_version_a_posterior_is_flagged_and_its_bias_reported(model, capsys):
         )
         for n, b, rel in zip(res.sampling.names, bias, flat.mean(axis=0) / theta[:18] - 1, strict=True):
             print(f"{n:>8}: {b:12.1f} SD ({100 * rel:+.2f} %)")
-    assert check.flagged and np.max(np.abs(bias)) > 100
+    assert check.flagged and np.max(np.abs(bias)) > 10
 
 
 def _checkpoint_steps(path) -> int:

@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import pytest
 
+from bayespelvis.bayes.runs import load_run
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.bayes.workflow import posterior_summary, run_study
-from bayespelvis.io.netcdf import load_run
 from bayespelvis.plots.report import summary_paragraph, write_report
 
 SHORT = SamplerSettings(n_walkers=40, n_ensembles=2, chunk=50, min_steps=100, max_steps=100, seed=5)
 
 
 @pytest.fixture(scope="module")
-def runs(model, case7_screening, tmp_path_factory):
-    data, theta = case7_screening
+def runs(model, case7_updating, tmp_path_factory):
+    data, theta = case7_updating
     out = tmp_path_factory.mktemp("workflow")
     return {
         v: run_study(model, data, v, settings=SHORT, netcdf=out / f"{v}.nc", truth=theta, modal_draws=0)
@@ -22,8 +22,8 @@ def runs(model, case7_screening, tmp_path_factory):
     }
 
 
-def test_version_b_starts_at_the_updating_optimum_without_the_truth(runs, case7_screening):
-    _, theta = case7_screening
+def test_version_b_starts_at_the_updating_optimum_without_the_truth(runs, case7_updating):
+    _, theta = case7_updating
     res = runs["B"]
     assert "updating optimum" in res.datatree.attrs["meta_start"]
     assert "meta_start_outside_prior" not in res.datatree.attrs

@@ -2,36 +2,85 @@
 
 Targets (issue 2): 28 FRFs on the 56-point grid for a new parameter vector <= 150 us; 28 FRFs on the
 11001-line grid <= 10 ms and >= 20x faster than the direct per-line solve (same group); the fixed-point
-modal table of one case <= 10 ms.
+modal table of one case <= 10 ms. Issue 9: the same for ``models/pelvis-sensors.toml`` (a point mass off
+each body's centre of gravity: non-diagonal M) <= 1.5x the paper model's, FRFs and the updating residual +
+Jacobian (the updating group lives here because tests/benchmarks/test_bench_update.py is the paper's).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from bayespelvis.frf.data import simulate
 from bayespelvis.frf.derivatives import frf_jacobian
 from bayespelvis.frf.grids import MODAL_GRID, UPDATING_GRID
 from bayespelvis.frf.modal_route import modal_evaluator
 from bayespelvis.frf.synthesis import frf, frf_direct, frf_modal, frf_poles
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import fixed_point_modes
+from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.cases import CASES
+from bayespelvis.model.spec import load_model
+from bayespelvis.update.cost import UpdateCost
+
+MODELS = Path(__file__).parents[2] / "models"
+
+
+def _cycle(pool: np.ndarray):
+    """A function returning the rows of ``pool`` in turn: fresh vectors, so that nothing can be cached."""
+    state = {"i": 0}
+
+    def next_row():
+        state["i"] = (state["i"] + 1) % len(pool)
+        return pool[state["i"]]
+
+    return next_row
+
+
+def _pool(model: PelvisModel):
+    """Parameter vectors +-5 % about case 7."""
+    base = CASES[7].theta(model)
+    return _cycle(base * np.random.default_rng(0).uniform(0.95, 1.05, (256, base.size)))
 
 
 @pytest.fixture
 def thetas(model):
-    """Fresh parameter vectors, so that nothing can be cached between calls."""
-    rng = np.random.default_rng(0)
-    base = CASES[7].theta(model)
-    pool = base * rng.uniform(0.95, 1.05, (256, base.size))
-    state = {"i": 0}
+    return _pool(model)
 
-    def next_theta():
-        state["i"] = (state["i"] + 1) % len(pool)
-        return pool[state["i"]]
 
-    return next_theta
+@pytest.fixture(scope="module")
+def sensors():
+    """``models/pelvis-sensors.toml``: 9 accelerometer masses, M not diagonal."""
+    return build_model(load_model(MODELS / "pelvis-sensors.toml"))
+
+
+@pytest.mark.benchmark(group="frf-56-lines")
+def test_frf_updating_grid_new_parameters_sensors_model(benchmark, sensors):
+    w, next_theta = UPDATING_GRID.omega, _pool(sensors)
+    h = benchmark(lambda: frf(sensors, next_theta(), w))
+    assert h.shape == (28, 56)
+
+
+def _cost_points(cost: UpdateCost):
+    """Dimensionless points of an updating cost +-5 % about case 7."""
+    x7 = cost.x_of(CASES[7].theta(cost.model))
+    return _cycle(x7 * np.random.default_rng(0).uniform(0.95, 1.05, (256, cost.n_free)))
+
+
+@pytest.mark.parametrize("which", ["paper", "sensors"])
+@pytest.mark.benchmark(group="update-cost-56-lines")
+def test_update_residuals_and_jacobian_56_lines(benchmark, model, sensors, which):
+    """Version B (20 or 21 parameters) as the optimiser calls it, Jacobian into one reused array."""
+    m = model if which == "paper" else sensors
+    data = simulate(m, CASES[7].theta(m), "updating", noise=True, rng=np.random.default_rng(7))
+    cost = UpdateCost(m, data, "B")
+    out = np.empty((cost.n_residuals, cost.n_free))
+    point = _cost_points(cost)
+    r, jac = benchmark(lambda: cost.residuals_jacobian(point(), out=out))
+    assert jac.shape == (3136, m.parameters.size) and r.shape == (3136,)
 
 
 @pytest.mark.benchmark(group="frf-56-lines")

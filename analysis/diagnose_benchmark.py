@@ -1,0 +1,546 @@
+"""Concealed-effect benchmark of ``diagnose`` (issue 10, item 6): false alarms, detection, naming, confusion.
+
+Every recording is simulated with a *truth* model -- ``models/pelvis.toml``, or that file extended by one
+candidate's fragment of :func:`bayespelvis.diagnose.candidates.library` (the concealed effect), or by an
+effect outside the library -- at a specimen away from Table 1 (``draw_specimen(model, rng, 0.15)`` with one of
+the paper's 7 cases), on the 0.05 Hz grid with the paper's Eq. 8 noise (``5e-6``) or 40 times it, and diagnosed
+with the plain model file.
+
+Phases (one JSON per recording under ``OUT/runs``; a rerun skips what is there, so an interrupted run continues):
+
+1. *thresholds*: one clean recording per (case, noise level); its first round gives, per sub-candidate,
+   ``threshold = z_crit / Screen.norm`` (units of the tested parameter) with ``z_crit = sqrt(q_{1 - alpha/2})``
+   of ``NullDraws.overall_max`` (the family-wise critical value of the score test). These recordings also
+   count as clean recordings.
+2. *concealed*: each family at 1x, 3x and 10x the threshold of one fixed sub-candidate (paper noise) and at 3x and
+   10x (40x noise); *clean*: the remaining clean recordings (>= 100 in all); *outside*: effects not in the
+   library (a rotated sensor on one channel, a delay on one channel only, a mass on one point only).
+3. *default*: a few recordings with the default settings (global search with its Latin-hypercube starts,
+   ``DiagnoseSettings()``), to compare with the reduced settings of the bulk.
+
+The bulk uses reduced settings (``--max-lines``, ``--n-boot``, ``identify=False``) and, for the baseline fit, one
+local fit of Eq. 6 started at the specimen's own parameters (``update.local.local_fit``) instead of the global
+search (``update.search.fit``: equation-error start, refinements, 4 Latin-hypercube starts), a tenth of the time:
+the bulk measures the tests at the optimum, the default-settings recordings the whole tool. (The equation-error
+start with a single refinement, ``n_starts=0, refine=1``, is *not* enough: it stopped at chi2/dof = 2.6-3.5 on
+case 1-2 specimens.) ``OUT/summary.json`` and ``OUT/summary.md`` hold the tables of ``docs/diagnose.md``.
+
+Run: ``python analysis/diagnose_benchmark.py --out /tmp/diagbench --workers 2`` (``--summary-only`` rebuilds the
+tables from the runs on disk).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import functools  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from collections import Counter  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
+from dataclasses import replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
+
+ALPHA = 0.01
+NOISE = {"paper": 5e-6, "40x": 40 * 5e-6}
+#: The sub-candidate concealed for each family (label in the library).
+CONCEALED = {
+    "sensor_mass": "every measurement point",
+    "support_stiffness": "sacrum",
+    "stiffness_frequency_law": "exponent 2",
+    "structural_damping": "loss factor on K",
+    "time_delay": "all channels",
+    "attached_resonator": "ilium_L.p2.y, 121 Hz",
+    "channel_gain": "sacrum.p2.z",
+}
+LEVELS = {"paper": (1.0, 3.0, 10.0), "40x": (3.0, 10.0)}
+OUTSIDE = ("rotated_sensor", "channel_delay", "single_point_mass")
+SEED = 20261216
+
+
+def _families() -> tuple[str, ...]:
+    from bayespelvis.diagnose.candidates import FAMILIES
+
+    return FAMILIES
+
+
+# --------------------------------------------------------------------------------------------- jobs
+def plan(n_clean: int, n_default: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Phase 1, phase 2 and phase 3 jobs (dicts of plain values)."""
+    clean = []
+    for i in range(n_clean):
+        noise = ("paper", "40x")[i % 2]
+        case = 1 + (i // 2) % 7
+        clean.append({"id": f"clean_{i:03d}", "kind": "clean", "case": case, "noise": noise, "index": i})
+    phase1 = [dict(j, thresholds=True) for j in clean[:14]]
+    concealed = []
+    k = 0
+    for noise, levels in LEVELS.items():
+        for fam in CONCEALED:
+            for lev in levels:
+                case = 1 + k % 7
+                concealed.append(
+                    {
+                        "id": f"conc_{fam}_{lev:g}x_{noise}",
+                        "kind": "concealed",
+                        "family": fam,
+                        "level": lev,
+                        "case": case,
+                        "noise": noise,
+                        "index": 1000 + k,
+                    }
+                )
+                k += 1
+    outside = [
+        {
+            "id": f"out_{eff}_{noise}",
+            "kind": "outside",
+            "effect": eff,
+            "case": 7 - j,
+            "noise": noise,
+            "index": 2000 + 10 * j + n,
+        }
+        for j, eff in enumerate(OUTSIDE)
+        for n, noise in enumerate(NOISE)
+    ]
+    # interleave so that a partial run covers every kind
+    rest: list[dict[str, Any]] = []
+    queues = [concealed[:21], outside[::2], clean[14:], concealed[21:], outside[1::2]]
+    while any(queues):
+        for q in queues:
+            if q:
+                rest.append(q.pop(0))
+    defaults = [
+        {"id": "default_clean_0", "kind": "clean", "case": 7, "noise": "paper", "index": 3000, "default": True},
+        {
+            "id": "default_conc_support_stiffness_3x_paper",
+            "kind": "concealed",
+            "family": "support_stiffness",
+            "level": 3.0,
+            "case": 7,
+            "noise": "paper",
+            "index": 3001,
+            "default": True,
+        },
+        {"id": "default_clean_1", "kind": "clean", "case": 3, "noise": "40x", "index": 3002, "default": True},
+    ][:n_default]
+    if defaults:  # the first default-settings recording early, so that even a cut run compares the two settings
+        rest.insert(8, defaults.pop(0))
+    return phase1, rest, defaults
+
+
+# --------------------------------------------------------------------------------------------- recordings
+@functools.lru_cache(maxsize=1)
+def _model() -> Any:
+    from bayespelvis.model.assembly import default_model
+
+    return default_model()
+
+
+def _specimen(job: dict[str, Any]) -> tuple[np.random.Generator, Any]:
+    from bayespelvis.model.cases import get_case
+    from bayespelvis.model.specimens import draw_specimen
+
+    model = _model()
+    rng = np.random.default_rng([SEED, int(job["index"])])
+    return rng, get_case(job["case"]).theta(model, draw_specimen(model, rng, 0.15))
+
+
+def _subcandidate(family: str) -> Any:
+    from bayespelvis.diagnose.candidates import library
+
+    (cand,) = [c for c in library(_model()) if c.family == family and c.label == CONCEALED[family]]
+    return cand
+
+
+def _truth_of(cand: Any, theta_base: Any, psi: float) -> tuple[Any, Any]:
+    """The truth model (plain file + the candidate's fragment) and its full vector with the tested parameter psi."""
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import extended
+
+    base = _model()
+    truth = build_model(extended(base.spec, cand.fragment, name=f"truth+{cand.family}"))
+    theta = truth.parameters.nominal.copy()
+    theta[truth.parameters.indices(base.parameters.names)] = theta_base
+    for name, value in cand.held.items():
+        if name in truth.parameters.names:
+            theta[truth.parameters.index(name)] = value
+    theta[truth.parameters.index(cand.parameter)] = psi
+    return truth, theta
+
+
+def _noisy(data: Any, h: Any, factor: float, rng: np.random.Generator) -> Any:
+    """The recording ``h`` (noise-free, modal grid) with Eq. 8 noise of ``g = factor max|h|``."""
+    from bayespelvis.frf.noise import add_eq8_noise
+
+    noisy = add_eq8_noise(h, rng, factor=factor)
+    return replace(data, H=noisy.H, noise_g=noisy.g)
+
+
+def _outside(effect: str, theta: Any, factor: float, rng: np.random.Generator) -> tuple[Any, dict[str, Any]]:
+    """Effects outside the library, applied to the noise-free recording before its noise."""
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import extended
+
+    model = _model()
+    labels = [c.label for c in model.outputs]
+    if effect == "single_point_mass":
+        frag = {
+            "parameters": {
+                "m_one": {
+                    "value": 0.01,
+                    "unit": "kg",
+                    "prior": {"distribution": "uniform", "lower": 0.0, "upper": 0.05},
+                }
+            },
+            "terms": [{"law": "point_mass", "name": "one_sensor", "parameter": "m_one", "points": ["ilium_R.p3"]}],
+        }
+        truth = build_model(extended(model.spec, frag, name="truth+one_mass"))
+        th = truth.parameters.nominal.copy()
+        th[truth.parameters.indices(model.parameters.names)] = theta
+        clean = simulate(truth, th, "modal")
+        return _noisy(clean, clean.H, factor, rng), {"mass_kg": 0.01, "point": "ilium_R.p3"}
+    clean = simulate(model, theta, "modal")
+    h = clean.H.copy()
+    if effect == "rotated_sensor":  # the sensor at ilium_L.p3 turned by 3 degrees about z: x' = cos x + sin y
+        a = np.deg2rad(3.0)
+        ix, iy = labels.index("ilium_L.p3.x"), labels.index("ilium_L.p3.y")
+        hx, hy = h[ix].copy(), h[iy].copy()
+        h[ix], h[iy] = np.cos(a) * hx + np.sin(a) * hy, -np.sin(a) * hx + np.cos(a) * hy
+        info: dict[str, Any] = {"angle_deg": 3.0, "channels": ["ilium_L.p3.x", "ilium_L.p3.y"]}
+    elif effect == "channel_delay":  # 50 us delay on one channel only (the library's delay is on all channels)
+        ic = labels.index("ilium_R.p1.y")
+        h[ic] *= np.exp(-1j * clean.omega * 5e-5)
+        info = {"tau_s": 5e-5, "channels": ["ilium_R.p1.y"]}
+    else:
+        raise ValueError(f"unknown effect {effect!r}")
+    return _noisy(clean, h, factor, rng), info
+
+
+def _oracle_fit(truth: Any, model: Any, data: Any, names: Any, rng: Any = None) -> Any:
+    """The bulk's baseline fit: one local fit of Eq. 6 started at the specimen's own parameters (the truth)."""
+    from bayespelvis.update.cost import UpdateCost
+    from bayespelvis.update.local import local_fit
+
+    if len(truth) != model.parameters.names.__len__():
+        raise ValueError("the oracle start needs the plain model's parameter vector")
+    cost = UpdateCost(model, data, names, fixed=truth)
+    return local_fit(cost, cost.clip(cost.x_of(truth)))
+
+
+def _thresholds_path(out: Path, case: int, noise: str) -> Path:
+    return out / "thresholds" / f"case{case}_{noise}.json"
+
+
+def _write(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    tmp.replace(path)
+
+
+def _thresholds(diag: Any) -> dict[str, Any]:
+    rd = diag.rounds[0]
+    scr, null = rd.screen, rd.null
+    z_crit = float(np.sqrt(np.quantile(null.overall_max, 1 - ALPHA / 2)))
+    fams = scr.families()
+    out: dict[str, Any] = {"z_crit": z_crit, "families": {}}
+    for fam in sorted(set(fams)):
+        idx = [i for i, f in enumerate(fams) if f == fam]
+        chosen = [i for i in idx if scr.candidates[i].label == CONCEALED.get(fam)]
+        i = chosen[0] if chosen else idx[0]
+        out["families"][fam] = {
+            "label": scr.candidates[i].label,
+            "parameter": scr.candidates[i].parameter,
+            "null_value": scr.candidates[i].null_value,
+            "threshold": z_crit / float(scr.norm[i]),
+            "min_threshold_over_subcandidates": float(np.min(z_crit / scr.norm[idx])),
+            "z_crit_family_only": float(np.sqrt(np.quantile(null.family_max[fam], 1 - ALPHA / 2))),
+        }
+    return out
+
+
+def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int) -> dict[str, Any]:
+    """Simulate, diagnose and store one recording."""
+    import bayespelvis.update.search as search
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose
+
+    out = Path(out_dir)
+    default = bool(job.get("default"))
+    if not hasattr(search, "_bench_full_fit"):
+        search._bench_full_fit = search.fit  # type: ignore[attr-defined]
+    settings = (
+        DiagnoseSettings(seed=int(job["index"]))
+        if default
+        else DiagnoseSettings(max_lines=max_lines, n_boot=n_boot, identify=False, seed=int(job["index"]))
+    )
+    model = _model()
+    rng, theta = _specimen(job)
+    factor = NOISE[job["noise"]]
+    rec: dict[str, Any] = dict(job)
+    if job["kind"] == "clean":
+        data = simulate(model, theta, "modal", noise=True, rng=rng, noise_factor=factor)
+    elif job["kind"] == "concealed":
+        tpath = _thresholds_path(out, job["case"], job["noise"])
+        thr = json.loads(tpath.read_text())["families"][job["family"]]
+        if default:  # thresholds of the default settings are not measured: the reduced ones (a larger effect)
+            rec["threshold_note"] = "reduced-settings threshold"
+        cand = _subcandidate(job["family"])
+        psi = cand.null_value + job["level"] * thr["threshold"]
+        truth, th = _truth_of(cand, theta, psi)
+        data = simulate(truth, th, "modal", noise=True, rng=rng, noise_factor=factor)
+        rec.update(
+            sub_candidate=cand.label,
+            parameter=cand.parameter,
+            threshold=thr["threshold"],
+            psi=psi,
+            truth_added={
+                n: float(th[truth.parameters.index(n)])
+                for n in truth.parameters.names
+                if n not in model.parameters.names
+            },
+        )
+    else:
+        data, info = _outside(job["effect"], theta, factor, rng)
+        rec["effect_detail"] = info
+    settings_dict = {
+        k: getattr(settings, k) for k in ("max_lines", "n_boot", "alpha", "max_rounds", "n_refit", "identify")
+    }
+    rec["settings"] = dict(settings_dict, fit="global search (default)" if default else "local fit from the truth")
+    t0 = time.time()
+    c0 = time.process_time()
+    diag = diagnose(model, data, settings)
+    rec["wall_s"] = time.time() - t0
+    rec["cpu_s"] = time.process_time() - c0
+    js = diag.to_json()
+    js.pop("modes", None)
+    rec["diagnosis"] = js
+    cons = diag.consistency
+    rec["consistency"] = {
+        "p_value": float(cons.p_value),
+        "worst_channel_always": None if cons.worst_channel < 0 else diag.final.data.labels[cons.worst_channel],
+        "worst_share": float(np.max(cons.channel_share)) if cons.channel_share.size else None,
+    }
+    rd = diag.rounds[0]
+    rec["family_p"] = rd.family_p
+    rec["best_z"] = {f: float(rd.screen.z[rd.screen.best_of(f)]) for f in rd.family_p}
+    rec["refits"] = [
+        {"family": r.candidate.family, "label": r.candidate.label, "log_bf": r.log_bayes_factor, "added": r.added}
+        for rdx in diag.rounds
+        for r in rdx.refits
+    ]
+    if job.get("thresholds"):
+        _write(_thresholds_path(out, job["case"], job["noise"]), _thresholds(diag))
+    _write(out / "runs" / f"{job['id']}.json", rec)
+    return rec
+
+
+# --------------------------------------------------------------------------------------------- summary
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Exact binomial interval of ``k`` successes in ``n``."""
+    a = (1 - level) / 2
+    lo = 0.0 if k == 0 else float(stats.beta.ppf(a, k, n - k + 1))
+    hi = 1.0 if k == n else float(stats.beta.ppf(1 - a, k + 1, n - k))
+    return lo, hi
+
+
+def _covered(rec: dict[str, Any]) -> bool | None:
+    """Whether the named candidate's 99.7 % (3 sd) Laplace intervals hold the truth of every added parameter."""
+    fam = rec["family"]
+    cands = {c["name"]: c for c in rec["diagnosis"]["candidates"]}
+    if rec["diagnosis"]["missing_physics"] != fam or not cands.get(fam, {}).get("parameters"):
+        return None
+    ok = True
+    for name, ps in cands[fam]["parameters"].items():
+        truth = rec["truth_added"].get(name)
+        if truth is None or ps["sd"] is None or not np.isfinite(ps["sd"]):
+            continue
+        ok &= abs(ps["mean"] - truth) <= 3 * ps["sd"]
+    return bool(ok)
+
+
+def summarize(out: Path) -> dict[str, Any]:
+    """Tables of the benchmark from the runs on disk (``summary.json``, ``summary.md``)."""
+    runs = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    fams = _families()
+    s: dict[str, Any] = {"n_runs": len(runs)}
+    md: list[str] = []
+    # thresholds
+    md.append("### Thresholds (z_crit / Screen.norm, reduced settings)\n")
+    md.append("| case | noise | z_crit | " + " | ".join(fams) + " |")
+    md.append("|---|---|---|" + "---|" * len(fams))
+    s["thresholds"] = {}
+    for p in sorted((out / "thresholds").glob("*.json")):
+        t = json.loads(p.read_text())
+        s["thresholds"][p.stem] = t
+        case, noise = p.stem.split("_")
+        cells = [f"{t['families'][f]['threshold']:.3g}" if f in t["families"] else "-" for f in fams]
+        md.append(f"| {case[4:]} | {noise} | {t['z_crit']:.2f} | " + " | ".join(cells) + " |")
+    # false alarms
+    md.append("\n### Clean recordings\n")
+    md.append("| settings | noise | n | detected | named | interval (95 %, Clopper-Pearson) |")
+    md.append("|---|---|---|---|---|---|")
+    s["clean"] = {}
+    clean = [r for r in runs if r["kind"] == "clean"]
+    for sett in ("reduced", "default"):
+        for noise in (*NOISE, "all"):
+            sel = [
+                r
+                for r in clean
+                if bool(r.get("default")) == (sett == "default") and (noise == "all" or r["noise"] == noise)
+            ]
+            if not sel:
+                continue
+            k = sum(r["diagnosis"]["mismatch"]["detected"] for r in sel)
+            named = Counter(
+                r["diagnosis"]["missing_physics"] for r in sel if r["diagnosis"]["missing_physics"] != "none"
+            )
+            lo, hi = clopper_pearson(k, len(sel))
+            s["clean"][f"{sett}_{noise}"] = {"n": len(sel), "detected": k, "interval": [lo, hi], "named": dict(named)}
+            md.append(
+                f"| {sett} | {noise} | {len(sel)} | {k} ({k / len(sel):.1%}) | {dict(named) or '-'} |"
+                f" [{lo:.3%}, {hi:.3%}] |"
+            )
+    # detection and naming
+    md.append("\n### Concealed effects (detected / named correctly / 99.7 % interval holds the truth)\n")
+    levels = sorted({(r["noise"], r["level"]) for r in runs if r["kind"] == "concealed" and not r.get("default")})
+    md.append("| family | " + " | ".join(f"{lv:g}x {n}" for n, lv in levels) + " |")
+    md.append("|---|" + "---|" * len(levels))
+    s["concealed"] = {}
+    conc = [r for r in runs if r["kind"] == "concealed" and not r.get("default")]
+    for fam in fams:
+        cells = []
+        for noise, lv in levels:
+            sel = [r for r in conc if r["family"] == fam and r["noise"] == noise and r["level"] == lv]
+            if not sel:
+                cells.append("-")
+                continue
+            r = sel[0]
+            d = r["diagnosis"]
+            cov = _covered(r)
+            s["concealed"][f"{fam}_{lv:g}x_{noise}"] = {
+                "detected": d["mismatch"]["detected"],
+                "verdict": d["missing_physics"],
+                "found": d["found"],
+                "covered": cov,
+                "psi": r["psi"],
+                "chi2_before": d["improvement"]["chi2_per_dof_before"],
+                "chi2_after": d["improvement"]["chi2_per_dof_after"],
+                "p_value": d["mismatch"]["p_value"],
+            }
+            mark = ("D" if d["mismatch"]["detected"] else "-") + ("N" if d["missing_physics"] == fam else "")
+            if d["missing_physics"] not in (fam, "none"):
+                mark += f" ({d['missing_physics']})"
+            if cov is not None:
+                mark += " C" if cov else " c!"
+            cells.append(mark)
+        md.append(f"| {fam} | " + " | ".join(cells) + " |")
+    md.append("\nD: detected, N: named correctly, (x): the verdict when not the family, C: intervals hold the truth.")
+    # confusion matrices
+    cols = (*fams, "none", "unexplained")
+    s["confusion"] = {}
+    for lv in (3.0, 10.0):
+        sel = [r for r in conc if r["level"] == lv]
+        mat = {f: Counter(r["diagnosis"]["missing_physics"] for r in sel if r["family"] == f) for f in fams}
+        s["confusion"][f"{lv:g}x"] = {f: dict(c) for f, c in mat.items()}
+        md.append(f"\n### Confusion at {lv:g}x (both noise levels; rows concealed, columns named)\n")
+        md.append("| concealed \\ named | " + " | ".join(cols) + " |")
+        md.append("|---|" + "---|" * len(cols))
+        for f in fams:
+            md.append(f"| {f} | " + " | ".join(str(mat[f].get(c, 0) or "") for c in cols) + " |")
+    # outside the library
+    md.append("\n### Effects outside the library\n")
+    md.append("| effect | noise | detected | verdict | hot channels (map) | consistency p | worst channel |")
+    md.append("|---|---|---|---|---|---|---|")
+    s["outside"] = {}
+    for r in [r for r in runs if r["kind"] == "outside"]:
+        d = r["diagnosis"]
+        hot = d["mismatch"]["channels"]
+        s["outside"][r["id"]] = {
+            "verdict": d["missing_physics"],
+            "hot": hot,
+            "consistency": r["consistency"],
+            "detail": r["effect_detail"],
+        }
+        md.append(
+            f"| {r['effect']} {r['effect_detail']} | {r['noise']} | {d['mismatch']['detected']}"
+            f" | {d['missing_physics']}"
+            f" | {', '.join(hot[:6])}{' ...' if len(hot) > 6 else ''} ({len(hot)}) | {r['consistency']['p_value']:.3g}"
+            f" | {r['consistency']['worst_channel_always']} ({r['consistency']['worst_share']:.2f}) |"
+        )
+    # runtime
+    md.append("\n### Runtime per diagnosis (wall, CPU)\n")
+    md.append("| settings | kind | n | wall median (s) | CPU median (s) |")
+    md.append("|---|---|---|---|---|")
+    for sett in ("reduced", "default"):
+        for kind in ("clean", "concealed", "outside"):
+            sel = [r for r in runs if r["kind"] == kind and bool(r.get("default")) == (sett == "default")]
+            if sel:
+                w = float(np.median([r["wall_s"] for r in sel]))
+                c = float(np.median([r["cpu_s"] for r in sel]))
+                md.append(f"| {sett} | {kind} | {len(sel)} | {w:.0f} | {c:.0f} |")
+    s["total_wall_s"] = float(sum(r["wall_s"] for r in runs))
+    _write(out / "summary.json", s)
+    (out / "summary.md").write_text("\n".join(md) + "\n")
+    return s
+
+
+# --------------------------------------------------------------------------------------------- driver
+def _run_all(jobs: list[dict[str, Any]], out: Path, workers: int, max_lines: int, n_boot: int) -> None:
+    todo = [j for j in jobs if not (out / "runs" / f"{j['id']}.json").exists()]
+    if not todo:
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futs = {pool.submit(run_job, j, str(out), max_lines, n_boot): j for j in todo}
+        for f in as_completed(futs):
+            j = futs[f]
+            try:
+                r = f.result()
+                d = r["diagnosis"]
+                print(
+                    f"{time.strftime('%H:%M:%S')} {j['id']}: {d['missing_physics']}"
+                    f" (p = {d['mismatch']['p_value']:.3g}, {r['wall_s']:.0f} s)",
+                    flush=True,
+                )
+            except Exception as exc:  # a failed recording is reported and the rest go on
+                print(f"{time.strftime('%H:%M:%S')} {j['id']}: FAILED {type(exc).__name__}: {exc}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command line (module docstring)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--n-clean", type=int, default=100)
+    ap.add_argument("--n-default", type=int, default=2)
+    ap.add_argument("--max-lines", type=int, default=200)
+    ap.add_argument("--n-boot", type=int, default=400)
+    ap.add_argument("--phases", default="1,2,3")
+    ap.add_argument("--summary-only", action="store_true")
+    a = ap.parse_args(argv)
+    if a.n_clean < 14:
+        raise SystemExit("--n-clean must be >= 14 (one threshold recording per case and noise level)")
+    a.out.mkdir(parents=True, exist_ok=True)
+    if not a.summary_only:
+        phase1, rest, defaults = plan(a.n_clean, a.n_default)
+        phases = {"1": phase1, "2": rest, "3": defaults}
+        t0 = time.time()
+        for p in a.phases.split(","):
+            _run_all(phases[p], a.out, a.workers, a.max_lines, a.n_boot)
+            print(f"phase {p} done at {time.time() - t0:.0f} s", flush=True)
+    summarize(a.out)
+    print((a.out / "summary.md").read_text())
+
+
+if __name__ == "__main__":
+    main()

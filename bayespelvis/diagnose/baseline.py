@@ -1,0 +1,121 @@
+"""The baseline fit as a linear problem in whitened coordinates.
+
+Under Eq. 8 noise the real and imaginary parts of each residual have variance
+``g^2 / 2``. With ``sigma = g / sqrt(2)`` the whitened residual vector
+
+    r = [Re(H(theta_hat) - D), Im(H(theta_hat) - D)] / sigma        (2 n_out n_freq,)
+
+and the whitened Jacobian ``J`` of the free parameters linearise the fit about
+its optimum: a perturbation of the data ``e`` moves the residual by
+``-(I - P) e``, ``P = Q Q^T`` the projection onto the columns of ``J`` (``Q``
+from a thin QR). Every test of :mod:`bayespelvis.diagnose` works in these
+coordinates: the omnibus statistic is ``||r||^2``, a candidate's score is the
+projection of ``r`` on its signature with the baseline parameters re-fitted
+(``(I - P) s``: the projected, or efficient, information).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayespelvis.bayes.likelihood import match_outputs
+from bayespelvis.errors import DataError
+from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.derivatives import frf_jacobian
+from bayespelvis.model.assembly import PelvisModel
+
+__all__ = ["Baseline", "baseline_state", "whiten"]
+
+
+def whiten(h: NDArray[np.complex128], sigma: float) -> NDArray[np.float64]:
+    """``[Re h, Im h] / sigma`` flattened, for complex arrays (..., n_out, n_freq) -> (..., 2 n_out n_freq)."""
+    lead = h.shape[:-2]
+    return np.concatenate([h.real.reshape(*lead, -1), h.imag.reshape(*lead, -1)], axis=-1) / sigma
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """The baseline model at its fit on the data's lines.
+
+    Attributes
+    ----------
+    model : PelvisModel
+    data : FRFData
+        Receptances on the lines used (the model's outputs, in the data's order).
+    rows : (n_out,) ndarray of int
+        Model output of each data row.
+    theta : (n_param,) ndarray
+        The fit, full vector (SI).
+    names : tuple of str
+        Free parameters of the fit.
+    g : float, m/N
+        Eq. 8 noise amplitude (``sigma = g / sqrt(2)`` per component).
+    h_model : (n_out, n_freq) complex ndarray, m/N
+        ``H(theta_hat)`` at the data's outputs and lines.
+    residual : (2 n_out n_freq,) ndarray
+        Whitened ``H(theta_hat) - D``.
+    q : (2 n_out n_freq, n_free) ndarray
+        Orthonormal basis of the whitened Jacobian's columns.
+    """
+
+    model: PelvisModel
+    data: FRFData
+    rows: NDArray[np.intp]
+    theta: NDArray[np.float64]
+    names: tuple[str, ...]
+    g: float
+    h_model: NDArray[np.complex128]
+    residual: NDArray[np.float64]
+    q: NDArray[np.float64]
+
+    @property
+    def sigma(self) -> float:
+        """Standard deviation of each real component of the noise, ``g / sqrt(2)``, m/N."""
+        return self.g / np.sqrt(2.0)
+
+    @property
+    def n_residuals(self) -> int:
+        """``2 n_out n_freq``."""
+        return int(self.residual.size)
+
+    @property
+    def dof(self) -> int:
+        """Residual degrees of freedom, ``2 n_out n_freq - n_free``."""
+        return self.n_residuals - self.q.shape[1]
+
+    def project_out(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(I - P) v`` for vectors (2 n_out n_freq,) or columns (2 n_out n_freq, k)."""
+        return np.asarray(v - self.q @ (self.q.T @ v))
+
+    def chi2_per_dof(self) -> float:
+        """``||r||^2 / (2 n_out n_freq - n_free)``: 1 when the model explains the data to the noise."""
+        return float(self.residual @ self.residual / self.dof)
+
+
+def baseline_state(
+    model: PelvisModel, data: FRFData, theta: NDArray[np.float64], names: Sequence[str], g: float
+) -> Baseline:
+    """The :class:`Baseline` of a fit ``theta`` of ``names`` to ``data`` (receptances) with noise ``g``.
+
+    Raises
+    ------
+    DataError
+        If the data are not receptances, an output is missing, or ``g`` is not positive.
+    """
+    if data.kind != "receptance":
+        data = data.as_kind("receptance")
+    if not (np.isfinite(g) and g > 0):
+        raise DataError(f"the noise amplitude g must be positive, got {g}")
+    rows = match_outputs(model, data, require_all=False)
+    h, dh = frf_jacobian(model, theta, data.omega, parameters=tuple(names))
+    h, dh = h[rows], dh[:, rows]
+    sigma = g / np.sqrt(2.0)
+    r = whiten(h - data.H, sigma)
+    jac = whiten(dh, sigma).T  # (2 n_out F, n_free)
+    norms = np.linalg.norm(jac, axis=0)
+    q, _ = np.linalg.qr(jac / np.where(norms > 0, norms, 1.0))
+    return Baseline(model, data, rows, np.asarray(theta, dtype=float), tuple(names), float(g), h, r, q)

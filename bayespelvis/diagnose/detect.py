@@ -1,0 +1,133 @@
+"""Is there a mismatch at all: the omnibus test and the family-wise null of the score tests, by bootstrap.
+
+Under Eq. 8 noise ``|e|^2 / g^2 = n_n^2`` is chi-square with **one** degree of
+freedom per complex residual (the modulus is half-normal, the phase uniform),
+not two as for a circular complex Gaussian; its variance is twice the
+Gaussian one. The omnibus statistic ``||r||^2`` (whitened,
+:mod:`bayespelvis.diagnose.baseline`) therefore takes its null from a
+parametric bootstrap of Eq. 8 noise at the fit, linearised: a draw ``e`` moves
+the fitted residual by ``(I - P) e``, so ``S_b = ||(I - P) e_b||^2`` without a
+refit per draw (the nonlinear refit differs at second order in the noise,
+~1e-6 of the fit here). The same draws give, per draw, every candidate's score
+statistic and every map cell's sum, so that the largest score over a family
+(grids of frequencies, channels) and over all families, and the cells' null
+moments, are calibrated together with the correlations between them.
+
+Decision (stated false-alarm rate ``alpha``, default 1 %): a mismatch is
+detected when the omnibus p-value or the family-wise p-value of the largest
+score is below ``alpha / 2`` (Bonferroni over the two), so a recording the
+model explains is called clean with probability at least ``1 - alpha``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayespelvis.diagnose.baseline import Baseline, whiten
+from bayespelvis.diagnose.screen import Screen
+from bayespelvis.frf.noise import eq8_noise
+
+__all__ = ["DEFAULT_ALPHA", "Detection", "NullDraws", "detect", "null_draws"]
+
+#: Stated false-alarm rate of the detection.
+DEFAULT_ALPHA = 0.01
+_CHUNK = 25
+
+
+@dataclass(frozen=True)
+class NullDraws:
+    """Statistics of ``n_boot`` bootstrap draws of Eq. 8 noise at the fit.
+
+    Attributes
+    ----------
+    omnibus : (n_boot,) ndarray
+        ``||(I - P) e||^2``.
+    family_max : dict of str to (n_boot,) ndarray
+        Largest score statistic of each family.
+    overall_max : (n_boot,) ndarray
+        Largest score statistic over every sub-candidate.
+    cell_mean, cell_var : (n_cells,) ndarray
+        Null moments of each map cell's ``sum |e|^2 / g^2``.
+    """
+
+    omnibus: NDArray[np.float64]
+    family_max: dict[str, NDArray[np.float64]]
+    overall_max: NDArray[np.float64]
+    cell_mean: NDArray[np.float64]
+    cell_var: NDArray[np.float64]
+
+    def p_value(self, null: NDArray[np.float64], observed: float) -> float:
+        """``(1 + #{null >= observed}) / (n + 1)``."""
+        return float((1 + np.sum(null >= observed)) / (null.size + 1))
+
+
+def null_draws(
+    base: Baseline,
+    scr: Screen,
+    cells: NDArray[np.intp],
+    n_cells: int,
+    rng: np.random.Generator,
+    n_boot: int = 1000,
+) -> NullDraws:
+    """Simulate the null of the omnibus, the scores and the map cells together (module docstring)."""
+    families = sorted(set(scr.families()))
+    fam_idx = {f: np.array([i for i, c in enumerate(scr.families()) if c == f]) for f in families}
+    one_sided = np.array([c.one_sided for c in scr.candidates])
+    shape = base.data.H.shape
+    omni = np.empty(n_boot)
+    fam_max = {f: np.empty(n_boot) for f in families}
+    overall = np.empty(n_boot)
+    s1 = np.zeros(n_cells)
+    s2 = np.zeros(n_cells)
+    for i0 in range(0, n_boot, _CHUNK):
+        k = min(_CHUNK, n_boot - i0)
+        e = whiten(eq8_noise((k, *shape), base.g, rng), base.sigma)  # (k, 2NF)
+        e -= (e @ base.q) @ base.q.T  # (I - P) e: the residual a noise draw leaves after the refit
+        omni[i0 : i0 + k] = np.sum(e**2, axis=1)
+        z = e @ scr.unit  # (k, n_sub)
+        t = np.where(one_sided, np.maximum(z, 0.0) ** 2, z**2)
+        overall[i0 : i0 + k] = t.max(axis=1)
+        for f in families:
+            fam_max[f][i0 : i0 + k] = t[:, fam_idx[f]].max(axis=1)
+        c = np.stack([np.bincount(cells, weights=0.5 * row**2, minlength=n_cells) for row in e])
+        s1 += c.sum(axis=0)
+        s2 += (c**2).sum(axis=0)
+    mean = s1 / n_boot
+    return NullDraws(omni, fam_max, overall, mean, s2 / n_boot - mean**2)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Whether the recording disagrees with the baseline model.
+
+    Attributes
+    ----------
+    detected : bool
+    p_value : float
+        ``min(2 min(p_omnibus, p_scores), 1)``: the Bonferroni p-value of the decision.
+    p_omnibus : float
+    p_scores : float
+        Family-wise p-value of the largest score statistic.
+    chi2_per_dof : float
+        ``||r||^2 / (2 n_out n_freq - n_free)``.
+    alpha : float
+        Stated false-alarm rate.
+    """
+
+    detected: bool
+    p_value: float
+    p_omnibus: float
+    p_scores: float
+    chi2_per_dof: float
+    alpha: float
+
+
+def detect(base: Baseline, scr: Screen, null: NullDraws, alpha: float = DEFAULT_ALPHA) -> Detection:
+    """The decision of the module docstring from the data's statistics and their bootstrap null."""
+    p_omni = null.p_value(null.omnibus, float(base.residual @ base.residual))
+    p_scores = null.p_value(null.overall_max, float(scr.statistic.max())) if scr.statistic.size else 1.0
+    p = min(1.0, 2.0 * min(p_omni, p_scores))
+    return Detection(bool(p < alpha), p, p_omni, p_scores, base.chi2_per_dof(), alpha)

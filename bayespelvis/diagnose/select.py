@@ -1,0 +1,176 @@
+"""Which physics: refit the leading candidates, weigh them by evidence, keep one only if it explains the misfit.
+
+For each leading family (smallest family-wise score p-value first), the
+extended model (the base model file plus the family's best sub-candidate, its
+held parameters freed) is fitted by its MAP inside the prior box, starting from
+the baseline fit and the one-step estimate of the tested parameter, and its
+Laplace evidence is compared with the baseline's (:mod:`bayespelvis.bayes.evidence`):
+``log B = log Z_candidate - log Z_baseline``.
+
+A candidate is accepted when
+
+* ``log B > LOG_BF_THRESHOLD`` (``log 20 = 3.0``, "strong" on the Kass-Raftery
+  scale); a candidate's Occam factor is its posterior width over its prior
+  width, so doubling the prior width of its ``k`` added parameters (uniform
+  priors) lowers ``log B`` by ``k log 2`` (reported as ``log_bayes_factor_2x``);
+* its refit passes the omnibus test again (the misfit is back to the noise:
+  p-value above ``alpha / 2``), so that a candidate is never named because it
+  absorbed part of a misfit it does not explain.
+
+When no candidate passes, the verdict is ``"unexplained"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayespelvis.bayes.evidence import laplace_log_evidence
+from bayespelvis.bayes.likelihood import FRFLikelihood
+from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
+from bayespelvis.diagnose.baseline import Baseline
+from bayespelvis.diagnose.candidates import SubCandidate
+from bayespelvis.diagnose.screen import Screen, extended_model, extended_theta
+from bayespelvis.errors import BayespelvisError
+from bayespelvis.frf.data import FRFData
+from bayespelvis.model.assembly import PelvisModel
+
+__all__ = ["LOG_BF_THRESHOLD", "Refit", "map_fit", "refit_candidate"]
+
+#: Bayes-factor threshold of acceptance, natural log (20:1, "strong").
+LOG_BF_THRESHOLD = float(np.log(20.0))
+
+
+@dataclass(frozen=True)
+class Refit:
+    """A candidate fitted to the data.
+
+    Attributes
+    ----------
+    candidate : SubCandidate
+    model : PelvisModel
+        The extended model.
+    names : tuple of str
+        Its free parameters.
+    map : MapResult
+    theta : (n_param,) ndarray
+        Full parameter vector of the extended model at the MAP (SI).
+    log_z : float
+        Laplace log-evidence.
+    log_bayes_factor : float
+        Against the baseline.
+    added : dict of str to (float, float)
+        Mean (the MAP) and Laplace SD of each added parameter, SI units.
+    n_added : int
+    log_bayes_factor_savage_dickey : float
+        The Savage-Dickey check of ``log B``: ``log p(psi_0 | M) - log p(psi_0 | D, M)``, the prior over the
+        Laplace-marginal posterior density of the tested parameter at its null (the baseline is the candidate
+        at ``psi_0``, and the other priors are the baseline's), a Gaussian truncated to the prior's support.
+    at_prior_bound : tuple of str
+        Added parameters whose MAP sits on a bound of their prior (their Laplace SD is then no interval).
+    """
+
+    candidate: SubCandidate
+    model: PelvisModel
+    names: tuple[str, ...]
+    map: MapResult
+    theta: NDArray[np.float64]
+    log_z: float
+    log_bayes_factor: float
+    added: dict[str, tuple[float, float]] = field(default_factory=dict)
+    n_added: int = 0
+    log_bayes_factor_savage_dickey: float = float("nan")
+    at_prior_bound: tuple[str, ...] = ()
+
+    @property
+    def log_bayes_factor_2x(self) -> float:
+        """``log B`` with the prior width of every added parameter doubled (uniform priors: ``- k log 2``)."""
+        return self.log_bayes_factor - self.n_added * float(np.log(2.0))
+
+
+def _clip_into(post: Posterior, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    assert post.prior is not None
+    lo, hi = post.prior.lower, post.prior.upper
+    span = np.where(np.isfinite(hi - lo), hi - lo, np.abs(theta) + 1.0)
+    return np.asarray(np.clip(theta, lo + 1e-6 * span, hi - 1e-6 * span))
+
+
+def map_fit(
+    model: PelvisModel, data: FRFData, names: tuple[str, ...], theta: NDArray[np.float64], g: float
+) -> tuple[Posterior, MapResult, NDArray[np.float64]]:
+    """MAP of ``names`` from ``theta`` (full vector, clipped into the prior), the Gaussian likelihood with ``g``.
+
+    Returns the posterior, the MAP and the full parameter vector at the MAP.
+    """
+    lik = FRFLikelihood(model, data, names, fixed=theta, g=g, require_all_outputs=False)
+    post = Posterior(lik)
+    idx = model.parameters.indices(names)
+    res = find_map(post, _clip_into(post, theta[idx]), max_nfev=400)
+    full = theta.copy()
+    full[idx] = res.theta
+    return post, res, full
+
+
+def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float) -> Refit:
+    """Fit sub-candidate ``index`` of the screen (its held parameters freed) and weigh it against the baseline."""
+    cand: SubCandidate = scr.candidates[index]
+    model = extended_model(base.model, cand)
+    added = tuple(n for n in model.parameters.names if n not in base.model.parameters.names)
+    names = (*base.names, *added)
+    post, res, full = map_fit(model, base.data, names, _start(base, scr, index, model, names), base.g)
+    log_z = laplace_log_evidence(post, res).log_z
+    sd = res.sd * post.scale  # physical units
+    info = {n: (float(full[model.parameters.index(n)]), float(sd[names.index(n)])) for n in added}
+    assert post.prior is not None
+    span = post.prior.upper - post.prior.lower
+    near = (res.theta - post.prior.lower <= 1e-6 * span) | (post.prior.upper - res.theta <= 1e-6 * span)
+    at_bound = tuple(n for n in added if near[names.index(n)])
+    sd_check = _savage_dickey(post, res, names.index(cand.parameter), cand.null_value)
+    return Refit(
+        cand, model, names, res, full, float(log_z), float(log_z - base_log_z), info, len(added), sd_check, at_bound
+    )
+
+
+def _start(base: Baseline, scr: Screen, index: int, model: PelvisModel, names: tuple[str, ...]) -> NDArray[np.float64]:
+    """The better (by log posterior) of two starts: the baseline with the one-step estimate, and the extended
+    model's own global search (its equation-error start solves a mass or a stiffness linearly: when the baseline
+    absorbed the missing physics, e.g. f_k beyond its prior, the one-step start is far from the optimum)."""
+    from bayespelvis.update.search import fit
+
+    cand = scr.candidates[index]
+    one_step = extended_theta(model, base.theta, base.model, cand)
+    one_step[model.parameters.index(cand.parameter)] = scr.psi_one_step[index]
+    starts = [one_step]
+    try:
+        starts.append(fit(model, base.data, names, n_starts=0, rng=np.random.default_rng(0), fixed=one_step).theta)
+    except BayespelvisError:  # no equation-error start for this model: the one-step start alone
+        pass
+    lik = FRFLikelihood(model, base.data, names, fixed=one_step, g=base.g, require_all_outputs=False)
+    post = Posterior(lik)
+    idx = model.parameters.indices(names)
+    scores = [float(post.log_prob(post.to_x(_clip_into(post, t[idx])))) for t in starts]
+    return starts[int(np.argmax(scores))]
+
+
+def _savage_dickey(post: Posterior, res: MapResult, i: int, null: float) -> float:
+    """``log p(psi_0) - log p(psi_0 | D)`` with the Laplace marginal truncated to the prior's support."""
+    from scipy import stats
+
+    assert post.prior is not None
+    lo, hi = float(post.prior.lower[i]), float(post.prior.upper[i])
+    mean, sd = float(res.theta[i]), float(res.sd[i] * post.scale[i])
+    if not sd > 0:
+        return float("nan")
+    mass = stats.norm.cdf(hi, mean, sd) - stats.norm.cdf(lo, mean, sd)
+    log_post = stats.norm.logpdf(null, mean, sd) - np.log(max(mass, 1e-300))
+    return float(_log_density_at(post, i, null) - log_post)
+
+
+def _log_density_at(post: Posterior, i: int, value: float) -> float:
+    """Log prior density of parameter ``i`` alone at ``value`` (its factor of the independent prior)."""
+    assert post.prior is not None
+    p = post.prior
+    sub = type(p)((p.names[i],), (p.kinds[i],), p.a[i : i + 1], p.b[i : i + 1], p.lower[i : i + 1], p.upper[i : i + 1])
+    return float(sub.log_pdf(np.array([value])))

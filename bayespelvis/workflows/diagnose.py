@@ -1,0 +1,346 @@
+"""``diagnose``: is something missing, where, which physics, and does adding it explain the recording?
+
+Composes :mod:`bayespelvis.diagnose` with the updating search and the identification tools:
+
+1. lines: at most ``max_lines`` lines of the recording (every k-th; the 0.05 Hz
+   recording's 11001 lines -> every 20th, 551 lines at 1 Hz), stated in the result;
+2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
+   consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
+3. the baseline fit: the global search of the model's default version;
+4. rounds (at most ``max_rounds``): screen every candidate, simulate the null,
+   detect; if detected, refit the leading families, accept the best by
+   evidence if it explains the misfit, and start again from the extended model;
+5. modes: the model's modes at the first and the last fit against the modes the
+   identification tools find in the recording (frequency, damping, MAC).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayespelvis.bayes.likelihood import match_outputs
+from bayespelvis.diagnose.baseline import Baseline, baseline_state
+from bayespelvis.diagnose.candidates import FAMILIES, library
+from bayespelvis.diagnose.consistency import Consistency, consistency_test
+from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws
+from bayespelvis.diagnose.localize import ResidualMap, cell_index, modal_bands, residual_map
+from bayespelvis.diagnose.screen import Screen, screen
+from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit, map_fit, refit_candidate
+from bayespelvis.errors import DataError
+from bayespelvis.frf.data import FRFData
+from bayespelvis.model.assembly import PelvisModel
+
+__all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
+
+
+@dataclass(frozen=True)
+class DiagnoseSettings:
+    """Settings of :func:`diagnose` (the defaults are the ones the docs validate).
+
+    Attributes
+    ----------
+    max_lines : int
+        Lines used for the fits and tests (every k-th line of the recording).
+    n_boot : int
+        Bootstrap draws of the null.
+    alpha : float
+        Stated false-alarm rate of the detection.
+    q : float
+        False-discovery rate of the residual map.
+    max_rounds : int
+        Candidates added one after another at most.
+    n_refit : int
+        Leading families refitted per round.
+    seed : int
+    identify : bool
+        Compare the model's modes with the modes identified in the recording.
+    """
+
+    max_lines: int = 600
+    n_boot: int = 1000
+    alpha: float = DEFAULT_ALPHA
+    q: float = 0.05
+    max_rounds: int = 2
+    n_refit: int = 3
+    seed: int = 0
+    identify: bool = True
+
+
+@dataclass(frozen=True)
+class Round:
+    """One screen-detect-select round at one fit."""
+
+    baseline: Baseline
+    screen: Screen
+    null: NullDraws
+    detection: Detection
+    map: ResidualMap
+    family_p: dict[str, float]
+    refits: tuple[Refit, ...] = ()
+    accepted: Refit | None = None
+    log_z: float = float("nan")
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What :func:`diagnose` found (``to_json`` gives the ``--json`` object)."""
+
+    consistency: Consistency
+    rounds: tuple[Round, ...]
+    verdict: str
+    found: tuple[str, ...]
+    g: float
+    g_source: str
+    lines: int
+    final: Baseline
+    modes: dict[str, Any] = field(default_factory=dict)
+    final_map: ResidualMap | None = None  # the map at the final fit (the report's "after")
+
+    def to_json(self) -> dict[str, Any]:
+        """The object of ``bayespelvis diagnose --json`` (SI units)."""
+        first = self.rounds[0]
+        cands = []
+        refits = {r.candidate.family: r for rd in self.rounds[:1] for r in rd.refits}
+        for fam in FAMILIES:
+            if fam not in first.family_p:
+                continue
+            r = refits.get(fam)
+            cands.append(
+                {
+                    "name": fam,
+                    "score_p_value": first.family_p[fam],
+                    "where": first.screen.candidates[first.screen.best_of(fam)].label,
+                    "log_bayes_factor": None if r is None else r.log_bayes_factor,
+                    "log_bayes_factor_2x_prior": None if r is None else r.log_bayes_factor_2x,
+                    "log_bayes_factor_savage_dickey": None
+                    if r is None
+                    else _nan_none(r.log_bayes_factor_savage_dickey),
+                    "parameters": {}
+                    if r is None
+                    else {
+                        n: {"mean": m, "sd": s, "at_prior_bound": n in r.at_prior_bound}
+                        for n, (m, s) in r.added.items()
+                    },
+                    "refit_converged": None if r is None else bool(r.map.success),
+                }
+            )
+        return {
+            "mismatch": {
+                "detected": first.detection.detected,
+                "p_value": first.detection.p_value,
+                "p_omnibus": first.detection.p_omnibus,
+                "p_scores": first.detection.p_scores,
+                "channels": list(first.map.hot_channels()),
+                "bands_hz": first.map.hot_bands_hz(),
+                "consistency_p_value": _nan_none(self.consistency.p_value),
+                "consistency_worst_channel": self._worst_channel(),
+            },
+            "missing_physics": self.verdict,
+            "found": list(self.found),
+            "candidates": cands,
+            "bayes_factor_threshold": {"log": LOG_BF_THRESHOLD, "doubled_prior_width": "log B - k log 2"},
+            "improvement": {
+                "chi2_per_dof_before": first.baseline.chi2_per_dof(),
+                "chi2_per_dof_after": self.final.chi2_per_dof(),
+                "remaining_misfit": bool(self.rounds[-1].detection.detected and self.rounds[-1].accepted is None),
+            },
+            "noise_g": self.g,
+            "noise_g_source": self.g_source,
+            "lines": self.lines,
+            "alpha": first.detection.alpha,
+            "modes": self.modes,
+        }
+
+    def _worst_channel(self) -> str | None:
+        c = self.consistency
+        if not c.available or not (c.p_value < self.rounds[0].detection.alpha):
+            return None
+        return str(self.final.data.labels[c.worst_channel])
+
+
+def _nan_none(x: float) -> float | None:
+    return None if not np.isfinite(x) else float(x)
+
+
+def select_lines(data: FRFData, max_lines: int) -> FRFData:
+    """Every k-th line so that at most ``max_lines`` remain (the data when it is short)."""
+    n = data.frequency_hz.size
+    if n <= max_lines:
+        return data
+    keep = np.arange(0, n, int(np.ceil(n / max_lines)))
+    return replace(data, frequency_hz=data.frequency_hz[keep], H=data.H[:, keep])
+
+
+def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tuple[Consistency, float, str]:
+    rows = match_outputs(model, data, require_all=True)
+    cons = consistency_test(
+        model.output_map[rows], data.H, data.noise_g, np.random.default_rng(settings.seed), n_boot=300
+    )
+    if data.noise_g is not None:
+        return cons, float(data.noise_g), "file"
+    if not cons.available:
+        raise DataError(
+            "the recording carries no noise amplitude (UFF ID line 'g=') and its outputs do not over-determine the"
+            " model's dofs, so the noise cannot be estimated without the misfit; give the file's g"
+        )
+    return cons, cons.g_estimate, "consistency combinations"
+
+
+def _round(
+    model: PelvisModel, data: FRFData, theta: NDArray[np.float64], names: tuple[str, ...], g: float, s: DiagnoseSettings
+) -> Round:
+    base = baseline_state(model, data, theta, names, g)
+    scr = screen(base, library(model))
+    bands = modal_bands(model, theta, data.frequency_hz)
+    n_cells = base.data.n_out * len(bands.labels)
+    cells = cell_index(base.data.n_out, data.frequency_hz.size, bands)
+    null = null_draws(base, scr, cells, n_cells, np.random.default_rng(s.seed + 1), s.n_boot)
+    det = detect(base, scr, null, s.alpha)
+    stat = np.bincount(cells, weights=0.5 * base.residual**2, minlength=n_cells)
+    labels = tuple(base.data.labels)
+    rmap = residual_map(labels, bands, stat, null.cell_mean, null.cell_var, s.q)
+    family_p = {f: null.p_value(null.family_max[f], float(scr.statistic[scr.best_of(f)])) for f in null.family_max}
+    return Round(base, scr, null, det, rmap, family_p)
+
+
+def _explains(refit: Refit, data: FRFData, g: float, s: DiagnoseSettings) -> tuple[bool, Baseline]:
+    """Whether the refit's misfit is back to the noise (omnibus p above alpha / 2)."""
+    after = baseline_state(refit.model, data, refit.theta, refit.names, g)
+    omni = np.empty(s.n_boot)
+    rng = np.random.default_rng(s.seed + 2)
+    from bayespelvis.diagnose.baseline import whiten
+    from bayespelvis.frf.noise import eq8_noise
+
+    for i0 in range(0, s.n_boot, 50):
+        k = min(50, s.n_boot - i0)
+        e = whiten(eq8_noise((k, *after.data.H.shape), g, rng), after.sigma)
+        e -= (e @ after.q) @ after.q.T
+        omni[i0 : i0 + k] = np.sum(e**2, axis=1)
+    stat = float(after.residual @ after.residual)
+    p = float((1 + np.sum(omni >= stat)) / (s.n_boot + 1))
+    return p > s.alpha / 2, after
+
+
+def _select(rd: Round, data: FRFData, g: float, s: DiagnoseSettings) -> tuple[Round, Baseline | None]:
+    ranked = sorted(rd.family_p, key=lambda f: (rd.family_p[f], -rd.screen.statistic[rd.screen.best_of(f)]))
+    leading = [f for f in ranked if rd.family_p[f] < s.alpha / 2][: s.n_refit] or ranked[:1]
+    base = rd.baseline
+    post, res, _ = map_fit(base.model, base.data, base.names, base.theta, g)
+    from bayespelvis.bayes.evidence import laplace_log_evidence
+
+    log_z = laplace_log_evidence(post, res).log_z
+    refits = tuple(refit_candidate(base, rd.screen, rd.screen.best_of(f), log_z) for f in leading)
+    for r in sorted(refits, key=lambda r: -r.log_bayes_factor):
+        if r.log_bayes_factor <= LOG_BF_THRESHOLD:
+            break
+        ok, after = _explains(r, data, g, s)
+        if ok:
+            return replace(rd, refits=refits, accepted=r, log_z=log_z), after
+    return replace(rd, refits=refits, log_z=log_z), None
+
+
+def diagnose(
+    model: PelvisModel,
+    recording: FRFData,
+    settings: DiagnoseSettings | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Diagnosis:
+    """Diagnose a recording against a model (module docstring).
+
+    Parameters
+    ----------
+    model : PelvisModel
+    recording : FRFData
+        The recorded FRFs, every output of the model (any FRF kind; converted to receptance).
+    settings : DiagnoseSettings, optional
+    progress : callable, optional
+        Called with a short message at each step.
+
+    Raises
+    ------
+    DataError
+        If the recording misses an output of the model or has no usable noise level.
+    """
+    from bayespelvis.update.search import fit
+
+    s = DiagnoseSettings() if settings is None else settings
+    say = progress or (lambda _msg: None)
+    rec = recording if recording.kind == "receptance" else recording.as_kind("receptance")
+    consistency, g, g_source = _noise(model, rec, s)
+    data = select_lines(rec, s.max_lines)
+    say(f"baseline fit of {model.spec.name} on {data.frequency_hz.size} lines")
+    names = model.free_parameters()
+    theta = fit(model, data, names, rng=np.random.default_rng(s.seed)).theta
+    rounds: list[Round] = []
+    found: list[str] = []
+    current, final = model, None
+    for k in range(s.max_rounds):
+        say(f"round {k + 1}: screening candidates and simulating the null")
+        rd = _round(current, data, theta, names, g, s)
+        if not rd.detection.detected:
+            rounds.append(rd)
+            final = rd.baseline
+            break
+        say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
+        rd, after = _select(rd, data, g, s)
+        rounds.append(rd)
+        if rd.accepted is None:
+            final = rd.baseline
+            break
+        found.append(rd.accepted.candidate.family)
+        current, theta, names, final = rd.accepted.model, rd.accepted.theta, rd.accepted.names, after
+    assert final is not None
+    verdict = found[0] if found else ("none" if not rounds[0].detection.detected else "unexplained")
+    if s.identify:
+        say("identifying the recording's modes and comparing them with the model's")
+    modes = _modes(model, rounds[0].baseline, final, rec) if s.identify else {}
+    if rounds[-1].accepted is None:  # the last round's fit is the final one
+        final_map = rounds[-1].map
+    else:  # the last round added a candidate: the map of its fit, as a next round would compute it
+        say("residual map of the final fit")
+        final_map = _round(current, data, theta, names, g, s).map
+    return Diagnosis(
+        consistency, tuple(rounds), verdict, tuple(found), g, g_source, data.frequency_hz.size, final, modes, final_map
+    )
+
+
+def _model_modes(base: Baseline) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    from bayespelvis.modal.exact import exact_poles
+    from bayespelvis.modal.fixed_point import fixed_point_modes
+
+    if base.model.polynomial:
+        ex = exact_poles(base.model, base.theta)
+        return ex.upper, ex.residues[base.rows][:, : ex.n_modes]
+    fp = fixed_point_modes(base.model, base.theta)
+    return fp.poles, fp.shapes_out[base.rows]
+
+
+def _modes(model: PelvisModel, before: Baseline, after: Baseline, rec: FRFData) -> dict[str, Any]:
+    """Per mode: the model's frequency and damping before and after against the identified ones, with MAC."""
+    from bayespelvis.identify import polymax
+    from bayespelvis.identify.evaluation import Truth, compare
+
+    ident = polymax(rec)
+    out: dict[str, Any] = {"identified": int(ident.frequency_hz.size), "before": [], "after": []}
+    for key, base in (("before", before), ("after", after)):
+        poles, shapes = _model_modes(base)
+        cmp = compare(ident, Truth(key, poles, shapes))
+        fr = np.abs(poles) / (2 * np.pi)
+        z = -poles.real / np.abs(poles)
+        for r in range(poles.size):
+            out[key].append(
+                {
+                    "mode": r + 1,
+                    "model_frequency_hz": float(fr[r]),
+                    "model_damping_ratio": float(z[r]),
+                    "frequency_model_minus_identified_pct": _nan_none(-float(cmp.frequency_error_pct[r])),
+                    "damping_model_minus_identified_pct": _nan_none(-float(cmp.damping_error_pct[r])),
+                    "mac": _nan_none(float(cmp.mac[r])),
+                }
+            )
+    return out

@@ -1,0 +1,140 @@
+"""The statistics of diagnose against independent truths: null spaces, Eq. 8 calibration, scores, FDR."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from scipy import stats
+
+from bayespelvis.diagnose.baseline import baseline_state, whiten
+from bayespelvis.diagnose.candidates import FAMILIES, library
+from bayespelvis.diagnose.consistency import consistency_test, null_space
+from bayespelvis.diagnose.detect import detect, null_draws
+from bayespelvis.diagnose.localize import benjamini_hochberg, cell_index, modal_bands, mode_bands
+from bayespelvis.diagnose.screen import extended_model, extended_theta, screen
+from bayespelvis.frf.data import simulate
+from bayespelvis.frf.grids import FrequencyGrid
+from bayespelvis.frf.synthesis import frf_direct
+from tests.conftest import specimen
+
+LINES = FrequencyGrid.from_array(np.arange(0.0, 551.0, 4.0), "4 Hz")  # 138 lines: fast, every test statistic valid
+
+
+@pytest.fixture(scope="module")
+def truth(model):
+    return specimen(model, 7, seed=31)
+
+
+@pytest.fixture(scope="module")
+def clean(model, truth):
+    return simulate(model, truth, LINES, noise=True, rng=np.random.default_rng(5))
+
+
+def _linearised_baseline(model, data, theta):
+    """The fit to first order: the residual at the truth with the Jacobian's span projected out."""
+    base = baseline_state(model, data, theta, model.free_parameters("B"), data.noise_g)
+    return replace(base, residual=base.project_out(base.residual))
+
+
+def test_null_space_holds_what_no_structure_excites(model):
+    n = null_space(model.output_map)
+    assert n.shape == (28, 10)  # 28 outputs of 18 rigid-body dofs
+    assert_allclose(n.T @ n, np.eye(10), atol=1e-12)
+    assert_allclose(n.T @ model.output_map, 0.0, atol=1e-12)
+
+
+def test_consistency_gives_g_and_finds_a_wrong_channel(model, truth):
+    rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(2))
+    h = rec.H[:, ::10]
+    rng = np.random.default_rng(0)
+    ok = consistency_test(model.output_map, h, rec.noise_g, rng, n_boot=300)
+    assert_allclose(ok.g_estimate, rec.noise_g, rtol=0.02)  # 10 combinations x 1101 lines: SE 1 %
+    assert ok.p_value > 0.01
+    delayed = h * np.exp(-1j * 2 * np.pi * rec.frequency_hz[::10] * 3e-4)  # a delay common to every channel
+    assert consistency_test(model.output_map, delayed, rec.noise_g, rng, n_boot=300).p_value > 0.01
+    bad = h.copy()
+    bad[11] *= 1.01  # a 1 % gain error on one channel
+    res = consistency_test(model.output_map, bad, rec.noise_g, rng, n_boot=300)
+    assert res.p_value < 0.01 and res.worst_channel == 11
+
+
+def test_omnibus_and_scores_are_calibrated_for_eq8_noise(model, truth):
+    """Clean recordings: the detection p-values are uniform (KS), so the stated false-alarm rate holds."""
+    subs = [c for c in library(model) if c.family != "attached_resonator"][:12]
+    p_omni, p_det = [], []
+    for seed in range(24):
+        data = simulate(model, truth, LINES, noise=True, rng=np.random.default_rng(100 + seed))
+        base = _linearised_baseline(model, data, truth)
+        scr = screen(base, subs)
+        bands = modal_bands(model, truth, data.frequency_hz)
+        cells = cell_index(28, data.frequency_hz.size, bands)
+        nd = null_draws(base, scr, cells, 28 * len(bands.labels), np.random.default_rng(seed), n_boot=300)
+        det = detect(base, scr, nd)
+        p_omni.append(det.p_omnibus)
+        p_det.append(det.p_value)
+        if seed == 0:
+            assert_allclose(nd.omnibus.mean(), base.dof, rtol=0.01)  # E ||(I - P) e||^2 = 2NF - p
+            # Eq. 8: the whitened |e|^2 / (g^2 / 2) = 2 n_n^2 per complex residual (chi^2_1 scaled by 2): variance
+            # 8 per residual, twice a circular Gaussian's 4 (chi^2_2); 300 draws give the variance to ~8 %
+            assert_allclose(nd.omnibus.var(), 8 * base.data.H.size, rtol=0.25)
+    assert stats.kstest(p_omni, "uniform").pvalue > 0.01
+    assert np.mean(np.array(p_det) < 0.05) < 0.25  # conservative (Bonferroni over two): at most ~5 % expected
+
+
+def test_score_of_a_small_effect_is_the_likelihood_ratio_of_the_refit(model, truth):
+    """In the linear regime z^2 equals 2 x the log-likelihood gain of refitting with the candidate."""
+    from bayespelvis.diagnose.select import map_fit
+
+    cand = next(c for c in library(model) if c.family == "sensor_mass")
+    ext = extended_model(model, cand)
+    t_ext = extended_theta(ext, truth, model, cand)
+    t_ext[ext.parameters.index("m_sensor")] = 3e-5  # ~11 SD of the score on these 138 lines
+    data = simulate(ext, t_ext, LINES, noise=True, rng=np.random.default_rng(9))
+    names = model.free_parameters("B")
+    _, res0, full0 = map_fit(model, data, names, truth, data.noise_g)
+    base = baseline_state(model, data, full0, names, data.noise_g)
+    scr = screen(base, [cand])
+    _, res1, _ = map_fit(ext, data, (*names, "m_sensor"), t_ext, data.noise_g)
+    lr = 2 * (res1.log_prob - res0.log_prob)  # flat priors inside the box: the log-likelihood gain
+    assert scr.z[0] > 5
+    assert_allclose(scr.z[0] ** 2, lr, rtol=0.1)  # equal to first order; measured 106 against 114 at z ~ 10
+    assert_allclose(scr.psi_one_step[0], 3e-5, rtol=0.3)  # within a few of its SDs (9 %) of the truth
+
+
+def test_signature_is_the_derivative_of_the_extended_model(model, truth, clean):
+    base = baseline_state(model, clean, truth, model.free_parameters("B"), clean.noise_g)
+    for cand in [c for c in library(model) if c.family in ("support_stiffness", "time_delay")][:2]:
+        ext = extended_model(model, cand)
+        t = extended_theta(ext, truth, model, cand)
+        i = ext.parameters.index(cand.parameter)
+        step = 1e-7 * (ext.parameters.nominal[i] or 1e-4)  # a support of 9 springs at 1e4 N/m moves mode 1 by ~50 %
+        tp, tm = t.copy(), t.copy()
+        tp[i] += step
+        tm[i] -= step
+        fd = whiten((frf_direct(ext, tp, clean.omega) - frf_direct(ext, tm, clean.omega)) / (2 * step), base.sigma)
+        scr = screen(base, [cand])
+        assert_allclose(scr.norm[0], np.linalg.norm(base.project_out(fd)), rtol=1e-4)
+
+
+def test_benjamini_hochberg_matches_the_step_up_rule():
+    p = np.array([0.001, 0.008, 0.039, 0.041, 0.042, 0.06, 0.074, 0.205, 0.212, 0.216])
+    # step-up at q = 0.05, m = 10: the largest k with p_(k) <= 0.005 k is k = 2
+    assert benjamini_hochberg(p, 0.05).tolist() == [True, True] + [False] * 8
+    assert benjamini_hochberg(p, 0.2).sum() == 7  # q = 0.2: p_(7) = 0.074 <= 0.14, p_(8..10) > 0.16, 0.18, 0.2
+    assert not benjamini_hochberg(np.full(5, 0.9), 0.05).any()
+
+
+def test_mode_bands_cover_the_axis_and_keep_narrow_modes():
+    f = np.arange(0.0, 101.0)
+    b = mode_bands(f, np.array([20.0, 50.2, 50.4]), np.array([0.01, 0.005, 0.005]))
+    assert b.line_band.shape == f.shape and b.line_band.min() == 0
+    assert "modes 2-3" in b.labels and b.labels[0] == "gap"
+    assert np.all(np.diff(b.line_band) >= 0)
+
+
+def test_library_names_the_issue_families(model):
+    fams = {c.family for c in library(model)}
+    assert fams == set(FAMILIES)

@@ -1,0 +1,108 @@
+"""diagnose end to end on specimens with concealed effects: named, estimated, the misfit explained; clean is clean."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bayespelvis.diagnose.baseline import baseline_state
+from bayespelvis.diagnose.candidates import library
+from bayespelvis.diagnose.detect import null_draws
+from bayespelvis.diagnose.localize import cell_index, modal_bands
+from bayespelvis.diagnose.screen import extended_model, extended_theta, screen
+from bayespelvis.frf.data import simulate
+from bayespelvis.frf.noise import eq8_noise, noise_scale
+from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose, select_lines
+from tests.conftest import specimen
+
+FAST = DiagnoseSettings(max_lines=120, n_boot=400, identify=False)  # a fast subset; the defaults: docs/diagnose.md
+
+
+@pytest.fixture(scope="module")
+def truth(model):
+    return specimen(model, 7, seed=41)
+
+
+def _threshold(model, truth, family: str) -> tuple[object, float]:
+    """The family's best sub-candidate at a clean recording and its detection threshold z_crit / norm."""
+    rec = select_lines(simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(77)), FAST.max_lines)
+    base = baseline_state(model, rec, truth, model.free_parameters(), rec.noise_g)
+    base = type(base)(**{**base.__dict__, "residual": base.project_out(base.residual)})
+    subs = [c for c in library(model) if c.family == family]
+    scr = screen(base, subs)
+    bands = modal_bands(model, truth, rec.frequency_hz)
+    cells = cell_index(28, rec.frequency_hz.size, bands)
+    nd = null_draws(base, screen(base, library(model)), cells, 28 * len(bands.labels), np.random.default_rng(1), 400)
+    z_crit = float(np.sqrt(np.quantile(nd.overall_max, 1 - FAST.alpha / 2)))
+    i = int(np.argmax(scr.norm))
+    return subs[i], z_crit / float(scr.norm[i])
+
+
+def test_clean_recording_is_clean(model, truth):
+    rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(3))
+    d = diagnose(model, rec, FAST)
+    out = d.to_json()
+    assert out["missing_physics"] == "none" and not out["mismatch"]["detected"]
+    assert 0.9 < out["improvement"]["chi2_per_dof_before"] < 1.1
+
+
+def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, truth):
+    cand, thr = _threshold(model, truth, "sensor_mass")
+    ext = extended_model(model, cand)
+    t = extended_theta(ext, truth, model, cand)
+    t[ext.parameters.index("m_sensor")] = 3 * thr
+    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    out = diagnose(model, rec, FAST).to_json()
+    print(f"threshold {thr * 1e6:.3f} mg; concealed {3 * thr * 1e6:.3f} mg: {out['missing_physics']}")
+    assert out["missing_physics"] == "sensor_mass"
+    est = next(c for c in out["candidates"] if c["name"] == "sensor_mass")["parameters"]["m_sensor"]
+    assert abs(est["mean"] - 3 * thr) < 3 * est["sd"]  # the 99.7 % interval holds the truth
+    assert out["improvement"]["chi2_per_dof_after"] < 1.05
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", ["support_stiffness", "structural_damping", "time_delay", "channel_gain"])
+def test_each_candidate_at_three_times_its_threshold_is_named(model, truth, family):
+    cand, thr = _threshold(model, truth, family)
+    ext = extended_model(model, cand)
+    t = extended_theta(ext, truth, model, cand)
+    t[ext.parameters.index(cand.parameter)] = cand.null_value + 3 * thr
+    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(5))
+    out = diagnose(model, rec, FAST).to_json()
+    assert out["missing_physics"] == family, out["candidates"]
+
+
+def test_an_effect_outside_the_library_is_unexplained_and_located(model, truth):
+    """A sensor whose x axis is rotated 3 degrees toward y: no candidate may be named; the channel is found."""
+    from dataclasses import replace
+
+    clean = simulate(model, truth, "modal")
+    labels = [c.label for c in model.outputs]
+    ix, iy = labels.index("sacrum.p1.x"), labels.index("sacrum.p1.y")
+    h = clean.H.copy()
+    a = np.deg2rad(3.0)
+    h[ix] = np.cos(a) * clean.H[ix] + np.sin(a) * clean.H[iy]
+    g = noise_scale(clean.H)
+    rec = replace(clean, H=h + eq8_noise(h.shape, g, np.random.default_rng(1)), noise_g=g)
+    out = diagnose(model, rec, FAST).to_json()
+    assert out["missing_physics"] == "unexplained" and out["found"] == []
+    assert out["mismatch"]["consistency_worst_channel"] == "sacrum.p1.x"  # the measurement chain, not the structure
+    assert out["improvement"]["remaining_misfit"]
+
+
+@pytest.mark.slow
+def test_two_effects_are_both_found_or_the_rest_reported(model, truth):
+    cand, thr = _threshold(model, truth, "sensor_mass")
+    delay, thr_d = _threshold(model, truth, "time_delay")
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import extended, merge_raw
+
+    both = build_model(extended(model.spec, merge_raw(cand.fragment, delay.fragment)))
+    t = both.parameters.nominal.copy()
+    t[both.parameters.indices(model.parameters.names)] = truth
+    t[both.parameters.index("m_sensor")] = 10 * thr
+    t[both.parameters.index("tau")] = 5 * thr_d
+    rec = simulate(both, t, "modal", noise=True, rng=np.random.default_rng(6))
+    out = diagnose(model, rec, FAST).to_json()
+    assert out["missing_physics"] == "sensor_mass"  # the stronger one first
+    assert out["found"] == ["sensor_mass", "time_delay"] or out["improvement"]["remaining_misfit"]
