@@ -18,12 +18,11 @@ Phases (one JSON per recording under ``OUT/runs``; a rerun skips what is there, 
 3. *default*: a few recordings with the default settings (global search with its Latin-hypercube starts,
    ``DiagnoseSettings()``), to compare with the reduced settings of the bulk.
 
-The bulk uses reduced settings (``--max-lines``, ``--n-boot``, ``identify=False``) and, for the baseline fit, one
-local fit of Eq. 6 started at the specimen's own parameters (``update.local.local_fit``) instead of the global
-search (``update.search.fit``: equation-error start, refinements, 4 Latin-hypercube starts), a tenth of the time:
-the bulk measures the tests at the optimum, the default-settings recordings the whole tool. (The equation-error
-start with a single refinement, ``n_starts=0, refine=1``, is *not* enough: it stopped at chi2/dof = 2.6-3.5 on
-case 1-2 specimens.) ``OUT/summary.json`` and ``OUT/summary.md`` hold the tables of ``docs/diagnose.md``.
+The bulk uses reduced settings (``--max-lines``, ``--n-boot``, ``identify=False``) with the tool's own baseline fit
+(``update.search.fit``, the global search). ``--fit oracle`` replaces that fit by one local fit of Eq. 6 started at
+the specimen's own parameters (``update.local.local_fit``): the tests at the optimum, without the search (used to
+tell a failed search from a miscalibrated test). ``OUT/summary.json`` and ``OUT/summary.md`` hold the tables of
+``docs/diagnose.md``.
 
 Run: ``python analysis/diagnose_benchmark.py --out /tmp/diagbench --workers 2`` (``--summary-only`` rebuilds the
 tables from the runs on disk).
@@ -226,14 +225,15 @@ def _outside(effect: str, theta: Any, factor: float, rng: np.random.Generator) -
     return _noisy(clean, h, factor, rng), info
 
 
-def _oracle_fit(truth: Any, model: Any, data: Any, names: Any, rng: Any = None) -> Any:
-    """The bulk's baseline fit: one local fit of Eq. 6 started at the specimen's own parameters (the truth)."""
+def _oracle_fit(truth: Any, model: Any, data: Any, names: Any, rng: Any = None, **options: Any) -> Any:
+    """One local fit started at the specimen's own parameters (the truth); ``weights`` of the tool's call kept."""
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
 
     if len(truth) != model.parameters.names.__len__():
         raise ValueError("the oracle start needs the plain model's parameter vector")
-    cost = UpdateCost(model, data, names, fixed=truth)
+    weights = options.get("weights")
+    cost = UpdateCost(model, data, names, fixed=truth, **({} if weights is None else {"weights": weights}))
     return local_fit(cost, cost.clip(cost.x_of(truth)))
 
 
@@ -269,7 +269,7 @@ def _thresholds(diag: Any) -> dict[str, Any]:
     return out
 
 
-def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int) -> dict[str, Any]:
+def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit: str = "search") -> dict[str, Any]:
     """Simulate, diagnose and store one recording."""
     import bayespelvis.update.search as search
     from bayespelvis.frf.data import simulate
@@ -313,10 +313,14 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int) -> d
     else:
         data, info = _outside(job["effect"], theta, factor, rng)
         rec["effect_detail"] = info
+    oracle = fit == "oracle" and not default
+    search.fit = functools.partial(_oracle_fit, theta) if oracle else search._bench_full_fit  # type: ignore
     settings_dict = {
         k: getattr(settings, k) for k in ("max_lines", "n_boot", "alpha", "max_rounds", "n_refit", "identify")
     }
-    rec["settings"] = dict(settings_dict, fit="global search (default)" if default else "local fit from the truth")
+    rec["settings"] = dict(
+        settings_dict, fit="local fit from the truth" if oracle else "update.search.fit (the tool's own)"
+    )
     t0 = time.time()
     c0 = time.process_time()
     diag = diagnose(model, data, settings)
@@ -496,12 +500,12 @@ def summarize(out: Path) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------------- driver
-def _run_all(jobs: list[dict[str, Any]], out: Path, workers: int, max_lines: int, n_boot: int) -> None:
+def _run_all(jobs: list[dict[str, Any]], out: Path, workers: int, max_lines: int, n_boot: int, fit: str) -> None:
     todo = [j for j in jobs if not (out / "runs" / f"{j['id']}.json").exists()]
     if not todo:
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futs = {pool.submit(run_job, j, str(out), max_lines, n_boot): j for j in todo}
+        futs = {pool.submit(run_job, j, str(out), max_lines, n_boot, fit): j for j in todo}
         for f in as_completed(futs):
             j = futs[f]
             try:
@@ -527,6 +531,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--n-boot", type=int, default=400)
     ap.add_argument("--phases", default="1,2,3")
     ap.add_argument("--summary-only", action="store_true")
+    ap.add_argument("--fit", choices=("search", "oracle"), default="search", help="baseline fit of the bulk")
+    ap.add_argument("--only", nargs="*", help="run only these recording ids")
     a = ap.parse_args(argv)
     if a.n_clean < 14:
         raise SystemExit("--n-clean must be >= 14 (one threshold recording per case and noise level)")
@@ -536,7 +542,14 @@ def main(argv: list[str] | None = None) -> None:
         phases = {"1": phase1, "2": rest, "3": defaults}
         t0 = time.time()
         for p in a.phases.split(","):
-            _run_all(phases[p], a.out, a.workers, a.max_lines, a.n_boot)
+            _run_all(
+                [j for j in phases[p] if a.only is None or j["id"] in a.only],
+                a.out,
+                a.workers,
+                a.max_lines,
+                a.n_boot,
+                a.fit,
+            )
             print(f"phase {p} done at {time.time() - t0:.0f} s", flush=True)
     summarize(a.out)
     print((a.out / "summary.md").read_text())

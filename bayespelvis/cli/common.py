@@ -13,7 +13,7 @@ import numpy as np
 from bayespelvis.errors import ParameterError
 from bayespelvis.io.files import check_output_path
 from bayespelvis.model.assembly import PelvisModel, build_model
-from bayespelvis.model.spec import load_model
+from bayespelvis.model.spec import KIND_LOWER, load_model
 
 __all__ = [
     "add_model_option",
@@ -159,6 +159,11 @@ def parse_assignments(text: str | None, model: PelvisModel, option: str) -> dict
             raise ParameterError(f"{option}: value {value!r} of {name} is not a number") from None
         if not np.isfinite(x):
             raise ParameterError(f"{option}: value {value!r} of {name} is not finite")
+        kind = model.parameters.kinds[model.parameters.index(name)]
+        lower, open_ = KIND_LOWER[kind]
+        if x < lower or (open_ and x == lower):
+            bound = f"> {lower:g}" if open_ else f">= {lower:g}"
+            raise ParameterError(f"{option}: {name} is a {kind} and must be {bound}, got {x:g}")
         out[name] = x
     return out
 

@@ -108,7 +108,7 @@ def _has(model: PelvisModel, kind: type) -> bool:
 
 def _structural(model: PelvisModel, points: tuple[str, ...], bodies: dict[str, list[str]]) -> list[SubCandidate]:
     out = []
-    if not any(m.name == "M" and "m_sensor" in m.parameters for m in model.matrices):
+    if not any(t.law == "point_mass" for t in model.spec.terms):
         out.append(
             SubCandidate(
                 "sensor_mass",
@@ -240,8 +240,16 @@ def library(model: PelvisModel) -> list[SubCandidate]:
     bodies: dict[str, list[str]] = {}  # points grouped by their first name component (the pelvis: the bone)
     for name in structure_points:
         bodies.setdefault(name.split(".")[0], []).append(name)
-    return [
+    declared = set(model.parameters.names)
+    subs = [
         *_structural(model, structure_points, bodies),
         *_resonators(model, structure_points),
         *_measurement_chain(model),
     ]
+    # a fragment re-declaring a parameter would override the model's own entry and duplicate its terms
+    return [c for c in subs if not declared & _fragment_parameters(c)]
+
+
+def _fragment_parameters(c: SubCandidate) -> set[str]:
+    """Parameters a sub-candidate's fragments declare (its refit and its screening fragment)."""
+    return set(c.fragment.get("parameters", {})) | set((c.screen_fragment or {}).get("parameters", {}))

@@ -79,19 +79,24 @@ class Screen:
         return np.asarray(np.abs(u.T @ u))
 
 
-_MODEL_CACHE: dict[str, PelvisModel] = {}
+_MODEL_CACHE: dict[str, tuple[PelvisModel, PelvisModel]] = {}
 
 
 def extended_model(base: PelvisModel, candidate: SubCandidate, for_screening: bool = False) -> PelvisModel:
-    """The base model with the candidate's fragment (its screening bank with ``for_screening``), cached."""
+    """The base model with the candidate's fragment (its screening bank with ``for_screening``), cached.
+
+    The cache keeps each base with its extension: an ``id`` is only unique among live objects, so a key of a
+    freed base could otherwise return another model's extension.
+    """
     fragment = candidate.screen_fragment if for_screening and candidate.screen_fragment else candidate.fragment
     key = f"{id(base)}|" + json.dumps(fragment, sort_keys=True)
-    model = _MODEL_CACHE.get(key)
-    if model is None:
-        model = build_model(extended(base.spec, fragment, name=f"{base.spec.name}+{candidate.family}"))
-        if len(_MODEL_CACHE) > 256:
-            _MODEL_CACHE.clear()
-        _MODEL_CACHE[key] = model
+    hit = _MODEL_CACHE.get(key)
+    if hit is not None and hit[0] is base:
+        return hit[1]
+    model = build_model(extended(base.spec, fragment, name=f"{base.spec.name}+{candidate.family}"))
+    if len(_MODEL_CACHE) > 256:
+        _MODEL_CACHE.clear()
+    _MODEL_CACHE[key] = (base, model)
     return model
 
 

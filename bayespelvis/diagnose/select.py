@@ -33,12 +33,15 @@ from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.diagnose.baseline import Baseline
 from bayespelvis.diagnose.candidates import SubCandidate
 from bayespelvis.diagnose.screen import Screen, extended_model, extended_theta
-from bayespelvis.errors import BayespelvisError
+from bayespelvis.errors import BayespelvisError, ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["LOG_BF_THRESHOLD", "Refit", "map_fit", "refit_candidate"]
 
+#: Added law or output-law parameters up to which a refit also starts from the extended model's global search
+#: (a resonator's three would make its equation-error profile five-dimensional: minutes instead of seconds).
+_MAX_PROFILED = 1
 #: Bayes-factor threshold of acceptance, natural log (20:1, "strong").
 LOG_BF_THRESHOLD = float(np.log(20.0))
 
@@ -120,12 +123,16 @@ def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float) 
     added = tuple(n for n in model.parameters.names if n not in base.model.parameters.names)
     names = (*base.names, *added)
     post, res, full = map_fit(model, base.data, names, _start(base, scr, index, model, names), base.g)
-    log_z = laplace_log_evidence(post, res).log_z
+    try:
+        log_z = laplace_log_evidence(post, res).log_z
+    except ParameterError:  # a degenerate posterior (an added parameter with no information): no evidence for it
+        log_z = -np.inf
     sd = res.sd * post.scale  # physical units
     info = {n: (float(full[model.parameters.index(n)]), float(sd[names.index(n)])) for n in added}
     assert post.prior is not None
-    span = post.prior.upper - post.prior.lower
-    near = (res.theta - post.prior.lower <= 1e-6 * span) | (post.prior.upper - res.theta <= 1e-6 * span)
+    lo, hi = post.prior.lower, post.prior.upper
+    scale = np.where(np.isfinite(hi - lo), hi - lo, np.abs(res.theta) + post.scale)
+    near = (np.isfinite(lo) & (res.theta - lo <= 1e-6 * scale)) | (np.isfinite(hi) & (hi - res.theta <= 1e-6 * scale))
     at_bound = tuple(n for n in added if near[names.index(n)])
     sd_check = _savage_dickey(post, res, names.index(cand.parameter), cand.null_value)
     return Refit(
@@ -143,10 +150,13 @@ def _start(base: Baseline, scr: Screen, index: int, model: PelvisModel, names: t
     one_step = extended_theta(model, base.theta, base.model, cand)
     one_step[model.parameters.index(cand.parameter)] = scr.psi_one_step[index]
     starts = [one_step]
-    try:
-        starts.append(fit(model, base.data, names, n_starts=0, rng=np.random.default_rng(0), fixed=one_step).theta)
-    except BayespelvisError:  # no equation-error start for this model: the one-step start alone
-        pass
+    in_matrices = {p for m in model.matrices for p in m.parameters}
+    profiled = [n for n in model.parameters.names if n not in base.model.parameters.names and n not in in_matrices]
+    if len(profiled) <= _MAX_PROFILED:  # each profiled parameter multiplies the equation error's grid
+        try:
+            starts.append(fit(model, base.data, names, n_starts=0, rng=np.random.default_rng(0), fixed=one_step).theta)
+        except BayespelvisError:  # no equation-error start for this model: the one-step start alone
+            pass
     lik = FRFLikelihood(model, base.data, names, fixed=one_step, g=base.g, require_all_outputs=False)
     post = Posterior(lik)
     idx = model.parameters.indices(names)

@@ -169,5 +169,25 @@ OUTPUT_LAWS: dict[str, type[_OutputLawEntry]] = {
 
 
 def build_output_laws(specs: Sequence[LawSpec], outputs: Sequence[Channel]) -> tuple[OutputLaw, ...]:
-    """The output laws of a file's ``[[output_laws]]`` for the model's channels."""
-    return tuple(OUTPUT_LAWS[s.law].build(s, outputs) for s in specs)  # type: ignore[attr-defined]
+    """The output laws of a file's ``[[output_laws]]`` for the model's channels.
+
+    Raises
+    ------
+    ModelError
+        If a law's channels are bad, or the channel gains together cover every output (a common gain) or put
+        two gains on one channel.
+    """
+    laws = tuple(OUTPUT_LAWS[s.law].build(s, outputs) for s in specs)  # type: ignore[attr-defined]
+    gains = [(spec, law) for spec, law in zip(specs, laws, strict=True) if isinstance(law, ChannelGain)]
+    seen: dict[int, str] = {}
+    for spec, law in gains:
+        for r in law.rows:
+            if r in seen:
+                raise ModelError(f"{spec.path}.channels: {outputs[r].label!r} already has the gain of {seen[r]}")
+            seen[r] = spec.path
+    if gains and len(seen) == len(outputs):
+        raise ModelError(
+            f"{gains[-1][0].path}.channels: the gains cover every output together: a scaling of M, K and C that "
+            "cannot be identified; leave one channel without a gain"
+        )
+    return laws

@@ -454,6 +454,8 @@ def _parse_parameters(t: Mapping[str, Any]) -> tuple[ParameterSpec, ...]:
         prior = _parse_prior(entry["prior"], kind, f"{path}.prior") if "prior" in entry else None
         if prior is not None:
             lo, hi = prior.support()
+            if prior.distribution == "lognormal" and not value > 0:
+                raise ModelError(f"{path}.value: a lognormal prior needs a nominal > 0, got {value:g}")
             if not lo <= value <= hi:
                 raise ModelError(
                     f"{path}.value: the nominal {value:g} lies outside its prior's support [{lo:g}, {hi:g}]"

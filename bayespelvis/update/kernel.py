@@ -24,7 +24,7 @@ from bayespelvis.frf.derivatives import ModalJacobian
 from bayespelvis.frf.modal_route import modal_applicable
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["FRFKernel", "GeneralKernel", "frf_kernel", "kernel_applicable", "law_parameter"]
+__all__ = ["FRFKernel", "GeneralKernel", "frf_kernel", "kernel_applicable"]
 
 
 def kernel_applicable(model: PelvisModel) -> bool:
@@ -37,26 +37,6 @@ def kernel_applicable(model: PelvisModel) -> bool:
     model : PelvisModel
     """
     return modal_applicable(model)
-
-
-def law_parameter(model: PelvisModel, kind: type) -> str:
-    """The parameter of the model's (first) term of class ``kind``, e.g. ``FrequencyStiffness`` -> ``"f_k"``.
-
-    Parameters
-    ----------
-    model : PelvisModel
-    kind : type
-        A :class:`~bayespelvis.model.terms.Term` subclass with one ``parameter``.
-
-    Raises
-    ------
-    ModelError
-        If the model has no such term.
-    """
-    term = next((t for t in model.terms if isinstance(t, kind)), None)
-    if term is None:
-        raise ModelError(f"model {model.spec.name!r} has no {kind.__name__} term")
-    return str(term.parameter)  # type: ignore[attr-defined]
 
 
 def frf_kernel(

@@ -37,6 +37,9 @@ from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 
+#: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
+_NOISE_FREE = 1e-10
+
 
 @dataclass(frozen=True)
 class DiagnoseSettings:
@@ -115,8 +118,8 @@ class Diagnosis:
                     "name": fam,
                     "score_p_value": first.family_p[fam],
                     "where": first.screen.candidates[first.screen.best_of(fam)].label,
-                    "log_bayes_factor": None if r is None else r.log_bayes_factor,
-                    "log_bayes_factor_2x_prior": None if r is None else r.log_bayes_factor_2x,
+                    "log_bayes_factor": None if r is None else _nan_none(r.log_bayes_factor),
+                    "log_bayes_factor_2x_prior": None if r is None else _nan_none(r.log_bayes_factor_2x),
                     "log_bayes_factor_savage_dickey": None
                     if r is None
                     else _nan_none(r.log_bayes_factor_savage_dickey),
@@ -187,6 +190,11 @@ def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tup
         raise DataError(
             "the recording carries no noise amplitude (UFF ID line 'g=') and its outputs do not over-determine the"
             " model's dofs, so the noise cannot be estimated without the misfit; give the file's g"
+        )
+    if not cons.g_estimate > _NOISE_FREE * float(np.abs(data.H).max()):
+        raise DataError(
+            f"the recording is noise-free to the file's precision (noise estimated {cons.g_estimate:.3g} m/N from the"
+            " combinations no structure can excite): a misfit cannot be told from noise; give the file's g="
         )
     return cons, cons.g_estimate, "consistency combinations"
 
@@ -275,7 +283,8 @@ def diagnose(
     data = select_lines(rec, s.max_lines)
     say(f"baseline fit of {model.spec.name} on {data.frequency_hz.size} lines")
     names = model.free_parameters()
-    theta = fit(model, data, names, rng=np.random.default_rng(s.seed)).theta
+    # the Gaussian ML fit (weights 1, 1: Eq. 8 gives real and imaginary parts one variance), so that P r = 0
+    theta = fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=np.random.default_rng(s.seed)).theta
     rounds: list[Round] = []
     found: list[str] = []
     current, final = model, None

@@ -1,0 +1,76 @@
+"""Regressions found in review: a second round after an accepted support, a degenerate refit, off-support values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bayespelvis.cli.main import main
+from bayespelvis.diagnose import select
+from bayespelvis.diagnose.candidates import library
+from bayespelvis.diagnose.localize import benjamini_hochberg
+from bayespelvis.diagnose.screen import extended_model, screen
+from bayespelvis.errors import ParameterError
+from bayespelvis.frf.data import simulate
+from tests.diagnose.test_statistics import LINES, _linearised_baseline
+
+
+def test_library_leaves_out_candidates_whose_parameters_the_model_declares(model):
+    """After a support of one bone is accepted, the next round's library cannot re-declare (and double) it."""
+    first = next(c for c in library(model) if c.family == "support_stiffness")
+    grown = extended_model(model, first)
+    again = library(grown)
+    assert not any(c.parameter == first.parameter for c in again)
+    assert {c.label for c in again if c.family == "support_stiffness"} == {
+        c.label for c in library(model) if c.family == "support_stiffness"
+    } - {first.label}
+    for c in again:  # every remaining candidate still builds on the grown model (no duplicated term names)
+        if c.family == "support_stiffness":
+            extended_model(grown, c)
+
+
+def test_a_refit_without_a_laplace_evidence_is_not_supported(monkeypatch, model):
+    """A singular Hessian at the refit's MAP (an unidentified held parameter) gives log B = -inf, not a crash."""
+
+    def singular(post, res):
+        raise ParameterError("Laplace covariance is not positive definite")
+
+    monkeypatch.setattr(select, "laplace_log_evidence", singular)
+    theta = model.parameters.nominal.copy()
+    data = simulate(model, theta, LINES, noise=True, rng=np.random.default_rng(1))
+    base = _linearised_baseline(model, data, theta)
+    cands = [c for c in library(model) if c.family == "structural_damping"]
+    scr = screen(base, cands)
+    r = select.refit_candidate(base, scr, 0, 0.0)
+    assert r.log_bayes_factor == -np.inf
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "message"),
+    [("--fix", "m_ili_L=-1", "m_ili_L is a mass and must be >= 0"), ("--set", "f_k=-0.5", "f_k is a factor")],
+)
+def test_held_or_set_values_off_the_kinds_support_are_one_line_exit_2(capsys, option, value, message):
+    code = main(["update", "--case", "1", option, value])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_benjamini_hochberg_steps_up_past_a_p_value_above_its_threshold():
+    """p_(2) = 0.04 > 2 q / 3 but p_(3) = 0.045 <= q: step-up keeps all three (step-down would keep one)."""
+    assert benjamini_hochberg(np.array([0.045, 0.01, 0.04]), 0.05).tolist() == [True, True, True]
+
+
+def test_extended_model_cache_never_returns_another_base_s_extension(monkeypatch):
+    """Two bases that share an id (a freed one's address reused) get their own extensions."""
+    from bayespelvis.diagnose import screen as screen_module
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+
+    monkeypatch.setattr(screen_module, "_MODEL_CACHE", {})
+    monkeypatch.setattr(screen_module, "id", lambda _obj: 1, raising=False)
+    delayed, plain = build_model(load_model("pelvis-delay.toml")), build_model(load_model("pelvis.toml"))
+    cand = next(c for c in library(plain) if c.family == "structural_damping")
+    assert extended_model(delayed, cand).output_laws  # the delay file's extension keeps its delay
+    assert not extended_model(plain, cand).output_laws
