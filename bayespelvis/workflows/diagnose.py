@@ -37,6 +37,10 @@ from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 
+#: A refit-derived baseline better by more than this (log posterior, nats) replaces the baseline fit.
+_BASIN_NATS = 1.0
+#: Baselines replaced so at most per diagnosis.
+_MAX_RESTARTS = 2
 #: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
 _NOISE_FREE = 1e-10
 
@@ -234,7 +238,38 @@ def _explains(refit: Refit, data: FRFData, g: float, s: DiagnoseSettings) -> tup
     return p > s.alpha / 2, after
 
 
-def _select(rd: Round, data: FRFData, g: float, s: DiagnoseSettings) -> tuple[Round, Baseline | None]:
+def _better_baseline(
+    base: Baseline, refits: tuple[Refit, ...], log_prob: float, g: float
+) -> NDArray[np.float64] | None:
+    """A baseline fit better than the current one, found from a candidate's refit with its effect removed.
+
+    A candidate's refit frees every parameter: when the baseline search had stopped in a worse basin, the refit
+    escapes it and its Bayes factor would credit the candidate with the basin. Refitting the baseline model from the
+    refit's values (the added parameters dropped) finds that basin for the baseline too.
+    """
+    best, best_lp = None, log_prob + _BASIN_NATS
+    for r in refits:
+        start = r.theta[r.model.parameters.indices(base.model.parameters.names)]
+        _, res, full = map_fit(base.model, base.data, base.names, start, g)
+        if res.log_prob > best_lp:
+            best, best_lp = full, res.log_prob
+    return best
+
+
+def _supported(r: Refit) -> bool:
+    """The tested parameter is away from its null (over 2 SDs) and not on a prior bound."""
+    mean, sd = r.added[r.candidate.parameter]
+    return bool(abs(mean - r.candidate.null_value) > 2.0 * sd and r.candidate.parameter not in r.at_prior_bound)
+
+
+def _select(
+    rd: Round, data: FRFData, g: float, s: DiagnoseSettings
+) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
+    """Refit the leading families and accept the best supported one that explains the misfit.
+
+    Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was
+    found (then nothing is accepted: the round is to be run again from it).
+    """
     ranked = sorted(rd.family_p, key=lambda f: (rd.family_p[f], -rd.screen.statistic[rd.screen.best_of(f)]))
     leading = [f for f in ranked if rd.family_p[f] < s.alpha / 2][: s.n_refit] or ranked[:1]
     base = rd.baseline
@@ -243,13 +278,18 @@ def _select(rd: Round, data: FRFData, g: float, s: DiagnoseSettings) -> tuple[Ro
 
     log_z = laplace_log_evidence(post, res).log_z
     refits = tuple(refit_candidate(base, rd.screen, rd.screen.best_of(f), log_z) for f in leading)
+    better = _better_baseline(base, refits, res.log_prob, g)
+    if better is not None:
+        return replace(rd, refits=refits, log_z=log_z), None, better
     for r in sorted(refits, key=lambda r: -r.log_bayes_factor):
         if r.log_bayes_factor <= LOG_BF_THRESHOLD:
             break
+        if not _supported(r):
+            continue
         ok, after = _explains(r, data, g, s)
         if ok:
-            return replace(rd, refits=refits, accepted=r, log_z=log_z), after
-    return replace(rd, refits=refits, log_z=log_z), None
+            return replace(rd, refits=refits, accepted=r, log_z=log_z), after, None
+    return replace(rd, refits=refits, log_z=log_z), None, None
 
 
 def diagnose(
@@ -288,7 +328,9 @@ def diagnose(
     rounds: list[Round] = []
     found: list[str] = []
     current, final = model, None
-    for k in range(s.max_rounds):
+    restarts = 0
+    k = 0
+    while k < s.max_rounds:
         say(f"round {k + 1}: screening candidates and simulating the null")
         rd = _round(current, data, theta, names, g, s)
         if not rd.detection.detected:
@@ -296,7 +338,12 @@ def diagnose(
             final = rd.baseline
             break
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
-        rd, after = _select(rd, data, g, s)
+        rd, after, better = _select(rd, data, g, s)
+        if better is not None and restarts < _MAX_RESTARTS:  # the fit had stopped in a worse basin: test again
+            say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
+            theta, restarts = better, restarts + 1
+            continue
+        k += 1
         rounds.append(rd)
         if rd.accepted is None:
             final = rd.baseline
