@@ -7,7 +7,7 @@ numerical steps live in the modules it calls.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,15 +63,6 @@ class StudyResult:
 
 
 _START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
-
-
-def _thinned(data: FRFData, max_lines: int) -> FRFData:
-    """Every k-th line of ``data`` so that at most ``max_lines`` remain (the data itself when it is short)."""
-    n = data.frequency_hz.size
-    if n <= max_lines:
-        return data
-    keep = np.arange(0, n, int(np.ceil(n / max_lines)))
-    return replace(data, frequency_hz=data.frequency_hz[keep], H=data.H[:, keep])
 
 
 def _into_prior(post: Posterior, theta: NDArray[np.float64], info: dict[str, Any]) -> NDArray[np.float64]:
@@ -138,7 +129,7 @@ def posterior_start(
     if start is None:
         from bayespelvis.update.search import fit
 
-        upd = fit(model, _thinned(data, _START_LINES), names, rng=np.random.default_rng(seed), fixed=held)
+        upd = fit(model, data.thinned(_START_LINES), names, rng=np.random.default_rng(seed), fixed=held)
         base = upd.theta.copy()
         info.setdefault(
             "start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)"

@@ -30,7 +30,7 @@ from bayespelvis.diagnose.baseline import Baseline, whiten
 from bayespelvis.diagnose.screen import Screen
 from bayespelvis.frf.noise import eq8_noise
 
-__all__ = ["DEFAULT_ALPHA", "Detection", "NullDraws", "detect", "null_draws"]
+__all__ = ["DEFAULT_ALPHA", "Detection", "NullDraws", "detect", "null_draws", "omnibus_p_value", "residual_draws"]
 
 #: Stated false-alarm rate of the detection.
 DEFAULT_ALPHA = 0.01
@@ -64,6 +64,22 @@ class NullDraws:
         return float((1 + np.sum(null >= observed)) / (null.size + 1))
 
 
+def residual_draws(base: Baseline, k: int, rng: np.random.Generator) -> NDArray[np.float64]:
+    """``k`` whitened Eq. 8 noise draws with the fit's span projected out, ``(I - P) e`` (k, 2 n_out n_freq)."""
+    e = whiten(eq8_noise((k, *base.data.H.shape), base.g, rng), base.sigma)
+    e -= (e @ base.q) @ base.q.T  # the residual a noise draw leaves after the refit
+    return e
+
+
+def omnibus_p_value(base: Baseline, rng: np.random.Generator, n_boot: int = 1000, chunk: int = 50) -> float:
+    """Bootstrap p-value of the omnibus statistic ``||r||^2`` alone (the refit's check of ``select``)."""
+    null = np.concatenate(
+        [np.sum(residual_draws(base, min(chunk, n_boot - i0), rng) ** 2, axis=1) for i0 in range(0, n_boot, chunk)]
+    )
+    stat = float(base.residual @ base.residual)
+    return float((1 + np.sum(null >= stat)) / (n_boot + 1))
+
+
 def null_draws(
     base: Baseline,
     scr: Screen,
@@ -76,7 +92,6 @@ def null_draws(
     families = sorted(set(scr.families()))
     fam_idx = {f: np.array([i for i, c in enumerate(scr.families()) if c == f]) for f in families}
     one_sided = np.array([c.one_sided for c in scr.candidates])
-    shape = base.data.H.shape
     omni = np.empty(n_boot)
     fam_max = {f: np.empty(n_boot) for f in families}
     overall = np.empty(n_boot)
@@ -84,8 +99,7 @@ def null_draws(
     s2 = np.zeros(n_cells)
     for i0 in range(0, n_boot, _CHUNK):
         k = min(_CHUNK, n_boot - i0)
-        e = whiten(eq8_noise((k, *shape), base.g, rng), base.sigma)  # (k, 2NF)
-        e -= (e @ base.q) @ base.q.T  # (I - P) e: the residual a noise draw leaves after the refit
+        e = residual_draws(base, k, rng)
         omni[i0 : i0 + k] = np.sum(e**2, axis=1)
         z = e @ scr.unit  # (k, n_sub)
         t = np.where(one_sided, np.maximum(z, 0.0) ** 2, z**2)

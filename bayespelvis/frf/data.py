@@ -147,6 +147,14 @@ class FRFData:
             )
         return _replace(self, frequency_hz=self.frequency_hz[sel], H=self.H[:, sel])
 
+    def thinned(self, max_lines: int) -> FRFData:
+        """Every k-th line, so that at most ``max_lines`` remain (the data itself when it is short)."""
+        n = self.frequency_hz.size
+        if n <= max_lines:
+            return self
+        keep = np.arange(0, n, int(np.ceil(n / max_lines)))
+        return _replace(self, frequency_hz=self.frequency_hz[keep], H=self.H[:, keep])
+
     def select(self, index: ArrayLike) -> FRFData:
         """A subset of the FRFs (by index)."""
         idx = np.atleast_1d(np.asarray(index, dtype=int))

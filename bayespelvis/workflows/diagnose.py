@@ -27,7 +27,7 @@ from bayespelvis.bayes.likelihood import match_outputs
 from bayespelvis.diagnose.baseline import Baseline, baseline_state
 from bayespelvis.diagnose.candidates import FAMILIES, library
 from bayespelvis.diagnose.consistency import Consistency, consistency_test
-from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws
+from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws, omnibus_p_value
 from bayespelvis.diagnose.localize import ResidualMap, cell_index, modal_bands, residual_map
 from bayespelvis.diagnose.screen import Screen, screen
 from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit, map_fit, refit_candidate
@@ -175,12 +175,8 @@ def _nan_none(x: float) -> float | None:
 
 
 def select_lines(data: FRFData, max_lines: int) -> FRFData:
-    """Every k-th line so that at most ``max_lines`` remain (the data when it is short)."""
-    n = data.frequency_hz.size
-    if n <= max_lines:
-        return data
-    keep = np.arange(0, n, int(np.ceil(n / max_lines)))
-    return replace(data, frequency_hz=data.frequency_hz[keep], H=data.H[:, keep])
+    """The lines a diagnosis uses: :meth:`FRFData.thinned` (every k-th, at most ``max_lines``)."""
+    return data.thinned(max_lines)
 
 
 def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tuple[Consistency, float, str]:
@@ -223,18 +219,7 @@ def _round(
 def _explains(refit: Refit, data: FRFData, g: float, s: DiagnoseSettings) -> tuple[bool, Baseline]:
     """Whether the refit's misfit is back to the noise (omnibus p above alpha / 2)."""
     after = baseline_state(refit.model, data, refit.theta, refit.names, g)
-    omni = np.empty(s.n_boot)
-    rng = np.random.default_rng(s.seed + 2)
-    from bayespelvis.diagnose.baseline import whiten
-    from bayespelvis.frf.noise import eq8_noise
-
-    for i0 in range(0, s.n_boot, 50):
-        k = min(50, s.n_boot - i0)
-        e = whiten(eq8_noise((k, *after.data.H.shape), g, rng), after.sigma)
-        e -= (e @ after.q) @ after.q.T
-        omni[i0 : i0 + k] = np.sum(e**2, axis=1)
-    stat = float(after.residual @ after.residual)
-    p = float((1 + np.sum(omni >= stat)) / (s.n_boot + 1))
+    p = omnibus_p_value(after, np.random.default_rng(s.seed + 2), s.n_boot)
     return p > s.alpha / 2, after
 
 
