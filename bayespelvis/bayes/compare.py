@@ -38,6 +38,8 @@ import arviz_stats
 import numpy as np
 import xarray as xr
 
+from bayespelvis.errors import DataError
+
 __all__ = ["VersionComparison", "compare_versions"]
 
 
@@ -100,6 +102,10 @@ KHAT_LIMIT = 0.7
 
 
 def _loo(dt: xr.DataTree) -> tuple[float, np.ndarray, float, int]:
+    if "log_likelihood" not in dt.children:
+        raise DataError(
+            "a run stored without its pointwise log-likelihood cannot enter PSIS-LOO; sample it again with --pointwise"
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # Pareto-k warnings: reported through max_khat
         warnings.simplefilter("ignore", RuntimeWarning)  # undefined k of degenerate weights: counted as bad

@@ -6,11 +6,13 @@ Groups:
   = walkers of all ensembles, ``draw`` = kept steps;
 * ``sample_stats``: ``lp`` (log posterior) and ``ensemble`` of each chain;
 * ``log_likelihood``: ``frf``, the log-likelihood of each frequency line (all
-  outputs of a line together), for PSIS-LOO;
+  outputs of a line together), for PSIS-LOO; left out on request
+  (``pointwise=False``: 8000 draws x 11001 lines would be 700 MB);
 * ``observed_data``: ``frf_re``, ``frf_im`` (output, frequency);
 * ``posterior_predictive``: ``frf_re``, ``frf_im`` of replicated data
   (model FRF of a posterior draw plus Eq. 8 noise with the run's ``g``) for
-  ``n_predictive`` random draws (one pooled chain);
+  ``n_predictive`` random draws (one pooled chain), fewer on many lines so that
+  the group stays within ``predictive_mb`` (at least 20 draws);
 * attributes: the run's settings, the noise model, ``g``, the MAP, the
   convergence record and any provenance passed in ``meta`` (JSON strings).
 """
@@ -33,6 +35,9 @@ from bayespelvis.frf.noise import eq8_noise
 from bayespelvis.modal.fixed_point import ModalResult
 
 __all__ = ["add_modal_posterior", "modal_posterior_from_dataset", "pointwise_log_likelihood", "to_datatree"]
+
+
+_MIN_PREDICTIVE = 20  # predictive draws kept whatever the budget (the 5-95 % bands of the report)
 
 
 def pointwise_log_likelihood(posterior: Posterior, draws: np.ndarray, batch: int = 256) -> np.ndarray:
@@ -62,6 +67,8 @@ def to_datatree(
     n_predictive: int = 200,
     meta: Mapping[str, Any] | None = None,
     max_draws: int = 8000,
+    pointwise: bool = True,
+    predictive_mb: float = 32.0,
 ) -> xr.DataTree:
     """Build the run's DataTree (module docstring).
 
@@ -79,6 +86,11 @@ def to_datatree(
         The stored posterior is the kept draws thinned further (every chain
         alike) to at most this many in all; the convergence diagnostics stored as
         attributes are those of all kept draws.
+    pointwise : bool
+        Store the per-line log-likelihood (group ``log_likelihood``; needed by PSIS-LOO).
+    predictive_mb : float
+        Size budget of the posterior-predictive draws, MB (``n_predictive`` is
+        reduced to fit, to no fewer than 20 draws).
     """
     lik = posterior.likelihood
     names = result.names
@@ -86,25 +98,28 @@ def to_datatree(
     step = max(1, int(np.ceil(n_chains * n_kept / max_draws)))
     draws = result.draws[:, ::step]
     posterior_vars = {n: draws[..., i] for i, n in enumerate(names)}
-    ll = pointwise_log_likelihood(posterior, draws)
     labels = [lik.model.outputs[i].label for i in lik.rows]
     freq = lik.data.frequency_hz
     flat = draws.reshape(-1, draws.shape[-1])
-    pick = rng.choice(flat.shape[0], size=min(n_predictive, flat.shape[0]), replace=False)
+    per_draw = 16 * lik.observed.size  # bytes of one replicated data set (real and imaginary float64)
+    n_pred = min(n_predictive, max(_MIN_PREDICTIVE, int(predictive_mb * 2**20 // per_draw)), flat.shape[0])
+    pick = rng.choice(flat.shape[0], size=n_pred, replace=False)
     pred = lik.predict(flat[pick])
     if lik.g is not None:
         pred = pred + eq8_noise(pred.shape, lik.g, rng)
-    dt = from_dict(
-        {
-            "posterior": posterior_vars,
-            "sample_stats": {
-                "lp": result.log_prob[:, ::step],
-                "ensemble": np.broadcast_to(result.ensemble[:, None], result.log_prob[:, ::step].shape),
-            },
-            "log_likelihood": {"frf": ll},
-            "observed_data": {"frf_re": lik.observed.real, "frf_im": lik.observed.imag},
-            "posterior_predictive": {"frf_re": pred.real[None], "frf_im": pred.imag[None]},
+    groups: dict[str, Any] = {
+        "posterior": posterior_vars,
+        "sample_stats": {
+            "lp": result.log_prob[:, ::step],
+            "ensemble": np.broadcast_to(result.ensemble[:, None], result.log_prob[:, ::step].shape),
         },
+        "observed_data": {"frf_re": lik.observed.real, "frf_im": lik.observed.imag},
+        "posterior_predictive": {"frf_re": pred.real[None], "frf_im": pred.imag[None]},
+    }
+    if pointwise:
+        groups["log_likelihood"] = {"frf": pointwise_log_likelihood(posterior, draws)}
+    dt = from_dict(
+        groups,
         dims={"frf": ["frequency"], "frf_re": ["output", "frequency"], "frf_im": ["output", "frequency"]},
         coords={"output": labels, "frequency": freq},
         check_conventions=False,  # an ensemble sampler has more chains (walkers) than kept draws per chain
@@ -124,6 +139,8 @@ def to_datatree(
         "converged": int(result.converged),
         "interrupted": int(result.interrupted),
         "acceptance": float(result.acceptance),
+        "pointwise_log_likelihood": int(pointwise),
+        "n_predictive": int(n_pred),
         "history": _json(result.history),
         "diagnostics": _json(result.diagnostics.table()),
         "model": lik.model.spec.name,

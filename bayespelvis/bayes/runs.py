@@ -32,7 +32,8 @@ class RunData:
     outputs : tuple of str
     observed : (n_out, n_freq) complex ndarray
     predictive : (n_pred, n_out, n_freq) complex ndarray
-    log_likelihood : (n_chains, n_draws, n_freq) ndarray
+    log_likelihood : (n_chains, n_draws, n_freq) ndarray or None
+        ``None`` when the run was stored without it (``sample --no-pointwise``, or many lines).
     attrs : dict
         Decoded attributes (JSON values decoded; ``meta_*`` keys without prefix under ``meta``).
     path : str
@@ -46,7 +47,7 @@ class RunData:
     outputs: tuple[str, ...]
     observed: NDArray[np.complex128]
     predictive: NDArray[np.complex128]
-    log_likelihood: NDArray[np.float64]
+    log_likelihood: NDArray[np.float64] | None
     attrs: dict[str, Any]
     meta: dict[str, Any] = field(default_factory=dict)
     path: str = ""
@@ -96,7 +97,7 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
     except Exception as exc:
         raise DataError(f"run file {str(p)!r} is not a netCDF DataTree: {first_line(exc)}") from None
     with dt:
-        for group in ("posterior", "sample_stats", "observed_data", "posterior_predictive", "log_likelihood"):
+        for group in ("posterior", "sample_stats", "observed_data", "posterior_predictive"):
             if group not in dt.children:
                 raise DataError(f"run file {str(p)!r} has no group {group!r} (not written by bayespelvis sample?)")
         attrs = {str(k): _decode(v) for k, v in dt.attrs.items()}
@@ -119,7 +120,7 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
             outputs=tuple(str(x) for x in obs["output"].values),
             observed=obs["frf_re"].values + 1j * obs["frf_im"].values,
             predictive=(pred["frf_re"].values + 1j * pred["frf_im"].values).reshape(-1, *obs["frf_re"].shape),
-            log_likelihood=dt["log_likelihood"].dataset["frf"].values,
+            log_likelihood=dt["log_likelihood"].dataset["frf"].values if "log_likelihood" in dt.children else None,
             attrs=attrs,
             meta=meta,
             path=str(p),

@@ -32,7 +32,10 @@ an HDF5 file (emcee's ``HDFBackend``, which stores the random state with each
 step). A run whose file exists resumes where it stopped and, with the same
 seed and settings, continues exactly the chain an uninterrupted run would have
 made. SIGINT/SIGTERM stop the run between two steps, so the file is always
-consistent.
+consistent. The checkpoint records a fingerprint of the posterior's data (the
+FRFs and lines, the noise model and ``g``, the held values, the prior): a run
+on other data (another file, other ``--band``/``--stride`` lines) refuses to
+continue it.
 
 A checkpoint belongs to one run at a time: the run holds an exclusive lock
 (``flock``) on a sidecar file ``<checkpoint>.lock`` from its first look at the
@@ -399,13 +402,14 @@ def ensure_checkpoint_free(path: str | Path) -> None:
         pass
 
 
-def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> bool:
+def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...], data: str) -> bool:
 
     if not path.exists():
         return False
     try:
         with _open_h5(path, "r") as f:
             stored = f.attrs.get("bayespelvis_settings")
+            stored_data = f.attrs.get("bayespelvis_data")
     except OSError as exc:
         raise ParameterError(f"checkpoint file {str(path)!r} cannot be read: {exc}") from None
     if stored is None:
@@ -414,13 +418,34 @@ def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...])
         raise ParameterError(
             f"checkpoint file {str(path)!r} holds a run with other settings; use another --out or the same settings"
         )
+    if stored_data is not None and stored_data != data:  # checkpoints before 2026-12-17 carry no fingerprint
+        raise ParameterError(
+            f"checkpoint file {str(path)!r} holds a run on other data (another file, other lines, noise model or "
+            f"held values); use another --out, or the same data and options"
+        )
     return True
 
 
-def _mark(path: Path, settings: SamplerSettings, names: tuple[str, ...]) -> None:
+def _mark(path: Path, settings: SamplerSettings, names: tuple[str, ...], data: str) -> None:
 
     with _open_h5(path, "a") as f:
         f.attrs["bayespelvis_settings"] = _settings_json(settings, names)
+        f.attrs["bayespelvis_data"] = data
+
+
+def _data_fingerprint(posterior: Posterior) -> str:
+    """SHA-256 of what the log posterior depends on besides the free values: data, lines, noise, held values, prior."""
+    import hashlib
+
+    lik = posterior.likelihood
+    h = hashlib.sha256()
+    held = np.setdiff1d(np.arange(lik.fixed.size), lik.model.parameters.indices(lik.free))  # type: ignore[union-attr]
+    for part in (lik.observed, lik.omega, lik.rows, lik.fixed[held]):  # type: ignore[index]
+        h.update(np.ascontiguousarray(part).tobytes())
+    assert posterior.prior is not None
+    h.update(np.ascontiguousarray([posterior.prior.lower, posterior.prior.upper]).tobytes())
+    h.update(f"{lik.noise} {lik.g!r} {lik.model.spec.name}".encode())
+    return h.hexdigest()
 
 
 def _save_history(path: Path | None, history: list[dict[str, Any]]) -> None:
@@ -487,9 +512,10 @@ def _sample(
     on_round: Callable[[dict[str, Any]], None] | None,
 ) -> SamplingResult:
     """:func:`sample_posterior` once the checkpoint is locked."""
-    resume = p is not None and _check_resume(p, settings, posterior.names)
+    fingerprint = _data_fingerprint(posterior) if p is not None else ""
+    resume = p is not None and _check_resume(p, settings, posterior.names, fingerprint)
     if p is not None:  # first, so that a file killed while it is being set up still resumes
-        _mark(p, settings, posterior.names)
+        _mark(p, settings, posterior.names, fingerprint)
     seeds = np.random.SeedSequence(settings.seed).spawn(settings.n_ensembles)
     samplers: list[emcee.EnsembleSampler] = []
     starts: list[NDArray[np.float64] | None] = []

@@ -6,6 +6,7 @@ numerical steps live in the modules it calls.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +23,13 @@ from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.bayes.prior_predictive import PriorPredictive, prior_predictive
 from bayespelvis.bayes.results import add_modal_posterior, to_datatree
 from bayespelvis.bayes.sampler import SamplerSettings, SamplingResult, sample_posterior
-from bayespelvis.errors import ParameterError
+from bayespelvis.errors import ModelError, ParameterError, first_line
 from bayespelvis.frf.data import FRFData
 from bayespelvis.io.netcdf import save_datatree
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.update.cost import version_label
 
-__all__ = ["StudyResult", "posterior_start", "posterior_summary", "run_study"]
+__all__ = ["POINTWISE_LINES", "StudyResult", "posterior_start", "posterior_summary", "run_study"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,8 @@ class StudyResult:
 
 
 _START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
+#: Most lines whose pointwise log-likelihood a run stores unless asked (600 lines x 8000 draws: 38 MB).
+POINTWISE_LINES = 600
 
 
 def _into_prior(post: Posterior, theta: NDArray[np.float64], info: dict[str, Any]) -> NDArray[np.float64]:
@@ -161,6 +164,7 @@ def run_study(
     meta: dict[str, Any] | None = None,
     progress: bool = False,
     rng: np.random.Generator | None = None,
+    pointwise: bool | None = None,
 ) -> StudyResult:
     """Sample the posterior of version A or B for FRF data and store the run.
 
@@ -187,11 +191,16 @@ def run_study(
     truth : (n_param,) array_like, optional
         Full true parameter vector (synthetic data): stored, used as mode reference.
     modal_draws : int
-        Posterior draws pushed through the fixed-point solver (0: none).
+        Posterior draws pushed through the fixed-point solver (0: none). A model the solver
+        has no fixed point for (e.g. a beam with structural damping: its high modes are
+        overdamped at the low modes' frequencies) gets a warning and a run without it.
     meta : dict, optional
         More provenance for the netCDF attributes.
     rng : numpy.random.Generator, optional
         For predictive draws and the modal subset (default: seeded from ``settings.seed``).
+    pointwise : bool, optional
+        Store the per-line log-likelihood (for PSIS-LOO); default: when the data
+        have at most :data:`POINTWISE_LINES` lines (8000 draws x 11001 lines would be 700 MB).
     """
     settings = SamplerSettings() if settings is None else settings
     rng = (
@@ -209,13 +218,14 @@ def run_study(
         truth_full = model.parameters.check(truth)
         info["truth"] = truth_full[model.parameters.indices(names)]
         info["truth_full"] = truth_full
-    dt = to_datatree(sampling, post, rng, meta=info)
+    if pointwise is None:
+        pointwise = lik.n_lines <= POINTWISE_LINES
+    dt = to_datatree(sampling, post, rng, meta=info, pointwise=pointwise)
     modal = None
     if modal_draws > 0:
         reference = truth_full if truth_full is not None else lik.full(sampling.flat().mean(axis=0))
-        thetas = lik.full(sampling.flat())
-        modal = modal_posterior(model, thetas, reference, n_draws=min(modal_draws, thetas.shape[0]), rng=rng)
-        dt = add_modal_posterior(dt, modal)
+        modal = _modal(model, lik.full(sampling.flat()), reference, modal_draws, rng, dt)
+        dt = dt if modal is None else add_modal_posterior(dt, modal)
     prior_check = prior_predictive(lik, rng, n_draws=300)
     dt.attrs["prior_predictive_inside"] = prior_check.inside
     check = None
@@ -234,6 +244,28 @@ def run_study(
     if netcdf is not None:
         path = save_datatree(dt, netcdf)
     return StudyResult(post, mapres, sampling, modal, dt, path, check, prior_check)
+
+
+def _modal(
+    model: PelvisModel,
+    thetas: NDArray[np.float64],
+    reference: NDArray[np.float64],
+    n_draws: int,
+    rng: np.random.Generator,
+    dt: xr.DataTree,
+) -> ModalPosterior | None:
+    """The modal posterior; None, with a warning and the reason in ``dt.attrs``, when the fixed point fails."""
+    try:
+        return modal_posterior(model, thetas, reference, n_draws=min(n_draws, thetas.shape[0]), rng=rng)
+    except ModelError as exc:  # the fixed point (Eqs. 9-15) has no solution for this model: keep the run
+        warnings.warn(
+            f"modal posterior left out: the fixed-point solver fails on model {model.spec.name!r} "
+            f"({first_line(exc)}); the run is written without it",
+            UserWarning,
+            stacklevel=3,
+        )
+        dt.attrs["modal_posterior_skipped"] = first_line(exc)
+        return None
 
 
 def posterior_summary(result: StudyResult) -> dict[str, Any]:

@@ -16,9 +16,12 @@ from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.spec import KIND_LOWER, load_model
 
 __all__ = [
+    "LIMITS",
     "add_model_option",
     "add_specimen_options",
     "add_version_options",
+    "check_count",
+    "check_sampler_counts",
     "figure_path",
     "free_from_args",
     "mode_records",
@@ -41,6 +44,51 @@ def add_model_option(parser: argparse.ArgumentParser) -> None:
 def model_from_args(args: argparse.Namespace) -> PelvisModel:
     """The model of ``--model`` (or the default)."""
     return build_model(load_model(args.model))
+
+
+#: Bounds of the counts a user types (lowest, highest): above them a run would exhaust the machine's memory or
+#: days of its time. Walkers: one batch of 64 x 28 x 56 complex FRFs is 1.6 MB, 2048 walkers 50 MB per line
+#: set; the checkpoint holds ensembles x walkers x steps x (n + 1) doubles (checked by check_sampler_counts).
+LIMITS: dict[str, tuple[int, int]] = {
+    "--walkers": (2, 2048),
+    "--ensembles": (2, 16),
+    "--max-steps": (1, 1_000_000),
+    "--chunk": (10, 1_000_000),
+    "--modal-draws": (0, 20_000),
+    "--starts": (0, 1000),
+    "--max-trials": (1, 20_000),
+    "--order-max": (2, 200),
+    "--add-modes": (0, 20),
+    "--workers": (1, 64),
+}
+#: Largest checkpoint a sampling run may grow to, bytes.
+CHECKPOINT_MAX_BYTES = 8 * 2**30
+
+
+def check_count(value: int, option: str) -> int:
+    """``value`` if it lies within :data:`LIMITS` of ``option``; else a ParameterError naming both."""
+    lo, hi = LIMITS[option]
+    if not lo <= value <= hi:
+        raise ParameterError(f"{option} {value}: must lie in [{lo}, {hi}]")
+    return value
+
+
+def check_sampler_counts(args: argparse.Namespace, n_free: int | None = None) -> None:
+    """``--walkers``, ``--ensembles``, ``--max-steps``, ``--chunk``, ``--modal-draws`` within their limits,
+    and (given the number of free parameters) the checkpoint they would write below :data:`CHECKPOINT_MAX_BYTES`."""
+    for option in ("--walkers", "--ensembles", "--max-steps", "--chunk", "--modal-draws"):
+        attr = option.lstrip("-").replace("-", "_")
+        if hasattr(args, attr):
+            check_count(getattr(args, attr), option)
+    if n_free is None:
+        return
+    # chain, log prob, acceptance and HDF5 overhead: 151 MB measured for 2 x 64 walkers x 5000 steps of 20 parameters
+    size = 8.0 * args.walkers * args.ensembles * args.max_steps * (n_free + 10)
+    if size > CHECKPOINT_MAX_BYTES:
+        raise ParameterError(
+            f"--walkers {args.walkers} x --ensembles {args.ensembles} x --max-steps {args.max_steps}: the checkpoint "
+            f"could grow to {size / 2**30:.0f} GB (more than {CHECKPOINT_MAX_BYTES / 2**30:.0f} GB); give fewer"
+        )
 
 
 def parse_case(text: str) -> int:

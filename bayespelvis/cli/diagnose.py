@@ -104,10 +104,6 @@ def _check(args: argparse.Namespace) -> None:
         check_output_path(out / "index.html" if out.is_dir() else out, "--out")
 
 
-def _shown(labels: list[str] | tuple[str, ...], n: int = 4) -> str:
-    return ", ".join(labels[:n]) + (" ..." if len(labels) > n else "")
-
-
 def check_recording(model: PelvisModel, data: FRFData, source: str) -> FRFData:
     """The recording as receptances, checked against the model's channels (before any fit).
 
@@ -131,34 +127,9 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> FRFData:
         file), some are not, outputs of the model are missing, a channel sits at another node than the
         model's (another structure's numbering), or too few lines remain.
     """
-    labels = [c.label for c in model.outputs]
-    name = model.spec.name
-    foreign = [lab for lab in data.labels if lab not in labels]
-    if len(foreign) == len(data.labels):
-        raise DataError(
-            f"{source}: none of its {len(data.labels)} FRFs ({_shown(data.labels)}) is an output of model {name!r}"
-            f" ({_shown(labels, 2)}): a recording of another structure, or give its model with --model"
-        )
-    if foreign:
-        raise DataError(
-            f"{source}: {len(foreign)} FRFs are not outputs of model {name!r}: {_shown(foreign)}"
-            " (the model file does not match the recording's channels)"
-        )
-    missing = [lab for lab in labels if lab not in data.labels]
-    if missing:
-        raise DataError(
-            f"{source}: lacks {len(missing)} of the {len(labels)} outputs of model {name!r}: {_shown(missing, 6)}"
-        )
-    node_of = {c.label: c.node for c in model.outputs}
-    if len(data.response_nodes) == len(data.labels):
-        for lab, node in zip(data.labels, data.response_nodes, strict=True):
-            if int(node) != node_of[lab]:
-                raise DataError(
-                    f"{source}: FRF {lab!r} is at node {int(node)}, model {name!r} has it at node {node_of[lab]}"
-                    " (a recording of another structure, or another node numbering)"
-                )
-    if data.kind != "receptance":
-        data = data.as_kind("receptance")
+    from bayespelvis.cli.recording import check_recording as check_channels
+
+    data = check_channels(model, data, source).data
     if data.frequency_hz.size < MIN_LINES:
         raise DataError(f"{source}: {data.frequency_hz.size} usable lines, a diagnosis needs at least {MIN_LINES}")
     return data

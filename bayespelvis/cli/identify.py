@@ -1,4 +1,9 @@
-"""``bayespelvis identify``: modal parameters from FRFs in a UFF 58 file (PolyMAX, RFP or pole/residue fit)."""
+"""``bayespelvis identify``: modal parameters from FRFs in a UFF 58 file (PolyMAX, RFP or pole/residue fit).
+
+The estimators are model-free: ``identify`` takes no ``--model``. The table lists the selected modes only;
+the poles left out (unstable, at a negative frequency, outside the band, duplicated, stable at too few
+orders) follow it in their own list, and the other warnings go to stderr.
+"""
 
 from __future__ import annotations
 
@@ -8,14 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from bayespelvis.cli.common import figure_path, print_json
+from bayespelvis.cli.common import check_count, figure_path, print_json
 from bayespelvis.errors import ParameterError
-from bayespelvis.identify.results import IdentifiedModes, ModeWarning
+from bayespelvis.identify.results import IdentifiedModes, ModeWarning, RejectedPole
 from bayespelvis.io.files import save_figure
 
-__all__ = ["METHODS", "add_parser", "format_table", "mode_table", "run"]
+__all__ = ["METHODS", "REJECTION_KINDS", "add_parser", "format_rejected", "format_table", "mode_table", "run"]
 
 METHODS = ("polymax", "rfp", "poleres")
+#: Warnings about poles that are not in the table: printed in the list of poles left out, not as warnings.
+REJECTION_KINDS = ("unstable", "duplicated", "moved")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
@@ -89,25 +96,62 @@ def format_table(result: IdentifiedModes, source: str) -> str:
     return "\n".join(lines)
 
 
+def format_rejected(result: IdentifiedModes) -> str:
+    """The poles left out of the table, one per line (empty when there are none).
+
+    The poles the estimator fitted and removed (:attr:`IdentifiedModes.rejected`: frequency, damping,
+    reason), then the poles the stabilization diagram did not select (warnings of :data:`REJECTION_KINDS`).
+    """
+    lines = []
+    for r in result.rejected:
+        lines.append(f"  {r.frequency_hz:12.4f} Hz  damping {100 * r.damping_ratio:9.4f} %  {r.reason}")
+    for w in result.warnings:
+        if ModeWarning.of(w).kind in REJECTION_KINDS:
+            lines.append(f"  {w}")
+    if not lines:
+        return ""
+    return "poles left out of the table:\n" + "\n".join(lines)
+
+
+def _band(args: argparse.Namespace, f: np.ndarray) -> tuple[float, float] | None:
+    """``--band`` within the data; a band reaching beyond the data is used as its part inside, with a warning."""
+    if args.band is None:
+        return None
+    lo, hi = float(args.band[0]), float(args.band[1])
+    if hi < f[0] or lo > f[-1]:
+        raise ParameterError(f"--band {lo:g} {hi:g}: outside the data ({f[0]:g}-{f[-1]:g} Hz)")
+    used = (max(lo, float(f[0])), min(hi, float(f[-1])))
+    if used != (lo, hi):
+        import warnings
+
+        warnings.warn(
+            f"--band {lo:g} {hi:g} Hz reaches beyond the data ({f[0]:g}-{f[-1]:g} Hz): band used {used[0]:g}-"
+            f"{used[1]:g} Hz",
+            UserWarning,
+            stacklevel=2,
+        )
+    return used
+
+
 def run(args: argparse.Namespace) -> int:
     from bayespelvis.identify import polymax, rfp
     from bayespelvis.identify.options import RationalOptions
     from bayespelvis.identify.poleres import poleres
     from bayespelvis.io.uff import read_uff
 
-    if args.order_max < 2:
-        raise ParameterError(f"--order-max {args.order_max}: must be >= 2")
+    check_count(args.order_max, "--order-max")
     if not 1 <= args.order_min <= args.order_max:
         raise ParameterError(f"--order-min {args.order_min}: must lie in 1..--order-max ({args.order_max})")
-    if args.add_modes < 0:
-        raise ParameterError(f"--add-modes {args.add_modes}: must be >= 0")
+    check_count(args.add_modes, "--add-modes")
+    if args.band is not None and not np.all(np.isfinite(args.band)):
+        raise ParameterError(f"--band {args.band[0]:g} {args.band[1]:g}: frequencies must be finite")
     if args.band is not None and not args.band[0] < args.band[1]:
         raise ParameterError(f"--band {args.band[0]:g} {args.band[1]:g}: lower edge must be below upper edge")
     if args.band is not None and not args.band[0] >= 0:
         raise ParameterError(f"--band {args.band[0]:g} {args.band[1]:g}: frequencies must be >= 0 Hz")
     plot = figure_path(args.plot) if args.plot else None
     data = read_uff(args.data)
-    band = tuple(args.band) if args.band is not None else None
+    band = _band(args, data.frequency_hz)
     opts = RationalOptions(
         order_max=args.order_max,
         order_min=args.order_min,
@@ -144,12 +188,17 @@ def run(args: argparse.Namespace) -> int:
                 "order_max": args.order_max,
                 "labels": list(result.labels),
                 "modes": mode_table(result),
+                "rejected": [RejectedPole.as_dict(r) for r in result.rejected],
                 "warnings": [str(w) for w in result.warnings],
                 "warnings_detail": [ModeWarning.of(w).as_dict() for w in result.warnings],
             }
         )
     else:
         print(format_table(result, str(args.data)))
+        rejected = format_rejected(result)
+        if rejected:
+            print(rejected)
         for w in result.warnings:
-            print(f"warning: {w}", file=sys.stderr)
+            if ModeWarning.of(w).kind not in REJECTION_KINDS:
+                print(f"warning: {w}", file=sys.stderr)
     return 0 if np.all(np.isfinite(result.frequency_hz)) else 1

@@ -10,7 +10,11 @@ from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import PAPER_TOLERANCE, fixed_point_modes
 from bayespelvis.model.cases import get_case
 
-__all__ = ["add_parser", "format_table", "run"]
+__all__ = ["TOL_MAX", "add_parser", "format_table", "run"]
+
+#: Largest ``--tol``: a relative change of 1 % per iteration stops at the first step, whose damping is that of
+#: the starting guess, not a fixed point of Eqs. 9-15.
+TOL_MAX = 1e-2
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
@@ -19,7 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--exact", action="store_true", help="also the exact poles of the complex quadratic and the differences"
     )
-    p.add_argument("--tol", type=float, default=PAPER_TOLERANCE, help="Eq. 14 tolerance (default 1e-6, the paper's)")
+    p.add_argument(
+        "--tol",
+        type=float,
+        default=PAPER_TOLERANCE,
+        help=f"Eq. 14 relative tolerance, in (0, {TOL_MAX:g}] (default 1e-6, the paper's)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_model_option(p)
     p.set_defaults(run=run)
@@ -43,8 +52,8 @@ def format_table(records: list[dict[str, object]], header: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.tol > 0:
-        raise ParameterError(f"--tol {args.tol}: must be positive")
+    if not 0 < args.tol <= TOL_MAX:
+        raise ParameterError(f"--tol {args.tol:g}: must lie in (0, {TOL_MAX:g}] (a relative change; the paper's 1e-6)")
     model = model_from_args(args)
     case = get_case(args.case)
     theta = case.theta(model)

@@ -5,26 +5,36 @@ case (on a specimen drawn away from the nominal with ``--specimen``) on the
 chosen grid with Eq. 8 noise (seeded), samples, and writes the checkpoint
 (``--out run.h5``, resumed when it exists) and the run's netCDF beside it
 (``run.nc``). Your recordings: ``bayespelvis sample data.uff --version B``
-(28 receptances labelled as the model's outputs; noise model ``jeffreys`` when
-the file carries no noise amplitude).
+(every output of the model, labelled as in the model file; receptance,
+mobility or accelerance, converted to receptance; noise model ``gaussian``
+with the file's ``g=``, ``jeffreys`` when the file carries none). The file is
+checked against the model before any work. The posterior is computed on the
+updating grid's lines (0-550 Hz every 10 Hz) taken from the recording, the
+lines the ``--case`` runs simulate, unless ``--band``/``--stride`` choose the
+recording's own lines; the output says which. The netCDF stores the per-line
+log-likelihood (PSIS-LOO) when the run has at most 600 lines, or on request
+(``--pointwise``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from bayespelvis._format import format_sd, format_with_sd
 from bayespelvis.bayes.likelihood import NOISE_MODELS
 from bayespelvis.bayes.sampler import MOVES, SamplerSettings, ensure_checkpoint_free
-from bayespelvis.bayes.workflow import posterior_summary, run_study
+from bayespelvis.bayes.workflow import POINTWISE_LINES, posterior_summary, run_study
 from bayespelvis.cli.common import (
     add_model_option,
     add_specimen_options,
     add_version_options,
+    check_sampler_counts,
     free_from_args,
     model_from_args,
     output_path,
@@ -32,8 +42,9 @@ from bayespelvis.cli.common import (
     print_json,
     truth_from_args,
 )
-from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.data import simulate
+from bayespelvis.cli.recording import add_line_options, check_recording, lines_from_args
+from bayespelvis.errors import ParameterError
+from bayespelvis.frf.data import FRFData, simulate
 from bayespelvis.frf.grids import GRIDS
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel
@@ -41,12 +52,18 @@ from bayespelvis.model.cases import get_case
 
 __all__ = ["add_parser", "run"]
 
+_log = logging.getLogger(__name__)
+#: Lines of a 56-line run: the sampler's cost per step grows with the lines beyond it.
+_CASE_LINES = 56
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
     p = sub.add_parser(
         "sample", help="emcee posterior of the free parameters (a version of the model file)", description=__doc__
     )
-    p.add_argument("data", nargs="?", help="UFF 58 file of receptances (omit with --case)")
+    p.add_argument(
+        "data", nargs="?", help="UFF 58 file with every output of the model (receptance, mobility or accelerance)"
+    )
     p.add_argument("--case", type=parse_case, help="synthetic case of Table 2, 1-7")
     add_version_options(p)
     add_specimen_options(p)
@@ -54,7 +71,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--grid",
         choices=list(GRIDS),
         default="updating",
-        help="grid of the synthetic data (default updating, 56 lines)",
+        help="--case: grid of the synthetic data (default updating, 56 lines)",
+    )
+    add_line_options(p)
+    p.add_argument(
+        "--pointwise",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"store the per-line log-likelihood in the netCDF (for PSIS-LOO; default: with at most "
+        f"{POINTWISE_LINES} lines)",
     )
     p.add_argument("--walkers", type=int, default=64, help="walkers per ensemble (default 64)")
     p.add_argument("--ensembles", type=int, default=2, help="independent ensembles (default 2)")
@@ -90,14 +115,58 @@ def _start(path: str | None, model: PelvisModel) -> NDArray[np.float64] | None:
     return model.parameters.vector({k: float(v) for k, v in values.items()})
 
 
+def _recording(args: argparse.Namespace, model: PelvisModel, meta: dict[str, object]) -> FRFData:
+    """The user's file checked against the model (before any heavy work) and its lines, each step stated."""
+    source = str(args.data)
+    rec = check_recording(model, read_uff(args.data), source)
+    _check_noise_model(args, rec.data)
+    for note in rec.notes:
+        _log.info(f"{source}: {note}")
+    choice = lines_from_args(args, rec, source)
+    _log.info(f"lines: {choice.describe()}")
+    if choice.n_lines > 2 * _CASE_LINES:
+        _log.info(
+            f"{choice.n_lines} lines: each step costs about {choice.n_lines / _CASE_LINES:.0f} times a 56-line run's "
+            f"(the --case runs take minutes); --stride K or --band F_MIN F_MAX choose fewer"
+        )
+    meta.update({"data": source, "lines": choice.record(), "kind": rec.kind})
+    return choice.data
+
+
+def _check_noise_model(args: argparse.Namespace, data: FRFData) -> None:
+    if args.noise_model in ("gaussian", "eq8") and data.noise_g is None:
+        raise ParameterError(
+            f"--noise-model {args.noise_model} needs the noise amplitude g= of the file's ID lines "
+            f"({args.data} has none); use --noise-model jeffreys (g unknown)"
+        )
+
+
+def _noise_model(args: argparse.Namespace, data: FRFData) -> str:
+    """The noise model of the likelihood, stated for a user's file."""
+    _check_noise_model(args, data)
+    noise = args.noise_model or ("gaussian" if data.noise_g is not None else "jeffreys")
+    if args.data is not None:
+        g = f" with the file's g = {data.noise_g:.4g} m/N" if noise in ("gaussian", "eq8") else ""
+        why = " (the file declares no noise amplitude g=)" if args.noise_model is None and noise == "jeffreys" else ""
+        _log.info(f"noise model: {noise}{g}{why}")
+    return noise
+
+
 def run(args: argparse.Namespace) -> int:
     if (args.data is None) == (args.case is None):
         raise ParameterError("give either a data file or --case N")
+    if args.case is not None and (args.band is not None or args.stride is not None):
+        raise ParameterError("--band and --stride choose lines of a data file; --case simulates on --grid")
+    if args.stride is not None and args.stride < 1:
+        raise ParameterError(f"--stride {args.stride}: must be >= 1")
+    if args.band is not None and not (0 <= args.band[0] < args.band[1] < float("inf")):
+        raise ParameterError(
+            f"--band {args.band[0]:g} {args.band[1]:g}: must be two frequencies 0 <= F_MIN < F_MAX, Hz"
+        )
     out = output_path(args.out)
-    if args.max_steps < 1:
-        raise ParameterError(f"--max-steps {args.max_steps}: must be >= 1")
-    if args.modal_draws < 0:
-        raise ParameterError(f"--modal-draws {args.modal_draws}: must be >= 0")
+    check_sampler_counts(args)
+    if args.seed < 0:
+        raise ParameterError(f"--seed {args.seed}: must be >= 0")
     ensure_checkpoint_free(out)  # another run writing this checkpoint: refuse before any work
     if out.suffix not in (".h5", ".hdf5"):
         raise ParameterError(f"--out {args.out!r}: the checkpoint must end in .h5 or .hdf5")
@@ -112,6 +181,9 @@ def run(args: argparse.Namespace) -> int:
     )
     model = model_from_args(args)
     names, held, label = free_from_args(args, model)
+    check_sampler_counts(args, len(names))
+    if args.walkers < 2 * len(names):
+        raise ParameterError(f"--walkers {args.walkers}: must be at least twice the {len(names)} free parameters")
     meta: dict[str, object] = {"seed": args.seed, "version": label}
     truth = None
     if args.case is None and (args.specimen is not None or args.set_values):
@@ -121,11 +193,8 @@ def run(args: argparse.Namespace) -> int:
         data = simulate(model, truth, args.grid, noise=True, rng=np.random.default_rng(args.seed), meta=truth_meta)
         meta.update({**truth_meta, "grid": args.grid})
     else:
-        data = read_uff(args.data)
-        meta.update({"data": str(args.data)})
-    noise = args.noise_model or ("gaussian" if data.noise_g is not None else "jeffreys")
-    if data.kind not in ("receptance", "mobility", "accelerance"):
-        raise DataError(f"data {args.data!r}: FRF kind {data.kind!r} is not declared (UFF ordinate type)")
+        data = _recording(args, model, meta)
+    noise = _noise_model(args, data)
     start = _start(args.start, model)
     if start is not None:
         meta["start"] = str(args.start)
@@ -143,8 +212,11 @@ def run(args: argparse.Namespace) -> int:
         modal_draws=args.modal_draws,
         meta=meta,
         progress=args.progress,
+        pointwise=args.pointwise,
     )
     summary = posterior_summary(result)
+    if "lines" in meta:
+        summary["lines"] = meta["lines"]
     if args.json:
         print_json(summary)
     else:
@@ -155,9 +227,15 @@ def run(args: argparse.Namespace) -> int:
             f"ensembles x {settings.n_walkers} walkers (tau {np.max(s.tau):.0f}, max R-hat {d.max_rhat_between:.4f}, "
             f"min ESS bulk {d.min_ess_bulk:.0f} / tail {d.min_ess_tail:.0f})"
         )
-        print(f"{'parameter':>10} {'mean':>14} {'sd':>10} {'sd/mean':>9} {'R-hat':>7} {'ESS':>7}")
-        for n, v in summary["parameters"].items():
+        units = result.posterior.likelihood.space.units()
+        print(f"{'parameter':>10} {'unit':>6} {'mean':>14} {'sd':>10} {'sd/mean':>9} {'R-hat':>7} {'ESS':>7}")
+        for (n, v), unit in zip(summary["parameters"].items(), units, strict=True):
             rel = v["sd"] / abs(v["mean"]) if v["mean"] else float("nan")
-            print(f"{n:>10} {v['mean']:14.8g} {v['sd']:10.3g} {rel:9.2e} {v['r_hat']:7.4f} {v['ess_bulk']:7.0f}")
+            mean, sd = format_with_sd(v["mean"], v["sd"]), format_sd(v["sd"])
+            print(f"{n:>10} {unit:>6} {mean:>14} {sd:>10} {rel:9.2e} {v['r_hat']:7.4f} {v['ess_bulk']:7.0f}")
+        print("(values in SI units, to two significant digits of their posterior SD)")
+        if "lines" in meta:
+            lines = meta["lines"]
+            print(f"lines:      {lines['n_lines']} of {lines['n_available']} ({lines['rule']})")  # type: ignore[index]
         print(f"checkpoint: {out}\nrun:        {result.path}")
     return 0

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from bayespelvis.bayes.sampler import SamplerSettings
+from bayespelvis.cli.common import check_count, check_sampler_counts
 from bayespelvis.errors import ParameterError
 from bayespelvis.model.assembly import build_model
 from bayespelvis.model.spec import load_model
@@ -62,8 +63,9 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(
             f"--versions {args.versions!r}: each must be a version of the model file {list(model.versions)}"
         )
-    if args.workers < 1:
-        raise ParameterError(f"--workers {args.workers}: must be >= 1")
+    check_count(args.workers, "--workers")
+    counts = argparse.Namespace(**{**vars(args), "chunk": max(10, min(500, args.max_steps))})
+    check_sampler_counts(counts, len(model.parameters.names))
     settings = SamplerSettings(
         n_walkers=args.walkers,
         n_ensembles=args.ensembles,

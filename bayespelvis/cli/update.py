@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ from bayespelvis.cli.common import (
     add_model_option,
     add_specimen_options,
     add_version_options,
+    check_count,
     free_from_args,
     mode_records,
     model_from_args,
@@ -31,21 +34,22 @@ from bayespelvis.cli.common import (
     print_json,
     truth_from_args,
 )
-from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.cli.recording import check_recording, choose_lines
+from bayespelvis.errors import DataError, ModelError, ParameterError, first_line
 from bayespelvis.frf.data import FRFData, simulate
-from bayespelvis.frf.grids import UPDATING_GRID
 from bayespelvis.io.files import write_text
 from bayespelvis.io.uff import read_uff
 from bayespelvis.modal.fixed_point import fixed_point_modes
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.cases import get_case
-from bayespelvis.update.cost import on_grid
 from bayespelvis.update.evaluation import compare_to_truth
 from bayespelvis.update.paper import PAPER_MAX_TRIALS, paper_procedure
 from bayespelvis.update.result import UpdateResult
 from bayespelvis.update.search import global_search
 
 __all__ = ["add_parser", "result_record", "run"]
+
+_log = logging.getLogger(__name__)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
@@ -65,7 +69,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--lines",
         choices=("updating", "all"),
         default="updating",
-        help="use the 56 lines of the updating grid (default) or every line of the file",
+        help="use the 56 lines of the updating grid taken from the file (default; those the file lacks are "
+        "named) or every line of the file",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="write the full result (optimum, cost, trial log, modes) as JSON")
@@ -76,10 +81,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def _check(args: argparse.Namespace) -> None:
     if (args.data is None) == (args.case is None):
         raise ParameterError("give either a data file or --case N (not both)")
-    if args.starts < 0:
-        raise ParameterError(f"--starts {args.starts}: must be >= 0")
-    if args.max_trials < 1:
-        raise ParameterError(f"--max-trials {args.max_trials}: must be >= 1")
+    check_count(args.starts, "--starts")
+    check_count(args.max_trials, "--max-trials")
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
     if args.noise_free and args.case is None:
@@ -97,20 +100,33 @@ def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.nda
         rng = np.random.default_rng(args.seed) if noisy else None
         data = simulate(model, theta, "updating", noise=noisy, rng=rng, meta=meta)
         return data, theta
-    data = read_uff(args.data)
-    if data.kind != "receptance":
-        data = data.as_kind("receptance")
-    if args.lines == "updating":
-        try:
-            data = on_grid(data, UPDATING_GRID)
-        except DataError as exc:
-            raise DataError(f"{exc}; the updating grid is 0-550 Hz every 10 Hz (use --lines all)") from None
-    return data, None
+    source = str(args.data)
+    rec = check_recording(model, read_uff(args.data), source)
+    for note in rec.notes:
+        _log.info(f"{source}: {note}")
+    note = ""
+    if rec.data.frequency_hz.size < rec.n_lines_file:
+        note = f"its 0 Hz line was dropped by the conversion of {rec.kind} to receptance"
+    stride = None if args.lines == "updating" else 1
+    try:
+        choice = choose_lines(rec.data, stride=stride, source=source, note=note)
+    except DataError as exc:
+        raise DataError(str(exc).replace("--band F_MIN F_MAX and --stride K", "--lines all")) from None
+    _log.info(f"lines: {choice.describe()}")
+    return choice.data, None
 
 
 def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
-    """JSON record of a result: SI units, damping as fractions, modes of the updated model."""
-    modes = fixed_point_modes(model, result.theta)
+    """JSON record of a result: SI units, damping as fractions, modes of the updated model.
+
+    ``modes`` is empty, with a warning, when the fixed-point solver (Eqs. 9-15) has no solution for the
+    model at the optimum (a beam with structural damping): the fit is reported without them.
+    """
+    try:
+        mode_list = mode_records(fixed_point_modes(model, result.theta))
+    except ModelError as exc:
+        warnings.warn(f"modes of the updated model left out: {first_line(exc)}", UserWarning, stacklevel=2)
+        mode_list = []
     trials = [
         {
             "index": t.index,
@@ -137,7 +153,7 @@ def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
         "wall_time_s": result.wall_time,
         "optima": [{"cost": o.cost, "trials": list(o.trials), "converged": o.converged} for o in result.optima],
         "trial_log": trials,
-        "modes": mode_records(modes),
+        "modes": mode_list,
     }
 
 

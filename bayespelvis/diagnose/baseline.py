@@ -60,6 +60,9 @@ class Baseline:
         Whitened ``H(theta_hat) - D``.
     q : (2 n_out n_freq, n_free) ndarray
         Orthonormal basis of the whitened Jacobian's columns.
+    covariance : (n_free, n_free) ndarray or None
+        Gauss-Newton covariance of the free parameters at the fit, ``(J^T J)^-1`` (SI units; the
+        likelihood's curvature alone, the prior left out); None when ``J`` is rank-deficient.
     """
 
     model: PelvisModel
@@ -71,6 +74,7 @@ class Baseline:
     h_model: NDArray[np.complex128]
     residual: NDArray[np.float64]
     q: NDArray[np.float64]
+    covariance: NDArray[np.float64] | None = None
 
     @property
     def sigma(self) -> float:
@@ -117,5 +121,17 @@ def baseline_state(
     r = whiten(h - data.H, sigma)
     jac = whiten(dh, sigma).T  # (2 n_out F, n_free)
     norms = np.linalg.norm(jac, axis=0)
-    q, _ = np.linalg.qr(jac / np.where(norms > 0, norms, 1.0))
-    return Baseline(model, data, rows, np.asarray(theta, dtype=float), tuple(names), float(g), h, r, q)
+    n = np.where(norms > 0, norms, 1.0)
+    q, rr = np.linalg.qr(jac / n)
+    return Baseline(
+        model, data, rows, np.asarray(theta, dtype=float), tuple(names), float(g), h, r, q, _covariance(rr, n)
+    )
+
+
+def _covariance(rr: NDArray[np.float64], norms: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """``(J^T J)^-1`` from the R factor of ``J diag(1 / norms) = Q R``; None if R is singular."""
+    d = np.abs(np.diag(rr))
+    if d.size == 0 or not d.min() > 1e-12 * d.max():
+        return None
+    r_inv = np.linalg.solve(rr, np.eye(rr.shape[0]))
+    return np.asarray((r_inv @ r_inv.T) / np.outer(norms, norms))

@@ -43,7 +43,7 @@ from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.outputs import ChannelGain, TimeDelay
 from bayespelvis.model.terms import LossFactor, PowerLawStiffness, Resonator
 
-__all__ = ["FAMILIES", "SubCandidate", "library"]
+__all__ = ["FAMILIES", "FAMILY_OFFERED", "SubCandidate", "library"]
 
 #: The candidate families, in the order of the report.
 FAMILIES: tuple[str, ...] = (
@@ -54,7 +54,10 @@ FAMILIES: tuple[str, ...] = (
     "time_delay",
     "attached_resonator",
     "channel_gain",
+    "rotary_inertia",  # offered by a structure family (the beam: model.families.beam.candidates)
 )
+#: The families a structure family offers (screened only for the models of that family).
+FAMILY_OFFERED: tuple[str, ...] = ("rotary_inertia",)
 _RESONATOR_GRID_HZ = tuple(float(f) for f in np.geomspace(5.0, 500.0, 14))
 _POWER_LAW_EXPONENTS = (0.5, 2.0)
 
@@ -245,9 +248,18 @@ def library(model: PelvisModel) -> list[SubCandidate]:
         *_structural(model, structure_points, bodies),
         *_resonators(model, structure_points),
         *_measurement_chain(model),
+        *_family_candidates(model),
     ]
     # a fragment re-declaring a parameter would override the model's own entry and duplicate its terms
     return [c for c in subs if not declared & _fragment_parameters(c)]
+
+
+def _family_candidates(model: PelvisModel) -> list[SubCandidate]:
+    """The structure family's own candidates (``candidates(model)`` of its module, when it has one)."""
+    from bayespelvis.model.families import get_family
+
+    offer = getattr(get_family(model.spec.family), "candidates", None)
+    return [SubCandidate(**c) for c in offer(model)] if offer is not None else []
 
 
 def _fragment_parameters(c: SubCandidate) -> set[str]:

@@ -55,6 +55,11 @@ class Consistency:
         Fraction of ``sum |y|^2`` that a free complex change of each single channel explains.
     worst_channel : int
         Channel with the largest share (-1 when not available).
+    g2_relative_sd : float
+        Relative standard error of ``g_estimate**2`` under Eq. 8 noise (``sd(g_hat^2) / g^2``: the per-line sums
+        of ``|y|^2`` are independent across lines; their variance from one simulated draw of unit noise), nan
+        when not available. A test that uses ``g_estimate`` carries it in its null
+        (:func:`bayespelvis.diagnose.detect.null_draws`).
     """
 
     n_null: int
@@ -64,6 +69,7 @@ class Consistency:
     g_estimate: float
     channel_share: NDArray[np.float64]
     worst_channel: int
+    g2_relative_sd: float = float("nan")
 
     @property
     def available(self) -> bool:
@@ -119,12 +125,16 @@ def consistency_test(
     y = n.T @ h  # (n_null, F)
     g_est = float(np.sqrt(np.mean(np.abs(y) ** 2)))
     share = _channel_share(y, n)
+    per_line = np.sum(np.abs(n.T @ eq8_noise(h.shape, 1.0, rng)) ** 2, axis=0)  # (F,), unit noise
+    rel_sd = float(np.std(per_line, ddof=1) / np.mean(per_line) / np.sqrt(n_freq)) if n_freq > 1 else float("nan")
     if g is None:
-        return Consistency(n_null, float("nan"), n_null * n_freq, float("nan"), g_est, share, int(np.argmax(share)))
+        return Consistency(
+            n_null, float("nan"), n_null * n_freq, float("nan"), g_est, share, int(np.argmax(share)), rel_sd
+        )
     stat = float(np.sum(np.abs(y) ** 2) / g**2)
     null = np.empty(n_boot)
     for b in range(n_boot):
         e = eq8_noise(h.shape, 1.0, rng)
         null[b] = np.sum(np.abs(n.T @ e) ** 2)
     p = float((1 + np.sum(null >= stat)) / (n_boot + 1))
-    return Consistency(n_null, stat, n_null * n_freq, p, g_est, share, int(np.argmax(share)))
+    return Consistency(n_null, stat, n_null * n_freq, p, g_est, share, int(np.argmax(share)), rel_sd)

@@ -17,6 +17,12 @@ Decision (stated false-alarm rate ``alpha``, default 1 %): a mismatch is
 detected when the omnibus p-value or the family-wise p-value of the largest
 score is below ``alpha / 2`` (Bonferroni over the two), so a recording the
 model explains is called clean with probability at least ``1 - alpha``.
+
+When ``g`` is estimated (the consistency combinations, not the file), every
+statistic is divided by ``g_hat^2``: each draw's statistics are divided by a
+draw ``u = g_hat^2 / g^2 ~ N(1, g2_relative_sd^2)`` (the estimate is a mean
+over ~1e5 combinations: normal), so the null carries the noise level's own
+uncertainty (``g2_relative_sd``; 0 for a known ``g``).
 """
 
 from __future__ import annotations
@@ -71,11 +77,21 @@ def residual_draws(base: Baseline, k: int, rng: np.random.Generator) -> NDArray[
     return e
 
 
-def omnibus_p_value(base: Baseline, rng: np.random.Generator, n_boot: int = 1000, chunk: int = 50) -> float:
+def _g2_draws(n: int, g2_relative_sd: float, rng: np.random.Generator) -> NDArray[np.float64]:
+    """Draws of ``g_hat^2 / g^2`` (module docstring), ones when ``g`` is known."""
+    if not (np.isfinite(g2_relative_sd) and g2_relative_sd > 0):
+        return np.ones(n)
+    return np.maximum(1.0 + g2_relative_sd * rng.standard_normal(n), 0.5)
+
+
+def omnibus_p_value(
+    base: Baseline, rng: np.random.Generator, n_boot: int = 1000, chunk: int = 50, g2_relative_sd: float = 0.0
+) -> float:
     """Bootstrap p-value of the omnibus statistic ``||r||^2`` alone (the refit's check of ``select``)."""
     null = np.concatenate(
         [np.sum(residual_draws(base, min(chunk, n_boot - i0), rng) ** 2, axis=1) for i0 in range(0, n_boot, chunk)]
     )
+    null /= _g2_draws(n_boot, g2_relative_sd, rng)
     stat = float(base.residual @ base.residual)
     return float((1 + np.sum(null >= stat)) / (n_boot + 1))
 
@@ -87,8 +103,12 @@ def null_draws(
     n_cells: int,
     rng: np.random.Generator,
     n_boot: int = 1000,
+    g2_relative_sd: float = 0.0,
 ) -> NullDraws:
-    """Simulate the null of the omnibus, the scores and the map cells together (module docstring)."""
+    """Simulate the null of the omnibus, the scores and the map cells together (module docstring).
+
+    ``g2_relative_sd``: relative standard error of ``g**2`` when ``g`` was estimated (0: known).
+    """
     families = sorted(set(scr.families()))
     fam_idx = {f: np.array([i for i, c in enumerate(scr.families()) if c == f]) for f in families}
     one_sided = np.array([c.one_sided for c in scr.candidates])
@@ -97,9 +117,10 @@ def null_draws(
     overall = np.empty(n_boot)
     s1 = np.zeros(n_cells)
     s2 = np.zeros(n_cells)
+    u = _g2_draws(n_boot, g2_relative_sd, rng)
     for i0 in range(0, n_boot, _CHUNK):
         k = min(_CHUNK, n_boot - i0)
-        e = residual_draws(base, k, rng)
+        e = residual_draws(base, k, rng) / np.sqrt(u[i0 : i0 + k, None])
         omni[i0 : i0 + k] = np.sum(e**2, axis=1)
         z = e @ scr.unit  # (k, n_sub)
         t = np.where(one_sided, np.maximum(z, 0.0) ** 2, z**2)

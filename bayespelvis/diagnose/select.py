@@ -17,17 +17,23 @@ A candidate is accepted when
   p-value above ``alpha / 2``), so that a candidate is never named because it
   absorbed part of a misfit it does not explain.
 
+The Laplace evidences are checked by importance sampling
+(:func:`importance_check`: a Student-t proposal about the Laplace Gaussian,
+:func:`bayespelvis.bayes.evidence.importance_log_evidence`); where both
+estimates of a Bayes factor are reliable (relative ESS of the weights at least
+``MIN_RELATIVE_ESS``) the decision takes the importance-sampling one.
+
 When no candidate passes, the verdict is ``"unexplained"``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from bayespelvis.bayes.evidence import laplace_log_evidence
+from bayespelvis.bayes.evidence import Evidence, importance_log_evidence, laplace_log_evidence
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.diagnose.baseline import Baseline
@@ -37,13 +43,25 @@ from bayespelvis.errors import BayespelvisError, ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["LOG_BF_THRESHOLD", "Refit", "map_fit", "refit_candidate"]
+__all__ = [
+    "LOG_BF_THRESHOLD",
+    "MIN_RELATIVE_ESS",
+    "Refit",
+    "importance_check",
+    "map_fit",
+    "refit_candidate",
+    "with_importance",
+]
 
 #: Added law or output-law parameters up to which a refit also starts from the extended model's global search
 #: (a resonator's three would make its equation-error profile five-dimensional: minutes instead of seconds).
 _MAX_PROFILED = 1
 #: Bayes-factor threshold of acceptance, natural log (20:1, "strong").
 LOG_BF_THRESHOLD = float(np.log(20.0))
+#: Relative ESS of the importance weights above which the importance-sampling evidence is taken as reliable.
+MIN_RELATIVE_ESS = 0.1
+#: Draws of the importance-sampling check (per model).
+N_IMPORTANCE = 2000
 
 
 @dataclass(frozen=True)
@@ -73,6 +91,15 @@ class Refit:
         at ``psi_0``, and the other priors are the baseline's), a Gaussian truncated to the prior's support.
     at_prior_bound : tuple of str
         Added parameters whose MAP sits on a bound of their prior (their Laplace SD is then no interval).
+    posterior : Posterior
+        The extended model's posterior (on the diagnosis lines).
+    importance : Evidence or None
+        The importance-sampling check of ``log_z`` (:func:`with_importance`; None: not checked).
+    log_bayes_factor_importance : float
+        ``log B`` by importance sampling (NaN: not checked).
+    importance_reliable : bool
+        Both importance-sampling evidences had a relative ESS of at least ``MIN_RELATIVE_ESS``: the decision
+        takes ``log_bayes_factor_importance``.
     """
 
     candidate: SubCandidate
@@ -86,6 +113,15 @@ class Refit:
     n_added: int = 0
     log_bayes_factor_savage_dickey: float = float("nan")
     at_prior_bound: tuple[str, ...] = ()
+    posterior: Posterior | None = None
+    importance: Evidence | None = None
+    log_bayes_factor_importance: float = float("nan")
+    importance_reliable: bool = False
+
+    @property
+    def log_bayes_factor_decision(self) -> float:
+        """The Bayes factor the decision takes: importance sampling where it was checked reliable, else Laplace."""
+        return self.log_bayes_factor_importance if self.importance_reliable else self.log_bayes_factor
 
     @property
     def log_bayes_factor_2x(self) -> float:
@@ -136,8 +172,54 @@ def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float) 
     at_bound = tuple(n for n in added if near[names.index(n)])
     sd_check = _savage_dickey(post, res, names.index(cand.parameter), cand.null_value)
     return Refit(
-        cand, model, names, res, full, float(log_z), float(log_z - base_log_z), info, len(added), sd_check, at_bound
+        cand,
+        model,
+        names,
+        res,
+        full,
+        float(log_z),
+        float(log_z - base_log_z),
+        info,
+        len(added),
+        sd_check,
+        at_bound,
+        post,
     )
+
+
+def importance_check(post: Posterior, res: MapResult, rng: np.random.Generator, n: int = N_IMPORTANCE) -> Evidence:
+    """Importance-sampling evidence with a Student-t proposal about the Laplace Gaussian of ``res``.
+
+    Parameters
+    ----------
+    post : Posterior
+    res : MapResult
+        The MAP and its Laplace covariance (scaled coordinates).
+    rng : numpy.random.Generator
+    n : int
+        Proposal draws.
+
+    Returns
+    -------
+    Evidence
+        ``method="importance"``; ``diagnostic`` is the relative ESS of the weights.
+    """
+    cov = 0.5 * (res.covariance + res.covariance.T)
+    x = rng.multivariate_normal(res.x, cov, size=max(4 * post.ndim, 200), method="eigh")
+    return importance_log_evidence(post, x * post.scale, rng, n=n)
+
+
+def with_importance(refit: Refit, base: Evidence, rng: np.random.Generator) -> Refit:
+    """``refit`` with its importance-sampling evidence and, when both are reliable, its checked Bayes factor."""
+    if refit.posterior is None:
+        return refit
+    try:
+        ev = importance_check(refit.posterior, refit.map, rng)
+    except (BayespelvisError, np.linalg.LinAlgError, ValueError):
+        return refit
+    lbf = float(ev.log_z - base.log_z) if np.isfinite(ev.log_z + base.log_z) else float("nan")
+    reliable = bool(min(ev.diagnostic, base.diagnostic) >= MIN_RELATIVE_ESS and np.isfinite(lbf))
+    return replace(refit, importance=ev, log_bayes_factor_importance=lbf, importance_reliable=reliable)
 
 
 def _start(base: Baseline, scr: Screen, index: int, model: PelvisModel, names: tuple[str, ...]) -> NDArray[np.float64]:

@@ -10,15 +10,18 @@ the powers of ``s`` of the residual terms (upper ``E s^p``, lower ``F s^(p-2)``,
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.errors import BayespelvisError, DataError, ParameterError, first_line
 from bayespelvis.frf.data import KIND_POWER, FRFData, check_frequency_axis
 
-__all__ = ["KIND_POWER", "BandData", "check_orders", "prepare"]
+__all__ = ["KIND_POWER", "BandData", "check_orders", "numerical_guard", "prepare"]
 
 
 @dataclass(frozen=True)
@@ -155,3 +158,46 @@ def check_orders(order_min: int, order_max: int, step: int = 1) -> NDArray[np.in
     if step < 1:
         raise ParameterError(f"order step {step}: must be >= 1")
     return np.arange(int(order_min), int(order_max) + 1, int(step))
+
+
+@contextmanager
+def numerical_guard(band: BandData, method: str) -> Iterator[None]:
+    """Turn a numerical breakdown of an estimator on a band into a one-line :class:`DataError`.
+
+    FRFs that no structure produces (one value 1e13 times the others, values of
+    1e90) make the normal equations singular or overflow; the message names the
+    largest value, where it is and how far it stands above the median line.
+
+    Raises
+    ------
+    DataError
+        In place of ``LinAlgError``, ``FloatingPointError``, ``OverflowError`` or
+        a ``ValueError`` of NumPy/SciPy (non-finite intermediate values).
+    """
+    breakdown: DataError | None = None
+    passed: BayespelvisError | None = None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        except BayespelvisError as exc:
+            passed = exc
+        except (np.linalg.LinAlgError, FloatingPointError, OverflowError, ZeroDivisionError, ValueError) as exc:
+            breakdown = DataError(_breakdown(band, method, exc))
+    if breakdown is not None:  # the overflow warnings that preceded it are part of the breakdown: not shown
+        raise breakdown from None
+    for w in caught:  # the run's warnings, under the caller's filters
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if passed is not None:
+        raise passed
+
+
+def _breakdown(band: BandData, method: str, exc: BaseException) -> str:
+    line = np.max(np.abs(band.H), axis=(0, 1))  # largest |H| of each line
+    k = int(np.argmax(line))
+    med = float(np.median(line))
+    ratio = f"{line[k] / med:.2g} times the median line's {med:.3g}" if med > 0 else "the median line being 0"
+    return (
+        f"{method}: the fit breaks down on these FRFs ({first_line(exc)}): |H| reaches {line[k]:.3g} at "
+        f"{band.frequency_hz[k]:g} Hz, {ratio}; an outlier or a unit error? (remove it, or give a band without it)"
+    )

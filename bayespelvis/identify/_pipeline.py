@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ParameterError
-from bayespelvis.identify._input import BandData, check_orders
+from bayespelvis.identify._input import BandData, check_orders, numerical_guard
 from bayespelvis.identify._rational import RationalLS
 from bayespelvis.identify._refine import add_modes, global_fit_error, half_bandwidth_hz, noise_sigma, refine_poles
 from bayespelvis.identify.diagnostics import unexplained_regions
@@ -177,7 +177,17 @@ def identify_rational(method: str, basis: str, band: BandData, opts: RationalOpt
         Polynomial basis of :class:`~bayespelvis.identify._rational.RationalLS`.
     band : BandData
     opts : RationalOptions
+
+    Raises
+    ------
+    DataError
+        When the equations break down on the data (:func:`~bayespelvis.identify._input.numerical_guard`).
     """
+    with numerical_guard(band, method):
+        return _identify_rational(method, basis, band, opts)
+
+
+def _identify_rational(method: str, basis: str, band: BandData, opts: RationalOptions) -> IdentifiedModes:
     t0 = time.perf_counter()
     orders = check_orders(opts.order_max if opts.order_min is None else opts.order_min, opts.order_max, opts.order_step)
     bands, cores = analysis_bands(band, opts, basis)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -38,12 +39,19 @@ from scipy.stats import chi2
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
-from bayespelvis.identify._input import BandData, prepare
+from bayespelvis.identify._input import BandData, numerical_guard, prepare
 from bayespelvis.identify._pipeline import missing_peaks
 from bayespelvis.identify._varpro import VarPro, fit_poles
 from bayespelvis.identify.diagnostics import residual_peaks
 from bayespelvis.identify.lsfd import LSFDResult, lsfd
-from bayespelvis.identify.results import IdentifiedModes, ModeWarning, StabilizationDiagram, damping_of, frequency_of
+from bayespelvis.identify.results import (
+    IdentifiedModes,
+    ModeWarning,
+    RejectedPole,
+    StabilizationDiagram,
+    damping_of,
+    frequency_of,
+)
 from bayespelvis.identify.uncertainty import delta_method
 
 __all__ = ["PARTNERS", "poleres"]
@@ -102,6 +110,24 @@ def poleres(
     """
     _check_options(partner, max_nfev, add_modes)
     b = prepare(data, band, kind=kind)
+    with numerical_guard(b, "poleres"):
+        return _poleres(data, b, start, band, partner, residuals, sigma, max_nfev, kind, start_options, add_modes)
+
+
+def _poleres(
+    data: FRFData | tuple[ArrayLike, ArrayLike],
+    b: BandData,
+    start: IdentifiedModes | ArrayLike | None,
+    band: tuple[float, float] | None,
+    partner: str,
+    residuals: tuple[str, ...],
+    sigma: float | None,
+    max_nfev: int,
+    kind: str | None,
+    start_options: dict[str, Any] | None,
+    add_modes: int,
+) -> IdentifiedModes:
+    """:func:`poleres` on the prepared band ``b``."""
     t0 = time.perf_counter()
     lam0, warnings, diagram = _start_poles(data, start, band, kind, start_options)
     lam0, dup = _drop_duplicate_starts(lam0)
@@ -118,6 +144,11 @@ def poleres(
     lam = full[:n]
     warnings += _pole_warnings(b, lam, opt)
     std_f, std_z, s, source = _pole_std(b, vp, full, sigma)
+    keep, rejected = _physical(b, lam)
+    if rejected:
+        full = full[keep] if symmetric else np.r_[full[:n][keep], full[n:][keep]]
+        std_f, std_z = std_f[:n][keep], std_z[:n][keep]
+        lam, n = full[: keep.size], keep.size
     fit = lsfd(b, full, residuals=residuals, symmetric=symmetric)
     warnings += missing_peaks(b, lam, "poleres", f"{n} modes")
     info: dict[str, Any] = {
@@ -136,7 +167,32 @@ def poleres(
     if not symmetric:
         info["partner_poles"] = full[n:]
     std = (std_f[:n], std_z[:n])
-    return _result(b, lam, fit, std, tuple(ModeWarning.of(w).with_modes(lam) for w in warnings), diagram, info)
+    res = _result(b, lam, fit, std, tuple(ModeWarning.of(w).with_modes(lam) for w in warnings), diagram, info)
+    return replace(res, rejected=tuple(rejected))
+
+
+def _physical(band: BandData, lam: NDArray[np.complex128]) -> tuple[NDArray[np.intp], list[RejectedPole]]:
+    """Indices of the fitted poles that are modes (stable, positive frequency, in the band, not duplicated).
+
+    The others (reported by :func:`_pole_warnings`) leave the table: a pole that turned unstable or
+    moved out of the band fits noise or a neighbour's tail; of two poles that converged onto each
+    other the lower one is kept, the other rejected as ``"duplicated"``.
+    """
+    f, z = frequency_of(lam), damping_of(lam)
+    reasons: dict[int, str] = {}
+    for k in range(lam.size):
+        if lam[k].imag <= 0:
+            reasons[k] = "negative frequency"
+        elif lam[k].real >= 0:
+            reasons[k] = "unstable"
+        elif f[k] < band.band_hz[0] or f[k] > band.band_hz[1]:
+            reasons[k] = "outside the band"
+    half = np.abs(lam) * np.maximum(z, 2e-3)
+    for a, c in itertools.pairwise(np.argsort(lam.imag)):
+        if a not in reasons and c not in reasons and abs(lam[c] - lam[a]) < 0.2 * max(half[a], half[c]):
+            reasons[int(c)] = "duplicated"
+    keep = np.array([k for k in range(lam.size) if k not in reasons], dtype=np.intp)
+    return keep, [RejectedPole(complex(lam[k]), r) for k, r in sorted(reasons.items())]
 
 
 def _result(
@@ -292,29 +348,15 @@ def _start_at(lam: NDArray[np.complex128], f_hz: float) -> complex:
 
 
 def _pole_warnings(band: BandData, lam: NDArray[np.complex128], opt: Any) -> list[ModeWarning]:
-    """Warnings for an optimizer that did not converge, poles out of the band or unstable, coincident poles."""
-    n = lam.size
+    """A warning for an optimizer that did not converge (poles that are not modes go to ``rejected``)."""
     band_hz = (float(band.band_hz[0]), float(band.band_hz[1]))
-    band_txt = f"band {band_hz[0]:g}-{band_hz[1]:g} Hz"
-    out = []
-    if opt.status <= 0:
-        msg = f"poleres: optimizer stopped before converging ({opt.message}) in {band_txt}, {n} modes"
-        out.append(ModeWarning(msg, "numerics", band_hz=band_hz))
-    f, z = frequency_of(lam), damping_of(lam)
-    bad = (lam.real >= 0) | (f < band_hz[0]) | (f > band_hz[1])
-    for k in np.flatnonzero(bad):
-        msg = f"poleres: mode {k + 1} moved to {f[k]:.4g} Hz, zeta {z[k]:.3g} (unstable or outside {band_txt}), "
-        msg += f"{n} modes"
-        out.append(ModeWarning(msg, "moved", frequencies_hz=(float(f[k]),), band_hz=band_hz))
-    half = np.abs(lam) * np.maximum(z, 2e-3)
-    for a, c in itertools.pairwise(np.argsort(lam.imag)):
-        if abs(lam[c] - lam[a]) < 0.2 * max(half[a], half[c]):
-            msg = (
-                f"poleres: modes at {f[a]:.5g} and {f[c]:.5g} Hz converged onto each other in {band_txt}, "
-                f"{n} modes: duplicated pole"
-            )
-            out.append(ModeWarning(msg, "duplicated", frequencies_hz=(float(f[a]), float(f[c])), band_hz=band_hz))
-    return out
+    if opt.status > 0:
+        return []
+    msg = (
+        f"poleres: optimizer stopped before converging ({opt.message}) in band {band_hz[0]:g}-{band_hz[1]:g} Hz, "
+        f"{lam.size} modes"
+    )
+    return [ModeWarning(msg, "numerics", band_hz=band_hz)]
 
 
 def _pole_std(

@@ -21,6 +21,7 @@ __all__ = [
     "WARNING_KINDS",
     "IdentifiedModes",
     "ModeWarning",
+    "RejectedPole",
     "StabilizationDiagram",
     "damping_of",
     "frequency_of",
@@ -188,6 +189,35 @@ class StabilizationDiagram:
 
 
 @dataclass(frozen=True)
+class RejectedPole:
+    """A pole an estimator found and left out of its modes, and why.
+
+    Attributes
+    ----------
+    pole : complex, rad/s
+    reason : str
+        ``"unstable"`` (negative damping), ``"negative frequency"``, ``"outside the band"`` or ``"duplicated"``.
+    """
+
+    pole: complex
+    reason: str
+
+    @property
+    def frequency_hz(self) -> float:
+        """Damped frequency ``Im lambda / 2 pi``, Hz."""
+        return float(self.pole.imag / (2 * np.pi))
+
+    @property
+    def damping_ratio(self) -> float:
+        """Damping ratio (Eq. 15, fraction; negative for an unstable pole)."""
+        return float(damping_of(np.array([self.pole]))[0])
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (SI units, damping as a fraction)."""
+        return {"frequency_hz": self.frequency_hz, "damping_ratio": self.damping_ratio, "reason": self.reason}
+
+
+@dataclass(frozen=True)
 class IdentifiedModes:
     """Modal parameters identified from a set of FRFs.
 
@@ -223,6 +253,9 @@ class IdentifiedModes:
         FRF labels (rows of ``shapes``).
     info : dict
         Estimator details (noise level used, iterations, timings).
+    rejected : tuple of RejectedPole
+        Poles fitted but not modes of the result (poleres: unstable, at a negative
+        frequency, outside the band, or the second of a duplicated pair).
     """
 
     method: str
@@ -241,6 +274,7 @@ class IdentifiedModes:
     diagram: StabilizationDiagram | None = None
     labels: tuple[str, ...] = ()
     info: dict[str, Any] = field(default_factory=dict)
+    rejected: tuple[RejectedPole, ...] = ()
 
     @property
     def n_modes(self) -> int:

@@ -13,9 +13,10 @@ count ``n_frf=``. Files are written atomically (:mod:`bayespelvis.io.files`).
 Reading takes complex FRFs over frequency only and refuses, in one line naming
 the dataset and the value, what would otherwise be analysed as garbage: other
 function types (time responses, spectra), ordinates that are not displacement,
-velocity or acceleration over force, real-only values, several references,
-repeated channels or labels, a truncated file (a last dataset without its
-closing ``-1``, fewer values than a header says, fewer FRFs than ``n_frf=``),
+velocity or acceleration over force, real-only values, several references
+(except a roving-hammer file: one response and one reference per FRF, read by reciprocity as responses at the
+reference nodes for a force at the response node), repeated channels or labels, a truncated file (a last
+dataset without its closing ``-1``, fewer values than a header says, fewer FRFs than ``n_frf=``),
 values that are not finite or absurd, and a ``g=`` that is not a positive finite
 number below the largest ``|H|``. An unknown (0) abscissa or denominator type is
 accepted as frequency / force with a warning that says so.
@@ -280,11 +281,28 @@ def _check_dataset(p: Path, i: int, s: dict[str, Any]) -> set[str]:
     return assumed
 
 
+def _roving_hammer(frfs: list[dict[str, Any]]) -> bool:
+    """Whether the FRFs share one response (node, direction) and have several references (a roving hammer)."""
+    try:
+        responses = {(int(s["rsp_node"]), int(s["rsp_dir"])) for s in frfs}
+        references = {(int(s["ref_node"]), int(s["ref_dir"])) for s in frfs}
+    except (KeyError, TypeError, ValueError):  # a bad field: _check_channels names it
+        return False
+    return len(frfs) > 1 and len(responses) == 1 and len(references) == len(frfs)
+
+
 def _check_channels(p: Path, frfs: list[dict[str, Any]], labels: tuple[str, ...]) -> None:
-    """One reference (node, direction), and no response channel or label twice."""
+    """One reference (node, direction), and no response channel or label twice.
+
+    A roving-hammer file (one response, a different reference per FRF) passes: it is read by reciprocity
+    (:func:`read_uff`).
+    """
     refs: dict[tuple[int, int], int] = {}
     for i, s in enumerate(frfs, start=1):
         refs.setdefault((_int_field(p, i, s, "ref_node"), _int_field(p, i, s, "ref_dir")), i)
+    if len(refs) > 1 and _roving_hammer(frfs):
+        refs = {}
+        frfs = [{**s, "rsp_node": s["ref_node"], "rsp_dir": s["ref_dir"]} for s in frfs]
     if len(refs) > 1:
         found = ", ".join(f"node {n} dir {d} (from dataset {i})" for (n, d), i in refs.items())
         raise DataError(f"UFF file {str(p)!r} mixes FRFs of different references: {found}; expected one reference")
@@ -454,6 +472,9 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     g = _noise_g(p, frfs, h)
     meta = {k: _coerce(v) for k, v in raw_meta.items() if k not in ("g", "kind", "n_frf")}
     meta["source"] = str(p)
+    rsp, ref = ("rsp", "ref") if not _roving_hammer(frfs) else ("ref", "rsp")
+    if rsp == "ref":  # reciprocity (M, K, C symmetric): response at the hammer's point, force at the sensor
+        meta["reciprocal"] = "roving hammer: read as responses at the reference nodes, force at the response node"
     for key, text in _ASSUMED.items():
         n = sum(key in a for a in assumed)
         if n:
@@ -464,10 +485,10 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
             H=h,
             kind=kinds.pop(),
             labels=labels,
-            response_nodes=np.array([int(s["rsp_node"]) for s in frfs]),
-            response_dirs=np.array([int(s["rsp_dir"]) for s in frfs]),
-            reference_node=int(frfs[0]["ref_node"]),
-            reference_dir=int(frfs[0]["ref_dir"]),
+            response_nodes=np.array([int(s[f"{rsp}_node"]) for s in frfs]),
+            response_dirs=np.array([int(s[f"{rsp}_dir"]) for s in frfs]),
+            reference_node=int(frfs[0][f"{ref}_node"]),
+            reference_dir=int(frfs[0][f"{ref}_dir"]),
             node_coordinates=coords,
             node_directions=directions,
             noise_g=g,

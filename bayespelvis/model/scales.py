@@ -15,11 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.model.spec import POSITIVE_KINDS
 
 __all__ = ["RELATIVE_KINDS", "parameter_scale"]
 
 #: Kinds measured relative to their nominal value.
-RELATIVE_KINDS = ("mass", "stiffness", "damping", "frequency")
+RELATIVE_KINDS = (*POSITIVE_KINDS, "frequency")
 
 
 def parameter_scale(model: PelvisModel, name: str) -> tuple[float, bool]:

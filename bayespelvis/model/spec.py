@@ -50,6 +50,7 @@ from bayespelvis.errors import ModelError
 
 __all__ = [
     "KIND_LOWER",
+    "POSITIVE_KINDS",
     "PRIOR_DISTRIBUTIONS",
     "UNIT_KINDS",
     "LawSpec",
@@ -72,6 +73,13 @@ UNIT_KINDS: dict[str, str] = {
     "1": "factor",
     "s": "time",
     "Hz": "frequency",
+    # distributed properties of line structures (the beam family)
+    "N m^2": "bending_stiffness",
+    "kg/m": "mass_per_length",
+    "N": "shear_stiffness",
+    "kg m": "rotary_inertia",
+    "N m/rad": "rotational_stiffness",
+    "N s/m^2": "damping_per_length",
 }
 #: Lower end of the physical support of each kind, and whether it is open (value must exceed it).
 KIND_LOWER: dict[str, tuple[float, bool]] = {
@@ -81,7 +89,25 @@ KIND_LOWER: dict[str, tuple[float, bool]] = {
     "factor": (0.0, False),
     "time": (0.0, False),
     "frequency": (0.0, True),
+    "bending_stiffness": (0.0, False),
+    "mass_per_length": (0.0, False),
+    "shear_stiffness": (0.0, False),
+    "rotary_inertia": (0.0, False),
+    "rotational_stiffness": (0.0, False),
+    "damping_per_length": (0.0, False),
 }
+#: Kinds whose nominal must be > 0 (physical scales; a specimen and the fits scale them by the nominal).
+POSITIVE_KINDS = (
+    "mass",
+    "stiffness",
+    "damping",
+    "bending_stiffness",
+    "mass_per_length",
+    "shear_stiffness",
+    "rotary_inertia",
+    "rotational_stiffness",
+    "damping_per_length",
+)
 #: Prior families a model file may declare, with their required keys.
 PRIOR_DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
     "uniform": ("lower", "upper"),
@@ -368,7 +394,7 @@ def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
     geometry = family.parse_geometry(_table(raw, "geometry"))
     parameters = _parse_parameters(_table(raw, "parameters"))
     declared = {p.name: p for p in parameters}
-    family.check_parameters(declared)
+    family.check_parameters(declared, geometry)
     terms = _parse_laws(raw.get("terms", []), "terms", LAWS, declared)
     output_laws = _parse_laws(raw.get("output_laws", []), "output_laws", OUTPUT_LAWS, declared)
     _check_all_used(parameters, family.parameters(geometry), terms, output_laws)
@@ -470,7 +496,7 @@ def _parse_parameters(t: Mapping[str, Any]) -> tuple[ParameterSpec, ...]:
 
 def _check_in_kind(value: float, kind: str, path: str) -> None:
     lower, open_ = KIND_LOWER[kind]
-    if kind in ("mass", "stiffness", "damping") and not value > lower:
+    if kind in POSITIVE_KINDS and not value > lower:
         raise ModelError(f"{path}: a {kind} must be positive, got {value}")
     if open_ and not value > lower:
         raise ModelError(f"{path}: a {kind} must be positive, got {value}")
@@ -648,7 +674,8 @@ def _vec3(value: Any, path: str) -> NDArray[np.float64]:
 
 def _direction(value: Any, path: str) -> NDArray[np.float64]:
     v = _vec3(value, path)
-    norm = float(np.linalg.norm(v))
-    if not norm > 1e-12 or not np.isfinite(norm):
+    big = float(np.max(np.abs(v)))
+    norm = big * float(np.linalg.norm(v / big)) if big > 0 else 0.0  # no overflow for components near 1e308
+    if not norm > 1e-12:
         raise ModelError(f"{path}: direction {value!r} has zero length and cannot be normalised")
     return v / norm

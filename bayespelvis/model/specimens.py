@@ -21,13 +21,14 @@ from numpy.typing import NDArray
 
 from bayespelvis.errors import ParameterError
 from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.model.spec import POSITIVE_KINDS
 
 __all__ = ["DEFAULT_SPREAD", "SCALED_KINDS", "draw_specimen", "specimen_parameters"]
 
 #: Default half-width of the specimen's uniform draw, relative to nominal.
 DEFAULT_SPREAD = 0.15
 #: Kinds a specimen scales (the others keep their nominal values).
-SCALED_KINDS = ("mass", "stiffness", "damping", "frequency")
+SCALED_KINDS = (*POSITIVE_KINDS, "frequency")
 
 
 def specimen_parameters(model: PelvisModel) -> tuple[str, ...]:

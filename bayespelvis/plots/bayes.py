@@ -1,6 +1,6 @@
 """Figures of a sampling run: corner, trace, rank, posterior predictive, modal posteriors.
 
-All functions take result objects (:class:`~bayespelvis.io.netcdf.RunData`,
+All functions take result objects (:class:`~bayespelvis.bayes.runs.RunData`,
 :class:`~bayespelvis.bayes.modal_posterior.ModalPosterior`) and return a
 :class:`matplotlib.figure.Figure`; none calls ``show()``.
 
@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
+from bayespelvis.bayes.fine_grid import FineGridBands
 from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.bayes.runs import RunData
@@ -28,6 +29,7 @@ from bayespelvis.errors import DataError, ParameterError
 __all__ = [
     "deviations",
     "plot_corner",
+    "plot_fine_grid",
     "plot_modal_posterior",
     "plot_ppc",
     "plot_prior_predictive",
@@ -150,6 +152,10 @@ def plot_rank(run: RunData, bins: int = 20) -> Figure:
         ax.axhline(1.0, color="k", lw=0.6, ls="--")
         ax.set_title(run.names[i], fontsize=8)
         ax.tick_params(labelsize=6)
+        if i % ncol == 0:
+            ax.set_ylabel("density", fontsize=7)
+        if i >= n - ncol:
+            ax.set_xlabel("normalised rank", fontsize=7)
     fig.suptitle(f"Rank plots: one line per ensemble ({len(ensembles)}), flat = agreement", fontsize=9)
     return fig
 
@@ -233,6 +239,7 @@ def plot_modal_posterior(
     modal: ModalPosterior,
     table4_percent: ArrayLike | None = None,
     tool_errors_percent: Mapping[str, ArrayLike] | None = None,
+    reference_label: str = "reference",
 ) -> Figure:
     """Posterior spread of the damping ratios and frequencies per mode.
 
@@ -245,6 +252,8 @@ def plot_modal_posterior(
         Relative damping errors (%) of modal-analysis tools, drawn against the
         posterior's relative spread (e.g. the paper's ME'scope/SDT maxima, or our
         identification results).
+    reference_label : str
+        What the reference modes are (``"truth"``, ``"posterior mean"``), for the legend.
     """
     z = modal.damping_ratio * 100
     f = modal.frequency_hz
@@ -260,11 +269,12 @@ def plot_modal_posterior(
     if np.all(np.isfinite(ze)):
         ax1.plot(modes + 0.2, np.median(ze, axis=0), "s", ms=3, color="C2", label="exact poles (median)")
     ref = modal.reference.damping_ratio * 100
-    ax1.plot(modes, ref, "_", ms=12, color="C3", label="reference (truth)")
+    ax1.plot(modes, ref, "_", ms=12, color="C3", label=f"reference ({reference_label})")
     if table4_percent is not None:
         ax1.plot(modes - 0.2, np.asarray(table4_percent, dtype=float), "x", color="k", label="paper Table 4")
     ax1.set_yscale("log")
     ax1.set_ylabel("damping ratio (%)")
+    ax1.set_xlabel("mode")
     ax1.legend(fontsize=7)
     rel_sd = 100 * z.std(axis=0, ddof=1) / np.abs(z.mean(axis=0))
     ax2.semilogy(modes, rel_sd, "o-", label="posterior SD of damping (relative)")
@@ -279,13 +289,59 @@ def plot_modal_posterior(
             ax2.axhline(float(e[0]), color=f"C{k + 3}", ls="--", lw=0.8, label=f"{name} max |damping error|")
         else:
             raise ParameterError(f"tool_errors_percent[{name!r}] has {e.size} values, expected {n} (per mode) or 1")
-    ax2.set_ylabel("%")
+    ax2.set_ylabel("relative posterior SD (%)")
+    ax2.set_xlabel("mode")
     ax2.legend(fontsize=7)
-    ax3.boxplot([(f[:, r] / modal.reference.frequency_hz[r] - 1) * 1e6 for r in range(n)], showfliers=False)
-    ax3.set_ylabel("frequency deviation (ppm)")
+    ax3.boxplot(
+        [(f[:, r] / modal.reference.frequency_hz[r] - 1) * 1e6 for r in range(n)], positions=modes, showfliers=False
+    )
+    ax3.set_ylabel("frequency - reference (ppm)")
     ax3.set_xlabel("mode")
+    for ax in (ax1, ax2, ax3):
+        ax.set_xticks(modes)
+        ax.set_xlim(0.4, n + 0.6)
     if np.any(modal.swaps):
         fig.suptitle(
             f"{int(np.sum(modal.swaps))} of {modal.n_draws} draws reorder modes (labels kept by MAC)", fontsize=9
         )
+    return fig
+
+
+def plot_fine_grid(
+    bands: FineGridBands,
+    run: RunData,
+    recording: tuple[ArrayLike, ArrayLike, Sequence[str]] | None = None,
+) -> Figure:
+    """The model's ``|H|`` on a fine grid (posterior 5-95 % band and median) over the data, one panel per output.
+
+    Parameters
+    ----------
+    bands : FineGridBands
+    run : RunData
+        Its lines (the ones the posterior was computed from) are drawn as points.
+    recording : (frequency_hz, H, labels), optional
+        The recording's own lines (receptances), drawn as a thin grey line.
+    """
+    n = len(bands.outputs)
+    fig = Figure(figsize=(9, 3.2 * n), layout="constrained")
+    axes = fig.subplots(n, 1, squeeze=False)[:, 0]
+    for ax, name in zip(axes, bands.outputs, strict=True):
+        o = bands.outputs.index(name)
+        if recording is not None and name in recording[2]:
+            f_rec, h_rec = np.asarray(recording[0]), np.asarray(recording[1])
+            ax.semilogy(f_rec, np.abs(h_rec[list(recording[2]).index(name)]), color="0.6", lw=0.5, label="recording")
+        ax.fill_between(
+            bands.frequency_hz, bands.bands[0, o], bands.bands[2, o], color="C0", alpha=0.35, label="model 5-95 %"
+        )
+        ax.semilogy(bands.frequency_hz, bands.bands[1, o], color="C0", lw=0.7, label="model median")
+        if name in run.outputs:
+            ax.semilogy(run.frequency_hz, np.abs(run.observed[run.outputs.index(name)]), "k.", ms=4, label="lines used")
+        ax.set_ylabel(f"|{name}| (m/N)")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0].set_title(
+        f"Model on {bands.frequency_hz.size} lines ({bands.n_draws} posterior draws) over the {run.frequency_hz.size} "
+        "lines of the posterior",
+        fontsize=9,
+    )
+    axes[-1].set_xlabel("frequency (Hz)")
     return fig

@@ -24,14 +24,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayespelvis.bayes.likelihood import match_outputs
+from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.diagnose.baseline import Baseline, baseline_state
 from bayespelvis.diagnose.candidates import FAMILIES, library
 from bayespelvis.diagnose.consistency import Consistency, consistency_test
 from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws, omnibus_p_value
 from bayespelvis.diagnose.localize import ResidualMap, cell_index, modal_bands, residual_map
 from bayespelvis.diagnose.screen import Screen, screen
-from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit, map_fit, refit_candidate
-from bayespelvis.errors import DataError
+from bayespelvis.diagnose.select import (
+    LOG_BF_THRESHOLD,
+    Refit,
+    importance_check,
+    map_fit,
+    refit_candidate,
+    with_importance,
+)
+from bayespelvis.errors import BayespelvisError, DataError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.model.assembly import PelvisModel
 
@@ -41,6 +49,12 @@ __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 _BASIN_NATS = 1.0
 #: Baselines replaced so at most per diagnosis.
 _MAX_RESTARTS = 2
+#: Unused lines from which an estimated g is taken (fewer: from every line).
+_MIN_NOISE_LINES = 50
+#: Draws of the fit's Gaussian approximation behind the modal table's SDs.
+_MODE_DRAWS = 200
+#: Refits whose Laplace evidence is checked by importance sampling (the final two).
+_N_CHECKED = 2
 #: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
 _NOISE_FREE = 1e-10
 
@@ -91,6 +105,7 @@ class Round:
     refits: tuple[Refit, ...] = ()
     accepted: Refit | None = None
     log_z: float = float("nan")
+    rejected: dict[str, str] = field(default_factory=dict)  # family -> why its refit was not accepted
 
 
 @dataclass(frozen=True)
@@ -127,6 +142,11 @@ class Diagnosis:
                     "log_bayes_factor_savage_dickey": None
                     if r is None
                     else _nan_none(r.log_bayes_factor_savage_dickey),
+                    "log_bayes_factor_importance": None if r is None else _nan_none(r.log_bayes_factor_importance),
+                    "importance_reliable": None if r is None else bool(r.importance_reliable),
+                    "importance_relative_ess": None
+                    if r is None or r.importance is None
+                    else _nan_none(r.importance.diagnostic),
                     "parameters": {}
                     if r is None
                     else {
@@ -134,6 +154,7 @@ class Diagnosis:
                         for n, (m, s) in r.added.items()
                     },
                     "refit_converged": None if r is None else bool(r.map.success),
+                    "not_accepted_because": first.rejected.get(fam),
                 }
             )
         return {
@@ -179,35 +200,51 @@ def select_lines(data: FRFData, max_lines: int) -> FRFData:
     return data.thinned(max_lines)
 
 
-def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tuple[Consistency, float, str]:
+def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tuple[Consistency, float, str, float]:
+    """The consistency test, the noise amplitude and its source, and the relative SD of ``g^2`` to carry.
+
+    An estimated ``g`` comes from the lines the diagnosis does not use when there are enough of them, so that it
+    is independent of the tested residuals and its standard error enters the nulls exactly; when every line is
+    used, the residual's null-space part is fixed by the estimate and the nulls take ``g`` as known (the omnibus
+    test is then slightly conservative).
+    """
     rows = match_outputs(model, data, require_all=True)
-    cons = consistency_test(
-        model.output_map[rows], data.H, data.noise_g, np.random.default_rng(settings.seed), n_boot=300
-    )
+    used = np.isin(data.frequency_hz, select_lines(data, settings.max_lines).frequency_hz)
+    rest = ~used if np.count_nonzero(~used) >= _MIN_NOISE_LINES else np.ones_like(used)
+    rng = np.random.default_rng(settings.seed)
+    cons = consistency_test(model.output_map[rows], data.H, data.noise_g, rng, n_boot=300)
     if data.noise_g is not None:
-        return cons, float(data.noise_g), "file"
-    if not cons.available:
+        return cons, float(data.noise_g), "file", 0.0
+    est = consistency_test(model.output_map[rows], data.H[:, rest], None, rng) if not rest.all() else cons
+    if not est.available:
         raise DataError(
             "the recording carries no noise amplitude (UFF ID line 'g=') and its outputs do not over-determine the"
             " model's dofs, so the noise cannot be estimated without the misfit; give the file's g"
         )
-    if not cons.g_estimate > _NOISE_FREE * float(np.abs(data.H).max()):
+    if not est.g_estimate > _NOISE_FREE * float(np.abs(data.H).max()):
         raise DataError(
-            f"the recording is noise-free to the file's precision (noise estimated {cons.g_estimate:.3g} m/N from the"
+            f"the recording is noise-free to the file's precision (noise estimated {est.g_estimate:.3g} m/N from the"
             " combinations no structure can excite): a misfit cannot be told from noise; give the file's g="
         )
-    return cons, cons.g_estimate, "consistency combinations"
+    g2_sd = est.g2_relative_sd if not rest.all() else 0.0
+    return cons, est.g_estimate, "consistency combinations", g2_sd
 
 
 def _round(
-    model: PelvisModel, data: FRFData, theta: NDArray[np.float64], names: tuple[str, ...], g: float, s: DiagnoseSettings
+    model: PelvisModel,
+    data: FRFData,
+    theta: NDArray[np.float64],
+    names: tuple[str, ...],
+    g: float,
+    s: DiagnoseSettings,
+    g2_sd: float = 0.0,
 ) -> Round:
     base = baseline_state(model, data, theta, names, g)
     scr = screen(base, library(model))
     bands = modal_bands(model, theta, data.frequency_hz)
     n_cells = base.data.n_out * len(bands.labels)
     cells = cell_index(base.data.n_out, data.frequency_hz.size, bands)
-    null = null_draws(base, scr, cells, n_cells, np.random.default_rng(s.seed + 1), s.n_boot)
+    null = null_draws(base, scr, cells, n_cells, np.random.default_rng(s.seed + 1), s.n_boot, g2_sd)
     det = detect(base, scr, null, s.alpha)
     stat = np.bincount(cells, weights=0.5 * base.residual**2, minlength=n_cells)
     labels = tuple(base.data.labels)
@@ -216,10 +253,10 @@ def _round(
     return Round(base, scr, null, det, rmap, family_p)
 
 
-def _explains(refit: Refit, data: FRFData, g: float, s: DiagnoseSettings) -> tuple[bool, Baseline]:
+def _explains(refit: Refit, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float) -> tuple[bool, Baseline]:
     """Whether the refit's misfit is back to the noise (omnibus p above alpha / 2)."""
     after = baseline_state(refit.model, data, refit.theta, refit.names, g)
-    p = omnibus_p_value(after, np.random.default_rng(s.seed + 2), s.n_boot)
+    p = omnibus_p_value(after, np.random.default_rng(s.seed + 2), s.n_boot, g2_relative_sd=g2_sd)
     return p > s.alpha / 2, after
 
 
@@ -247,8 +284,23 @@ def _supported(r: Refit) -> bool:
     return bool(abs(mean - r.candidate.null_value) > 2.0 * sd and r.candidate.parameter not in r.at_prior_bound)
 
 
+def _checked(refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings) -> tuple[Refit, ...]:
+    """The two refits of largest Laplace ``log B`` in contention (above the threshold less ``log 20``) checked
+    by importance sampling against the baseline's importance-sampling evidence."""
+    contenders = sorted((r for r in refits if r.log_bayes_factor > 0.0), key=lambda r: -r.log_bayes_factor)[:_N_CHECKED]
+    if not contenders:
+        return refits
+    rng = np.random.default_rng(s.seed + 3)
+    try:
+        base = importance_check(post, res, rng)
+    except (BayespelvisError, np.linalg.LinAlgError, ValueError):  # no proposal for the baseline: Laplace alone
+        return refits
+    done = {id(r): with_importance(r, base, rng) for r in contenders}
+    return tuple(done.get(id(r), r) for r in refits)
+
+
 def _select(
-    rd: Round, data: FRFData, g: float, s: DiagnoseSettings
+    rd: Round, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float = 0.0
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
 
@@ -266,15 +318,21 @@ def _select(
     better = _better_baseline(base, refits, res.log_prob, g)
     if better is not None:
         return replace(rd, refits=refits, log_z=log_z), None, better
-    for r in sorted(refits, key=lambda r: -r.log_bayes_factor):
-        if r.log_bayes_factor <= LOG_BF_THRESHOLD:
-            break
-        if not _supported(r):
+    refits = _checked(refits, post, res, s)
+    why: dict[str, str] = {}
+    for r in sorted(refits, key=lambda r: -r.log_bayes_factor_decision):
+        fam = r.candidate.family
+        if r.log_bayes_factor_decision <= LOG_BF_THRESHOLD:
+            why[fam] = f"log B {r.log_bayes_factor_decision:.3g} not above the threshold {LOG_BF_THRESHOLD:.2f}"
             continue
-        ok, after = _explains(r, data, g, s)
+        if not _supported(r):
+            why[fam] = "its parameter is within 2 SD of its null or on a bound of its prior"
+            continue
+        ok, after = _explains(r, data, g, s, g2_sd)
         if ok:
-            return replace(rd, refits=refits, accepted=r, log_z=log_z), after, None
-    return replace(rd, refits=refits, log_z=log_z), None, None
+            return replace(rd, refits=refits, accepted=r, log_z=log_z, rejected=why), after, None
+        why[fam] = "the misfit is not back to the noise with it"
+    return replace(rd, refits=refits, log_z=log_z, rejected=why), None, None
 
 
 def diagnose(
@@ -304,12 +362,58 @@ def diagnose(
     s = DiagnoseSettings() if settings is None else settings
     say = progress or (lambda _msg: None)
     rec = recording if recording.kind == "receptance" else recording.as_kind("receptance")
-    consistency, g, g_source = _noise(model, rec, s)
+    # an estimated g carries its own standard error into every null (detect.null_draws); the file's g is exact
+    consistency, g, g_source, g2_sd = _noise(model, rec, s)
     data = select_lines(rec, s.max_lines)
     say(f"baseline fit of {model.spec.name} on {data.frequency_hz.size} lines")
     names = model.free_parameters()
     # the Gaussian ML fit (weights 1, 1: Eq. 8 gives real and imaginary parts one variance), so that P r = 0
     theta = fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=np.random.default_rng(s.seed)).theta
+    for attempt in range(_MAX_RESTARTS + 1):
+        run = _rounds(model, data, theta, names, g, s, g2_sd, say)
+        better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
+        if better is None:
+            break
+        say(f"a better fit of {model.spec.name} found from the final fit with the added physics removed; again from it")
+        theta = better
+    rounds, found, current, theta, names, final = run.rounds, run.found, run.model, run.theta, run.names, run.final
+    verdict = found[0] if found else ("none" if not rounds[0].detection.detected else "unexplained")
+    if s.identify:
+        say("identifying the recording's modes and comparing them with the model's")
+    modes = _modes(model, rounds[0].baseline, final, rec, s.seed) if s.identify else {}
+    if rounds[-1].accepted is None:  # the last round's fit is the final one
+        final_map = rounds[-1].map
+    else:  # the last round added a candidate: the map of its fit, as a next round would compute it
+        say("residual map of the final fit")
+        final_map = _round(current, data, theta, names, g, s, g2_sd).map
+    return Diagnosis(
+        consistency, tuple(rounds), verdict, tuple(found), g, g_source, data.frequency_hz.size, final, modes, final_map
+    )
+
+
+@dataclass(frozen=True)
+class _Run:
+    """The rounds of one diagnosis from one baseline fit, and where they ended."""
+
+    rounds: list[Round]
+    found: list[str]
+    model: PelvisModel
+    theta: NDArray[np.float64]
+    names: tuple[str, ...]
+    final: Baseline
+
+
+def _rounds(
+    model: PelvisModel,
+    data: FRFData,
+    theta: NDArray[np.float64],
+    names: tuple[str, ...],
+    g: float,
+    s: DiagnoseSettings,
+    g2_sd: float,
+    say: Callable[[str], None],
+) -> _Run:
+    """Screen-detect-select rounds from the baseline fit ``theta`` until nothing is detected or accepted."""
     rounds: list[Round] = []
     found: list[str] = []
     current, final = model, None
@@ -317,13 +421,13 @@ def diagnose(
     k = 0
     while k < s.max_rounds:
         say(f"round {k + 1}: screening candidates and simulating the null")
-        rd = _round(current, data, theta, names, g, s)
+        rd = _round(current, data, theta, names, g, s, g2_sd)
         if not rd.detection.detected:
             rounds.append(rd)
             final = rd.baseline
             break
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
-        rd, after, better = _select(rd, data, g, s)
+        rd, after, better = _select(rd, data, g, s, g2_sd)
         if better is not None and restarts < _MAX_RESTARTS:  # the fit had stopped in a worse basin: test again
             say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
             theta, restarts = better, restarts + 1
@@ -336,33 +440,84 @@ def diagnose(
         found.append(rd.accepted.candidate.family)
         current, theta, names, final = rd.accepted.model, rd.accepted.theta, rd.accepted.names, after
     assert final is not None
-    verdict = found[0] if found else ("none" if not rounds[0].detection.detected else "unexplained")
-    if s.identify:
-        say("identifying the recording's modes and comparing them with the model's")
-    modes = _modes(model, rounds[0].baseline, final, rec) if s.identify else {}
-    if rounds[-1].accepted is None:  # the last round's fit is the final one
-        final_map = rounds[-1].map
-    else:  # the last round added a candidate: the map of its fit, as a next round would compute it
-        say("residual map of the final fit")
-        final_map = _round(current, data, theta, names, g, s).map
-    return Diagnosis(
-        consistency, tuple(rounds), verdict, tuple(found), g, g_source, data.frequency_hz.size, final, modes, final_map
-    )
+    return _Run(rounds, found, current, theta, names, final)
 
 
-def _model_modes(base: Baseline) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+def _base_from_final(
+    model: PelvisModel, data: FRFData, names: tuple[str, ...], run: _Run, g: float
+) -> NDArray[np.float64] | None:
+    """The model file's own fit started from the final fit with the added physics removed, if it is better.
+
+    A later round can find a better basin of the extended model (its own refits, :func:`_better_baseline`); the
+    first round's verdict was made at the first baseline. When the model file's fit from that basin beats the
+    first baseline by more than ``_BASIN_NATS``, the first baseline was stuck and the diagnosis starts again.
+    """
+    first = run.rounds[0].baseline
+    start = run.theta[run.model.parameters.indices(model.parameters.names)]
+    _, res, full = map_fit(model, data, names, start, g)
+    _, res0, _ = map_fit(model, data, names, first.theta, g)
+    return full if res.log_prob > res0.log_prob + _BASIN_NATS else None
+
+
+def _model_modes(
+    base: Baseline, theta: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     from bayespelvis.modal.exact import exact_poles
     from bayespelvis.modal.fixed_point import fixed_point_modes
 
+    th = base.theta if theta is None else theta
     if base.model.polynomial:
-        ex = exact_poles(base.model, base.theta)
+        ex = exact_poles(base.model, th)
         return ex.upper, ex.residues[base.rows][:, : ex.n_modes]
-    fp = fixed_point_modes(base.model, base.theta)
+    fp = fixed_point_modes(base.model, th)
     return fp.poles, fp.shapes_out[base.rows]
 
 
-def _modes(model: PelvisModel, before: Baseline, after: Baseline, rec: FRFData) -> dict[str, Any]:
-    """Per mode: the model's frequency and damping before and after against the identified ones, with MAC."""
+def _mode_sd(base: Baseline, n_modes: int, rng: np.random.Generator) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """SD of each mode's frequency (Hz) and damping ratio over draws of the fit's Gaussian (Laplace) approximation.
+
+    The free parameters are drawn from ``N(theta_hat, (J^T J)^-1)`` (:attr:`Baseline.covariance`), truncated to
+    the prior's support (a loss factor at 0 has no negative draws), and each draw's
+    modes computed as at the fit (exact poles, or the fixed point, Eqs. 9-15), paired with the fit's by frequency
+    order. NaN where the covariance is not available or fewer than half of the draws gave every mode.
+    """
+    nan = np.full(n_modes, np.nan)
+    if base.covariance is None:
+        return nan, nan
+    idx = base.model.parameters.indices(base.names)
+    w, v = np.linalg.eigh(0.5 * (base.covariance + base.covariance.T))
+    root = v * np.sqrt(np.maximum(w, 0.0))
+    freqs, damps = [], []
+    lo, hi = _support(base)
+    for z in rng.standard_normal((_MODE_DRAWS, len(idx))):
+        th = base.theta.copy()
+        th[idx] += root @ z
+        if np.any(th[idx] < lo) or np.any(th[idx] > hi):  # outside the prior's support: no structure
+            continue
+        try:
+            poles, _ = _model_modes(base, th)
+        except (BayespelvisError, np.linalg.LinAlgError, ValueError, FloatingPointError):
+            continue
+        if poles.size != n_modes or not np.all(np.isfinite(poles)):
+            continue
+        freqs.append(np.abs(poles) / (2 * np.pi))
+        damps.append(-poles.real / np.abs(poles))
+    if len(freqs) < _MODE_DRAWS // 2:
+        return nan, nan
+    return np.std(freqs, axis=0, ddof=1), np.std(damps, axis=0, ddof=1)
+
+
+def _support(base: Baseline) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lower and upper bounds of the free parameters' priors (SI)."""
+    from bayespelvis.bayes.priors import model_prior
+
+    prior = model_prior(base.model, base.names)
+    return prior.lower, prior.upper
+
+
+def _modes(model: PelvisModel, before: Baseline, after: Baseline, rec: FRFData, seed: int = 0) -> dict[str, Any]:
+    """Per mode: the model's frequency and damping (with their SDs, :func:`_mode_sd`) before and after against
+    the identified ones, with MAC."""
     from bayespelvis.identify import polymax
     from bayespelvis.identify.evaluation import Truth, compare
 
@@ -373,12 +528,15 @@ def _modes(model: PelvisModel, before: Baseline, after: Baseline, rec: FRFData) 
         cmp = compare(ident, Truth(key, poles, shapes))
         fr = np.abs(poles) / (2 * np.pi)
         z = -poles.real / np.abs(poles)
+        fr_sd, z_sd = _mode_sd(base, poles.size, np.random.default_rng(seed))
         for r in range(poles.size):
             out[key].append(
                 {
                     "mode": r + 1,
                     "model_frequency_hz": float(fr[r]),
+                    "model_frequency_sd_hz": _nan_none(float(fr_sd[r])),
                     "model_damping_ratio": float(z[r]),
+                    "model_damping_ratio_sd": _nan_none(float(z_sd[r])),
                     "frequency_model_minus_identified_pct": _nan_none(-float(cmp.frequency_error_pct[r])),
                     "damping_model_minus_identified_pct": _nan_none(-float(cmp.damping_error_pct[r])),
                     "mac": _nan_none(float(cmp.mac[r])),

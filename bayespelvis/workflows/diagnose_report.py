@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from bayespelvis._format import format_sd, format_with_sd
 from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit
 from bayespelvis.io.files import save_figure, write_text
 from bayespelvis.workflows.diagnose import Diagnosis
@@ -179,17 +180,30 @@ def _candidate_table(result: Diagnosis) -> str:
                 f"<tr><td class='l'>{_e(fam + mark)}</td><td class='l'>{_e(best.label)}</td>"
                 f"<td>{_g(rd.family_p[fam])}</td>"
                 f"<td>{_g(None if r is None else r.log_bayes_factor, '.2f')}</td>"
+                f"<td>{_g(None if r is None else r.log_bayes_factor_importance, '.2f')}</td>"
                 f"<td>{_g(None if r is None else r.log_bayes_factor_2x, '.2f')}</td>"
-                f"<td class='l'>{_e(_added_text(r)) if r is not None else 'not refitted'}</td></tr>"
+                f"<td class='l'>{_e(_added_text(r)) if r is not None else 'not refitted'}</td>"
+                f"<td class='l'>{_e(rd.rejected.get(fam, ''))}</td></tr>"
             )
         out.append(
             f"<h3>Round {k} ({_e(rd.baseline.model.spec.name)})</h3><table><tr><th class='l'>candidate</th>"
-            "<th class='l'>where (strongest sub-candidate)</th><th>score p (family-wise)</th><th>log B</th>"
-            "<th>log B, prior width x 2</th><th class='l'>added parameters (MAP +- Laplace SD, SI)</th></tr>"
+            "<th class='l'>where (strongest sub-candidate)</th><th>score p (family-wise)</th><th>log B (Laplace)</th>"
+            "<th>log B (importance sampling)</th><th>log B, prior width x 2</th>"
+            "<th class='l'>added parameters (MAP +- Laplace SD, SI)</th><th class='l'>not accepted because</th></tr>"
             + "".join(rows)
             + "</table>"
         )
     return "".join(out)
+
+
+def _pm(row: dict[str, Any], key: str, sd_key: str, factor: float = 1.0) -> str:
+    """``value +- sd`` of a modal-table row (``factor`` x both), the value's digits matched to the SD."""
+    v, sd = row.get(key), row.get(sd_key)
+    if v is None:
+        return "-"
+    if sd is None or not sd > 0:
+        return f"{factor * v:.4f}"
+    return f"{format_with_sd(factor * v, factor * sd)} &plusmn; {format_sd(factor * sd)}"
 
 
 def _modal_table(modes: dict[str, Any]) -> str:
@@ -200,12 +214,12 @@ def _modal_table(modes: dict[str, Any]) -> str:
     for b in modes["before"]:
         a = after.get(b["mode"], {})
         rows.append(
-            f"<tr><td>{b['mode']}</td><td>{b['model_frequency_hz']:.4f}</td>"
-            f"<td>{_g(a.get('model_frequency_hz'), '.4f')}</td>"
+            f"<tr><td>{b['mode']}</td><td>{_pm(b, 'model_frequency_hz', 'model_frequency_sd_hz')}</td>"
+            f"<td>{_pm(a, 'model_frequency_hz', 'model_frequency_sd_hz')}</td>"
             f"<td>{_g(b['frequency_model_minus_identified_pct'], '.4f')}</td>"
             f"<td>{_g(a.get('frequency_model_minus_identified_pct'), '.4f')}</td>"
-            f"<td>{100 * b['model_damping_ratio']:.4f}</td>"
-            f"<td>{_g(100 * a.get('model_damping_ratio', np.nan), '.4f')}</td>"
+            f"<td>{_pm(b, 'model_damping_ratio', 'model_damping_ratio_sd', 100.0)}</td>"
+            f"<td>{_pm(a, 'model_damping_ratio', 'model_damping_ratio_sd', 100.0)}</td>"
             f"<td>{_g(b['damping_model_minus_identified_pct'], '.3f')}</td>"
             f"<td>{_g(a.get('damping_model_minus_identified_pct'), '.3f')}</td>"
             f"<td>{_g(b['mac'], '.4f')}</td><td>{_g(a.get('mac'), '.4f')}</td></tr>"
@@ -213,8 +227,9 @@ def _modal_table(modes: dict[str, Any]) -> str:
     return (
         f"<p>{modes.get('identified', '?')} modes identified in the recording (PolyMAX at its defaults), compared "
         "with the model's modes at the baseline fit (before) and at the final fit (after); '-' where no identified "
-        "mode pairs with the model's. The differences are of the model against the identified mode, in % of the "
-        "identified value.</p><table><tr><th>mode</th><th>f before (Hz)</th><th>f after (Hz)</th>"
+        "mode pairs with the model's. The model's values are given +- one SD of the fit's Gaussian (Laplace) "
+        "approximation, drawn through the modal solver. The differences are of the model against the identified "
+        "mode, in % of the identified value.</p><table><tr><th>mode</th><th>f before (Hz)</th><th>f after (Hz)</th>"
         "<th>df before (%)</th><th>df after (%)</th><th>zeta before (%)</th><th>zeta after (%)</th>"
         "<th>d zeta before (%)</th><th>d zeta after (%)</th><th>MAC before</th><th>MAC after</th></tr>"
         + "".join(rows)

@@ -76,11 +76,38 @@ def test_report_writes_every_figure(tmp_path, short_run, posterior7, case7_updat
     dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, meta={"truth": theta})
     modal = modal_posterior(posterior7.likelihood.model, short_run.flat()[:8], theta, n_draws=None)
     run = load_run(save_datatree(add_modal_posterior(dt, modal), tmp_path / "run.nc"))
-    index = write_report(run, tmp_path / "report", modal=run.modal, outputs=["drive", "sacrum.p1.y"])
-    for name in ("corner.png", "trace.png", "rank.png", "ppc.png", "modal.png", "diagnostics.md", "index.md"):
+    from bayespelvis.bayes.fine_grid import fine_grid_bands
+
+    fine = fine_grid_bands(posterior7.likelihood.model, run, ["drive", "sacrum.p1.y"], n_draws=5)
+    assert fine.bands.shape == (3, 2, 11001) and np.all(fine.bands[0] <= fine.bands[2])
+    index = write_report(run, tmp_path / "report", modal=run.modal, outputs=["drive", "sacrum.p1.y"], fine_grid=fine)
+    for name in ("corner.png", "trace.png", "rank.png", "ppc.png", "modal.png", "fine_grid.png", "index.md"):
         assert (tmp_path / "report" / name).stat().st_size > 0
     text = index.read_text()
     assert "NOT converged" in text and "truths lie outside" in text
+    assert "z = (truth - posterior mean) / posterior SD" in text and "squared Mahalanobis distance d^2 = " in text
+    md = (tmp_path / "report" / "index.md").read_text()
+    assert "| parameter | unit | mean | SD | 99.7 % interval | truth | z |" in md
+    assert "| m_ili_L | kg | " in md and "| f_k | 1 | " in md
+    assert "| mode | frequency (Hz) | SD (Hz) | 95 % interval (Hz) | posterior mean (Hz) |" in md  # no truth_full
+
+
+@pytest.mark.parametrize(
+    ("value", "sd", "text"),
+    [
+        (123596.16, 334.2, "123600"),
+        (0.53411984, 8.2e-5, "0.534120"),
+        (13171.715, 3.57, "13171.7"),
+        (0.99882472, 0.00168, "0.9988"),
+        (1.2345678e-7, 1.1e-9, "1.235e-07"),
+        (2.5e7, 3.1e4, "2.5000e+07"),
+        (5.0, 0.0, "5"),
+    ],
+)
+def test_values_are_written_with_the_digits_their_sd_supports(value, sd, text):
+    from bayespelvis.plots.report import format_with_sd
+
+    assert format_with_sd(value, sd) == text
 
 
 def test_modal_plot_draws_the_tools_errors_beside_the_posterior_spread(short_run, posterior7, case7_updating):
@@ -108,6 +135,8 @@ def test_load_run_rejects_other_files(tmp_path):
 
 
 def test_sample_command_json(tmp_path, capsys):
+    import re
+
     out = tmp_path / "run.h5"
     code = main(
         [
@@ -137,6 +166,22 @@ def test_sample_command_json(tmp_path, capsys):
     assert (tmp_path / "run.nc").exists()
     code = main(["report", str(tmp_path / "run.nc"), "--out", str(tmp_path / "rep")])
     assert code == 0 and (tmp_path / "rep" / "index.html").exists()
+    assert (tmp_path / "rep" / "fine_grid.png").exists()  # the run's model file found from its record
+    capsys.readouterr()
+    (tmp_path / "bad.json").write_text('{"truth": {"m_sac": 1.0}}')
+    for extra, message in [
+        (
+            ["--model", "pelvis-sensors.toml"],
+            r"--model 'pelvis-sensors\.toml' is model 'pelvis-sensors'; the run is of",
+        ),
+        (["--truth", str(tmp_path / "bad.json")], r"--truth .* not a truth file with every parameter of the run"),
+        (["--truth", str(tmp_path / "none.json")], r"--truth .* does not exist"),
+        (["--outputs", "nose"], r"--outputs 'nose': not outputs of the run"),
+    ]:
+        code = main(["report", str(tmp_path / "run.nc"), "--out", str(tmp_path / "rep2"), *extra])
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.strip().splitlines()) == 1 and re.search(message, err), err
+    assert not (tmp_path / "rep2").exists()  # refused before any figure
 
 
 @pytest.mark.parametrize(
@@ -146,8 +191,8 @@ def test_sample_command_json(tmp_path, capsys):
         (["sample", "x.uff", "--case", "7"], r"give either a data file or --case N"),
         (["sample", "--case", "7", "--out", "run.nc"], r"the checkpoint must end in \.h5"),
         (["sample", "/no/data.uff"], r"UFF file '/no/data\.uff' does not exist"),
-        (["sample", "--case", "7", "--walkers", "10"], r"n_walkers 10 must be at least twice the 20 parameters"),
-        (["sample", "--case", "7", "--ensembles", "1"], r"n_ensembles must be >= 2"),
+        (["sample", "--case", "7", "--walkers", "10"], r"--walkers 10: must be at least twice the 20 free parameters"),
+        (["sample", "--case", "7", "--ensembles", "1"], r"--ensembles 1: must lie in \[2, 16\]"),
         (["report", "/no/run.nc", "--out", "r"], r"run file '/no/run\.nc' does not exist"),
     ],
 )
@@ -161,3 +206,28 @@ def test_sample_and_report_bad_arguments(tmp_path, capsys, monkeypatch, argv, me
         code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and re.search(message, err), err
+
+
+def test_a_run_stored_without_pointwise_terms_loads_and_stays_small(tmp_path, short_run, posterior7):
+    """pointwise=False leaves out the log_likelihood group; the report's loader takes the run, LOO says why not."""
+    from bayespelvis.bayes.compare import compare_versions
+
+    rng = np.random.default_rng(0)
+    full = save_datatree(to_datatree(short_run, posterior7, rng, n_predictive=20), tmp_path / "full.nc")
+    dt = to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=20, pointwise=False)
+    assert "log_likelihood" not in dt.children and dt.attrs["pointwise_log_likelihood"] == 0
+    small = save_datatree(dt, tmp_path / "small.nc")
+    assert small.stat().st_size < full.stat().st_size
+    run = load_run(small)
+    assert run.log_likelihood is None and run.predictive.shape == (20, 28, 56)
+    with pytest.raises(DataError, match=r"without its pointwise log-likelihood cannot enter PSIS-LOO"):
+        compare_versions(dt, dt)
+
+
+def test_the_predictive_draws_fit_their_size_budget(short_run, posterior7):
+    """28 outputs x 56 lines x 16 bytes = 25 kB per draw: a 0.1 MB budget keeps the floor of 20 draws, 1 MB 41."""
+    tiny = to_datatree(short_run, posterior7, np.random.default_rng(0), predictive_mb=0.1)
+    assert tiny.attrs["n_predictive"] == 20
+    some = to_datatree(short_run, posterior7, np.random.default_rng(0), predictive_mb=1.0)
+    assert some.attrs["n_predictive"] == 2**20 // (16 * 28 * 56)
+    assert some["posterior_predictive"]["frf_re"].shape == (1, 41, 28, 56)

@@ -283,12 +283,27 @@ def test_a_run_killed_while_setting_up_its_file_still_resumes(tmp_path, posterio
     """A file that holds the settings but no ensemble yet (killed right after creating it) starts afresh."""
     from dataclasses import replace
 
-    from bayespelvis.bayes.sampler import _mark
+    from bayespelvis.bayes.sampler import _data_fingerprint, _mark
 
     settings = replace(FAST, max_steps=100)
     path = tmp_path / "early.h5"
-    _mark(path, settings, posterior7.names)
+    _mark(path, settings, posterior7.names, _data_fingerprint(posterior7))
     res = sample_posterior(posterior7, map7, settings, path=path)
     fresh = sample_posterior(posterior7, map7, settings)
     assert res.n_steps == 100 and res.resumed_at == 0
     assert_array_equal(res.draws, fresh.draws)
+
+
+def test_resume_on_other_data_is_refused(tmp_path, model, posterior7, map7, case7_updating):
+    """The checkpoint's fingerprint: other lines of the same recording (or other data) never continue its chain."""
+    from dataclasses import replace
+
+    data, _ = case7_updating
+    short = replace(FAST, chunk=10, min_steps=10, max_steps=10)
+    sample_posterior(posterior7, map7, short, path=tmp_path / "r.h5")
+    fewer = replace(data, frequency_hz=data.frequency_hz[::2], H=data.H[:, ::2])
+    other = Posterior(FRFLikelihood(model, fewer, model.parameters.names))
+    with pytest.raises(ParameterError, match=r"holds a run on other data \(another file, other lines"):
+        sample_posterior(other, map7, short, path=tmp_path / "r.h5")
+    again = sample_posterior(posterior7, map7, short, path=tmp_path / "r.h5")  # the same data: resumed
+    assert again.resumed_at == 10

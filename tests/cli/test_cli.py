@@ -73,7 +73,7 @@ def test_model_option_replaces_the_default(capsys, tmp_path):
 BAD = [
     (["modes", "--case", "9"], r"argument --case: case '9' is not one of Table 2's cases 1-7"),
     (["modes", "--case", "x"], r"argument --case: case 'x' is not one of Table 2's cases 1-7"),
-    (["modes", "--tol", "-1"], r"--tol -1\.0: must be positive"),
+    (["modes", "--tol", "-1"], r"--tol -1: must lie in \(0, 0\.01\]"),
     (["modes", "--model", "/no/model.toml"], r"model file '/no/model\.toml' does not exist"),
     (["simulate", "--out", "x.uff", "--grid", "fine"], r"argument --grid: invalid choice: 'fine'"),
     (["simulate", "--noise", "--out", "x.uff"], r"--noise needs --seed N"),

@@ -209,8 +209,8 @@ def _plain(rec: FRFData, tmp_path: Path) -> list[str]:
 
 
 BAD_INPUT = [
-    (_missing_channels, (), r"lacks 3 of the 28 outputs of model 'pelvis-reference': sacrum\.p3\.x"),
-    (_other_labels_model, (), r"3 FRFs are not outputs of model .*sacrum\.p3\.x.*does not match"),
+    (_missing_channels, (), r"holds 25 FRFs, model 'pelvis-reference' has 28 outputs; missing: sacrum\.p3\.x"),
+    (_other_labels_model, (), r"3 of its 28 FRFs are not outputs of model .*sacrum\.p3\.x.*does not match"),
     (_other_nodes, (), r"FRF 'ilium_L\.p1\.x' is at node 101, model .* has it at node 1 .*another structure"),
     (_synthetic_beam, (), r"none of its 4 FRFs \(frf1, frf2.*\) is an output of model .*another structure"),
     (_real_beam, (), r"none of its 3 FRFs \(beam\.1\.x.*another structure"),

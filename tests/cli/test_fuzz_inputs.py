@@ -484,3 +484,157 @@ def test_sample_on_a_checkpoint_in_use_is_refused_at_once(capsys, tmp_path):
         holder.kill()
         holder.communicate(timeout=30)
     assert not path.exists()
+
+
+# --------------------------------------------------------------------------- findings of the second pass
+
+
+def _absurd_files(d: Path, data) -> dict[str, Path]:
+    """One FRF value 1e8 m/N among values of 1e-5 (an outlier), and every value x 1e90 (a unit error)."""
+    from dataclasses import replace
+
+    h = data.H.copy()
+    h[3, 20] = 1e8
+    return {
+        "outlier": write_uff(d / "outlier.uff", replace(data, H=h, noise_g=None)),
+        "scaled": write_uff(d / "scaled.uff", replace(data, H=data.H * 1e90, noise_g=None)),
+    }
+
+
+def _geometry_file(d: Path, old: str, new: str) -> Path:
+    from bayespelvis.model.spec import default_model_path
+
+    text = default_model_path().read_text()
+    assert text.count(old) == 1, old
+    path = d / f"geometry_{abs(hash(new))}.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+_CG = "ilium_L = [0.0678768479538831,"
+_GYR = "ilium = [0.0469027920980081,"
+_SPRING = "ilium = [0.060142427223633416,"
+_DASHPOT = "point = [0.055913380621378336,"
+_DIRECTION = "direction = [0.9561119722688747, 0.2899994059935581, -0.04183588181819422]"
+
+FINDINGS = [
+    # identify: an absurd FRF value made the equations singular (LinAlgError) or overflow (ValueError)
+    *[
+        (
+            f"identify outlier {m}",
+            lambda d, f, m=m: ["identify", f["outlier"], "--method", m, "--json"],
+            rf"{'polymax' if m == 'poleres' else m}: the fit breaks down on these FRFs \(Singular matrix\): \|H\| "
+            r"reaches 1e\+08 at 200 Hz, 2.*e\+13 times the median",
+        )
+        for m in ("polymax", "rfp", "poleres")
+    ],
+    (
+        "identify x 1e90",
+        lambda d, f: ["identify", f["scaled"], "--json"],
+        r"polymax: the fit breaks down .* unit error",
+    ),
+    # model files with absurd geometry: tracebacks in the assembly or the eigen-solver
+    *[
+        (f"geometry {new}", lambda d, f, old=old, new=new: ["modes", "--model", _geometry_file(d, old, new)], match)
+        for old, new, match in [
+            (_CG, "ilium_L = [1e300,", r"geometry\.cg\.ilium_L: coordinate 1e\+300 m lies beyond 1000 m"),
+            (
+                _GYR,
+                "ilium = [1e300,",
+                r"geometry\.radius_of_gyration\.ilium: radii \[1e\+300, .* must lie in \[1e-06, 1000\]",
+            ),
+            (_GYR, "ilium = [1e-300,", r"geometry\.radius_of_gyration\.ilium: radii \[1e-300, "),
+            (_SPRING, "ilium = [1e300,", r"geometry\.springs\.iliolumbar\.ilium: coordinate 1e\+300 m"),
+            (_DASHPOT, "point = [-1e300,", r"geometry\.dashpots\.sacroiliac_L\[0\]\.point: coordinate 1e\+300 m"),
+            (_DIRECTION, "direction = [1e-300, 0, 0]", r"direction \[1e-300, 0, 0\] has zero length"),
+        ]
+    ],
+    # --band outside the data, --tol above a relative change of 1 %
+    (
+        "identify band outside",
+        lambda d, f: ["identify", f["binary"], "--band", "600", "700"],
+        r"--band 600 700: outside the data \(0-550 Hz\)",
+    ),
+    *[
+        (
+            f"modes --tol {v}",
+            lambda d, f, v=v: ["modes", "--tol", v],
+            rf"--tol {re.escape(v)}: must lie in \(0, 0\.01\]",
+        )
+        for v in ("1e+09", "0.5", "0.0101")
+    ],
+    # counts above their stated limits (refused before any work)
+    *[
+        (
+            f"{cmd} {opt} {v}",
+            lambda d, f, cmd=cmd, opt=opt, v=v, tail=tail: [*cmd.split(), opt, v, *tail],
+            rf"{opt} {v}: must lie in \[",
+        )
+        for cmd, opt, v, tail in [
+            ("sample --case 7", "--walkers", "100000", ["--out", "/tmp/never.h5"]),
+            ("sample --case 7", "--ensembles", "17", ["--out", "/tmp/never.h5"]),
+            ("sample --case 7", "--modal-draws", "20001", ["--out", "/tmp/never.h5"]),
+            ("sample --case 7", "--max-steps", "1000001", ["--out", "/tmp/never.h5"]),
+            ("update --case 7", "--starts", "1001", []),
+            ("update --case 7 --method paper", "--max-trials", "20001", []),
+            ("study", "--walkers", "4096", []),
+            ("study", "--ensembles", "100", []),
+            ("study", "--workers", "65", []),
+        ]
+    ],
+    (
+        "identify --order-max 201",
+        lambda d, f: ["identify", f["binary"], "--order-max", "201"],
+        r"--order-max 201: must lie in \[2, 200\]",
+    ),
+    (
+        "identify --add-modes 21",
+        lambda d, f: ["identify", f["binary"], "--add-modes", "21"],
+        r"--add-modes 21: must lie in \[0, 20\]",
+    ),
+    (
+        "sample checkpoint size",
+        lambda d, f: ["sample", "--case", "7", "--walkers", "2048", "--max-steps", "100000", "--out", d / "big.h5"],
+        r"the checkpoint could grow to 92 GB \(more than 8 GB\)",
+    ),
+    (
+        "sample --walkers 39",
+        lambda d, f: ["sample", "--case", "7", "--walkers", "39", "--out", d / "w.h5"],
+        r"--walkers 39: must be at least twice the 20 free parameters",
+    ),
+    (
+        "sample --stride with --case",
+        lambda d, f: ["sample", "--case", "7", "--stride", "2", "--out", d / "s.h5"],
+        r"--band and --stride choose lines of a data file",
+    ),
+    (
+        "sample --noise-model gaussian without g",
+        lambda d, f: ["sample", f["outlier"], "--noise-model", "gaussian", "--out", d / "g.h5"],
+        r"--noise-model gaussian needs the noise amplitude g= .* use --noise-model jeffreys",
+    ),
+    (
+        "report --truth missing",
+        lambda d, f: ["report", d / "none.nc", "--out", d / "rep"],
+        r"run file .* does not exist",
+    ),
+]
+
+
+@pytest.mark.parametrize(("what", "argv", "match"), FINDINGS, ids=[w for w, _, _ in FINDINGS])
+def test_findings_are_one_line_errors(capsys, files, tmp_path, what, argv, match):
+    """Each finding of the second pass: a one-line error naming the bad value, exit 2 (no traceback)."""
+    f = {**files, **_absurd_files(tmp_path, files["data"])}
+    code, err = cli(capsys, *argv(tmp_path, f))
+    assert_one_line_error(code, err, match)
+
+
+@pytest.mark.filterwarnings("always::UserWarning")
+def test_a_band_beyond_the_data_is_used_inside_it_and_said(capsys, files):
+    code, err = cli(capsys, "identify", files["binary"], *IDENTIFY, "--band", "0", "1e9")
+    assert code == 0, err
+    assert re.search(
+        r"^bayespelvis identify: warning: --band 0 1e\+09 Hz reaches beyond the data \(0-550 Hz\): "
+        r"band used 0-550 Hz$",
+        err,
+        re.M,
+    ), err

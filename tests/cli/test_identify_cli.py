@@ -85,7 +85,7 @@ BAD = [
     ("garbage", r"cannot be read|holds no dataset 58"),
     ("nan", r"has a NaN or infinite value at 2\.0 Hz"),
     ("nonmonotonic", r"frequency axis is not strictly increasing: 2\.0 Hz then 1\.0 Hz"),
-    ("band", r"band \[600\.0, 700\.0\] Hz is outside the data \(0\.0-250\.0 Hz\)"),
+    ("band", r"--band 600 700: outside the data \(0-250 Hz\)"),
 ]
 
 
@@ -115,10 +115,10 @@ def test_identify_errors_are_one_line(capsys, tmp_path, uff_file, what, match):
 @pytest.mark.parametrize(
     ("args", "match"),
     [
-        (["--order-max", "1"], r"--order-max 1: must be >= 2"),
+        (["--order-max", "1"], r"--order-max 1: must lie in \[2, 200\]"),
         (["--order-min", "30", "--order-max", "20"], r"--order-min 30: must lie in 1\.\.--order-max \(20\)"),
         (["--band", "100", "50"], r"--band 100 50: lower edge must be below upper edge"),
-        (["--add-modes", "-1"], r"--add-modes -1: must be >= 0"),
+        (["--add-modes", "-1"], r"--add-modes -1: must lie in \[0, 20\]"),
         (["--partner", "both"], r"argument --partner: invalid choice: 'both'"),
         (["--method", "ssi"], r"argument --method: invalid choice: 'ssi'"),
     ],

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 from scipy import stats
 
 from bayespelvis.diagnose.baseline import baseline_state, whiten
-from bayespelvis.diagnose.candidates import FAMILIES, library
+from bayespelvis.diagnose.candidates import FAMILIES, FAMILY_OFFERED, library
 from bayespelvis.diagnose.consistency import consistency_test, null_space
 from bayespelvis.diagnose.detect import detect, null_draws
 from bayespelvis.diagnose.localize import benjamini_hochberg, cell_index, modal_bands, mode_bands
@@ -137,4 +137,60 @@ def test_mode_bands_cover_the_axis_and_keep_narrow_modes():
 
 def test_library_names_the_issue_families(model):
     fams = {c.family for c in library(model)}
-    assert fams == set(FAMILIES)
+    assert fams == set(FAMILIES) - set(FAMILY_OFFERED)  # the pelvis family offers none of its own
+
+
+def test_modal_table_sds_follow_the_fit_s_covariance(model, truth, clean):
+    """The modal SDs come from the fit's Gauss-Newton covariance: they double with the noise amplitude, and
+    the frequency SD of each mode matches the delta method ``sqrt(grad f^T C grad f)`` (finite differences)."""
+    from bayespelvis.workflows.diagnose import _mode_sd, _model_modes
+
+    names = model.free_parameters("B")
+    base = baseline_state(model, clean, truth, names, clean.noise_g)
+    poles, _ = _model_modes(base)
+    f_sd, z_sd = _mode_sd(base, poles.size, np.random.default_rng(0))
+    base2 = baseline_state(model, clean, truth, names, 2 * clean.noise_g)
+    f_sd2, _ = _mode_sd(base2, poles.size, np.random.default_rng(0))
+    assert np.all(f_sd > 0) and np.all(z_sd > 0)
+    assert_allclose(f_sd2, 2 * f_sd, rtol=0.02)  # same draws: linear in g up to the solver's curvature
+    idx = model.parameters.indices(names)
+    grad = np.empty((poles.size, idx.size))
+    for j, i in enumerate(idx):
+        h = 1e-6 * abs(truth[i]) + 1e-9
+        tp, tm = truth.copy(), truth.copy()
+        tp[i] += h
+        tm[i] -= h
+        grad[:, j] = (np.abs(_model_modes(base, tp)[0]) - np.abs(_model_modes(base, tm)[0])) / (4 * np.pi * h)
+    delta = np.sqrt(np.einsum("mi,ij,mj->m", grad, base.covariance, grad))
+    # 200 draws: the SD's own sampling error is 1/sqrt(2 * 199) = 5 %; 4 of it
+    assert_allclose(f_sd, delta, rtol=0.2)
+
+
+def test_the_estimated_noise_level_s_standard_error_matches_repeated_recordings(model):
+    """``g2_relative_sd`` against the spread of ``g_hat^2`` over 400 independent Eq. 8 noise records."""
+    rng = np.random.default_rng(8)
+    shape = (28, 300)
+    est = [consistency_test(model.output_map, eq8_noise_of(shape, rng), None, rng).g_estimate ** 2 for _ in range(400)]
+    stated = consistency_test(model.output_map, eq8_noise_of(shape, rng), None, rng).g2_relative_sd
+    # 400 records: the SD's own sampling error is 1/sqrt(2 * 399) = 3.5 %; 4 of it
+    assert_allclose(np.std(est, ddof=1) / np.mean(est), stated, rtol=0.15)
+
+
+def eq8_noise_of(shape, rng):
+    from bayespelvis.frf.noise import eq8_noise
+
+    return eq8_noise(shape, 1.0, rng)
+
+
+def test_an_estimated_noise_level_widens_the_null_by_its_standard_error(model, truth, clean):
+    """The omnibus null with ``g`` estimated: its variance grows by ``(E S)^2 sd_g2^2`` (delta method)."""
+    base = _linearised_baseline(model, clean, truth)
+    scr = screen(base, library(model)[:3])
+    bands = modal_bands(model, truth, clean.frequency_hz)
+    cells = cell_index(28, clean.frequency_hz.size, bands)
+    n_cells = 28 * len(bands.labels)
+    known = null_draws(base, scr, cells, n_cells, np.random.default_rng(1), 1500)
+    sd_g2 = 0.01
+    est = null_draws(base, scr, cells, n_cells, np.random.default_rng(1), 1500, g2_relative_sd=sd_g2)
+    expect = np.var(known.omnibus) + (np.mean(known.omnibus) * sd_g2) ** 2
+    assert_allclose(np.var(est.omnibus), expect, rtol=0.15)  # 1500 draws: SE of a variance 3.7 %

@@ -10,11 +10,14 @@ from bayespelvis.diagnose.candidates import library
 from bayespelvis.diagnose.detect import null_draws
 from bayespelvis.diagnose.localize import cell_index, modal_bands
 from bayespelvis.diagnose.screen import extended_model, extended_theta, screen
+from bayespelvis.diagnose.select import MIN_RELATIVE_ESS
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.noise import eq8_noise, noise_scale
 from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose, select_lines
 from tests.conftest import specimen
 
+#: Laplace and importance-sampling log Bayes factors agree within this (nats).
+LOG_BF_AGREEMENT = 1.0
 FAST = DiagnoseSettings(max_lines=120, n_boot=400, identify=False)  # a fast subset; the defaults: docs/diagnose.md
 
 
@@ -58,6 +61,10 @@ def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, 
     est = next(c for c in out["candidates"] if c["name"] == "sensor_mass")["parameters"]["m_sensor"]
     assert abs(est["mean"] - 3 * thr) < 3 * est["sd"]  # the 99.7 % interval holds the truth
     assert out["improvement"]["chi2_per_dof_after"] < 1.05
+    named = next(c for c in out["candidates"] if c["name"] == "sensor_mass")
+    # the Laplace evidence checked by importance sampling: the Gaussian is good at the paper's noise
+    assert named["importance_relative_ess"] > 0.2 * MIN_RELATIVE_ESS  # >= 40 effective draws of 2000
+    assert abs(named["log_bayes_factor_importance"] - named["log_bayes_factor"]) < LOG_BF_AGREEMENT
 
 
 @pytest.mark.slow

@@ -124,3 +124,37 @@ def test_poleres_noisy_pelvis_meets_the_issue_checks(model, case):
     assert np.all((np.abs(c.damping_error_pct) <= 2.0) | (np.abs(c.damping_error_sd) <= 3.0))
     allowed = 1 - expected_mac_loss(prepare(data), np.r_[truth.poles, truth.poles.conj()], symmetric=False)[:18]
     assert np.all((c.mac >= 0.99) | (c.mac >= allowed - 0.01)), (c.mac, allowed)
+
+
+def test_poles_that_are_not_modes_leave_the_table_for_the_rejected_list():
+    """Negative damping, negative frequency, outside the band, the upper of a converged pair: rejected, with why."""
+    from bayespelvis.cli.identify import format_rejected
+    from bayespelvis.identify._input import prepare
+    from bayespelvis.identify.poleres import _physical
+
+    data, _, _ = modal_system(F, MODES, ZETAS, n_out=4, seed=1)
+    band = prepare(data)
+
+    def pole(f_hz, zeta):
+        w = 2 * np.pi * f_hz
+        return complex(-zeta * w, w * np.sqrt(1 - zeta**2))
+
+    lam = np.array(
+        [pole(50, 0.02), pole(70, -0.01), -3.0 - 2j * np.pi * 80, pole(90, 0.01), pole(90.0005, 0.01), pole(260, 0.01)]
+    )
+    keep, rejected = _physical(band, lam)
+    assert keep.tolist() == [0, 3]
+    assert [(round(r.frequency_hz, 2), r.reason) for r in rejected] == [
+        (70.0, "unstable"),
+        (-80.0, "negative frequency"),
+        (90.0, "duplicated"),
+        (259.99, "outside the band"),
+    ]
+    assert rejected[0].damping_ratio == pytest.approx(-0.01)
+    from dataclasses import replace
+
+    res = replace(poleres(data, start=np.array([pole(f, z) for f, z in zip(MODES, ZETAS, strict=True)])),
+                  rejected=tuple(rejected))  # fmt: skip
+    text = format_rejected(res)
+    assert text.splitlines()[0] == "poles left out of the table:"
+    assert "69.9965 Hz  damping   -1.0000 %  unstable" in text and "duplicated" in text

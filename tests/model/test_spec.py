@@ -177,7 +177,7 @@ BROKEN = [
     ("versions.A.free.3", "m_ili_L", r"versions\.A\.free\[3\]: 'm_ili_L' is listed twice"),
     ("versions.B.free", "everything", r"versions\.B\.free: expected a list of parameter names or \"all\""),
     ("model.default_version", "C", r"model\.default_version: 'C' is not one of the versions \['A', 'B'\]"),
-    ("model.family", "beam", r"model\.family: unknown structure family 'beam'"),
+    ("model.family", "plate", r"model\.family: unknown structure family 'plate'"),
     (
         "parameters.m_ili_L.prior",
         {"distribution": "beta", "a": 1},

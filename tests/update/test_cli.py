@@ -106,7 +106,9 @@ def test_update_a_modal_grid_file_needs_the_updating_lines(capsys, tmp_path):
     data = tmp_path / "s.uff"
     run(capsys, "simulate", "--case", "1", "--grid", "screening", "--out", str(data))
     code, _, err = run(capsys, "update", str(data))
-    assert code == 2 and "no line at 10.0 Hz" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "holds 12 of the updating grid's 56 lines (0-550 Hz every 10 Hz; none at 10, 20, 30 ... Hz)" in err
+    assert err.strip().endswith("choose lines with --lines all")
 
 
 @pytest.mark.parametrize(

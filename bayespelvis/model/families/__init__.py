@@ -6,10 +6,14 @@ A family is a module with four functions:
     validate ``[geometry]`` (errors name the dotted field);
 ``parameters(geometry) -> tuple of str``
     the parameter names the geometry's springs, dashpots and bodies use;
-``check_parameters(declared)``
+``check_parameters(declared, geometry)``
     that the file declares those names with the right kinds;
 ``assemble(spec) -> Structure``
     the linear matrices, channels and point map (:class:`~bayespelvis.model.structure.Structure`).
+
+and optionally ``candidates(model) -> list of dict``: the family's own candidate physics for
+``diagnose`` (model-file fragments, e.g. the beam's rotary inertia), see
+:func:`bayespelvis.diagnose.candidates.library`.
 
 The terms and output laws of the file (:mod:`bayespelvis.model.terms`,
 :mod:`bayespelvis.model.outputs`) are the same for every family.
@@ -26,6 +30,7 @@ __all__ = ["FAMILIES", "get_family"]
 #: Family name -> module path.
 FAMILIES: dict[str, str] = {
     "pelvis": "bayespelvis.model.families.pelvis",
+    "beam": "bayespelvis.model.families.beam",
 }
 
 

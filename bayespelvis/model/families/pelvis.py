@@ -121,8 +121,8 @@ def parameters(geometry: Geometry | None = None) -> tuple[str, ...]:
     return (*_MASSES, *springs, *(f"k_{s}" for s in SYMPHYSIS_LIGAMENTS.values()), *_DAMPERS)
 
 
-def check_parameters(declared: Mapping[str, ParameterSpec]) -> None:
-    """That the file declares the pelvis's 18 structural parameters with the right kinds."""
+def check_parameters(declared: Mapping[str, ParameterSpec], geometry: Geometry | None = None) -> None:
+    """That the file declares the pelvis's 18 structural parameters with the right kinds (any geometry)."""
     for name in parameters():
         kind = "mass" if name.startswith("m_") else "damping" if name.startswith("c_") else "stiffness"
         if name not in declared:
@@ -139,7 +139,7 @@ def check_parameters(declared: Mapping[str, ParameterSpec]) -> None:
 def _points(value: Any, path: str) -> NDArray[np.float64]:
     if not isinstance(value, (list, tuple)) or len(value) == 0:
         raise ModelError(f"{path}: expected a non-empty list of points [[x, y, z], ...], got {value!r}")
-    pts = np.array([_vec3(v, f"{path}[{i}]") for i, v in enumerate(value)])
+    pts = np.array([_bounded(_vec3(v, f"{path}[{i}]"), f"{path}[{i}]") for i, v in enumerate(value)])
     for i in range(len(pts)):
         for j in range(i):
             if np.linalg.norm(pts[i] - pts[j]) < 1e-9:
@@ -151,8 +151,8 @@ def _spring_pair(
     table: Mapping[str, Any], name: str, keys: tuple[str, str], path: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     t = _table(table, name, path)
-    a = _vec3(_get(t, keys[0], f"{path}.{name}"), f"{path}.{name}.{keys[0]}")
-    b = _vec3(_get(t, keys[1], f"{path}.{name}"), f"{path}.{name}.{keys[1]}")
+    a = _bounded(_vec3(_get(t, keys[0], f"{path}.{name}"), f"{path}.{name}.{keys[0]}"), f"{path}.{name}.{keys[0]}")
+    b = _bounded(_vec3(_get(t, keys[1], f"{path}.{name}"), f"{path}.{name}.{keys[1]}"), f"{path}.{name}.{keys[1]}")
     if np.linalg.norm(a - b) < 1e-9:
         raise ModelError(
             f"{path}.{name}: end points {a.tolist()} and {b.tolist()} coincide, the spring has no direction"
@@ -201,7 +201,7 @@ def parse_geometry(g: Mapping[str, Any]) -> Geometry:
     dp = _table(g, "dashpots", "geometry")
     mp = _table(g, "measurement_points", "geometry")
     drive = _table(g, "drive", "geometry")
-    return Geometry(
+    geometry = Geometry(
         cg_ilium=_vec3(_get(cg, "ilium_L", "geometry.cg"), "geometry.cg.ilium_L"),
         cg_sacrum=_vec3(_get(cg, "sacrum", "geometry.cg"), "geometry.cg.sacrum"),
         gyration_ilium=gyr_il,
@@ -219,6 +219,47 @@ def parse_geometry(g: Mapping[str, Any]) -> Geometry:
         drive_point=_vec3(_get(drive, "point", "geometry.drive"), "geometry.drive.point"),
         drive_direction=_direction(_get(drive, "direction", "geometry.drive"), "geometry.drive.direction"),
     )
+    _check_extent(geometry)
+    return geometry
+
+
+#: Bounds of a pelvis-like geometry, m: every point within this distance of the origin, radii of gyration
+#: between RADIUS_MIN_M and it (a radius of 1e-300 m makes the mass matrix singular, a point at 1e300 m makes
+#: the stiffness moment arms overflow).
+GEOMETRY_MAX_M = 1e3
+RADIUS_MIN_M = 1e-6
+
+
+def _bounded(xyz: NDArray[np.float64], path: str) -> NDArray[np.float64]:
+    """``xyz`` when it lies within :data:`GEOMETRY_MAX_M` of the origin (checked before any norm can overflow)."""
+    if np.max(np.abs(xyz)) > GEOMETRY_MAX_M:
+        raise ModelError(
+            f"{path}: coordinate {float(np.max(np.abs(xyz))):g} m lies beyond {GEOMETRY_MAX_M:g} m of the origin"
+        )
+    return xyz
+
+
+def _check_extent(g: Geometry) -> None:
+    """Refuse coordinates beyond :data:`GEOMETRY_MAX_M` and radii outside [RADIUS_MIN_M, GEOMETRY_MAX_M]."""
+    for name, r in (("ilium", g.gyration_ilium), ("sacrum", g.gyration_sacrum)):
+        if np.any(r < RADIUS_MIN_M) or np.any(r > GEOMETRY_MAX_M):
+            raise ModelError(
+                f"geometry.radius_of_gyration.{name}: radii {r.tolist()} m must lie in "
+                f"[{RADIUS_MIN_M:g}, {GEOMETRY_MAX_M:g}] m"
+            )
+    points: list[tuple[str, NDArray[np.float64]]] = [
+        ("geometry.cg.ilium_L", g.cg_ilium),
+        ("geometry.cg.sacrum", g.cg_sacrum),
+        ("geometry.drive.point", g.drive_point),
+        ("geometry.measurement_points.ilium_L", g.measurement_ilium),
+        ("geometry.measurement_points.sacrum", g.measurement_sacrum),
+    ]
+    for table, pairs in (("springs", g.springs), ("symphysis_springs", g.symphysis_springs)):
+        points += [(f"geometry.{table}.{name}", np.array(ab)) for name, ab in pairs.items()]
+    for joint, dashpots in (("sacroiliac_L", g.dashpots_sacroiliac), ("symphysis", g.dashpots_symphysis)):
+        points += [(f"geometry.dashpots.{joint}[{i}].point", d.point) for i, d in enumerate(dashpots)]
+    for path, xyz in points:
+        _bounded(xyz, path)
 
 
 # --------------------------------------------------------------------------- assembly

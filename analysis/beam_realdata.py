@@ -1,0 +1,146 @@
+"""The beam family on the measured free-free beam (pyuff): layout, Euler-Bernoulli fit, diagnose.
+
+Run: ``OMP_NUM_THREADS=1 .venv/bin/python analysis/beam_realdata.py [--out DIR] [--n-boot N]`` (about 3-6 min on one
+core). Steps, each printed and written to ``beam_realdata.json``:
+
+1. import the ASCII FRFs to UFF 58 as measured (``analysis/beam_import.py``) and read the file back (by
+   reciprocity: responses at the hammer's points);
+2. identify the modes (PolyMAX, accelerance, 5-1000 Hz, the defaults of ``analysis/identify_realdata.py``);
+3. layout: the positions of the accelerometer and the hammer's points from the identified residues (the
+   ratios ``r_1j / r_11`` are the mode-shape ratios ``phi_n(x_j) / phi_n(x_1)`` of a free-free beam), which
+   ``models/beam-freefree.toml`` takes;
+4. fit ``models/beam-freefree.toml`` (version EB: ``EI``, ``rho_A``, ``eta``) to the receptances on 20-1000 Hz
+   and compare its first 6 natural frequencies with the identified ones (the issue's check: within 0.2 %);
+5. ``diagnose`` the recording against the model: what the plain Euler-Bernoulli beam leaves out, with the
+   Bayes factors of the candidates, and the frequencies after the accepted fix.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sl
+from beam_import import txt_beam_to_uff
+
+from bayespelvis.frf.data import FRFData
+from bayespelvis.identify import polymax
+from bayespelvis.io.uff import read_uff
+from bayespelvis.model.assembly import PelvisModel, build_model
+from bayespelvis.model.spec import load_model
+from bayespelvis.update.search import fit
+from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose
+
+MODEL = Path(__file__).parents[1] / "models" / "beam-freefree.toml"
+PEER_HZ = [51.52, 142.18, 278.66, 460.40, 687.17, 958.53]  # sdypy-EMA LSCF (tests/data/realdata/README.md)
+FREE_FREE_BL = np.array([4.730040745, 7.853204624, 10.99560784, 14.13716549, 17.27875966, 20.42035225])
+BAND_HZ = (20.0, 1000.0)
+
+
+def free_free_shape(n: int, x: np.ndarray) -> np.ndarray:
+    """Euler-Bernoulli free-free mode ``n`` (0-based) at ``x / L``, normalised to ``int phi^2 = L`` (phi(0) = 2)."""
+    b = FREE_FREE_BL[n]
+    s = (np.cosh(b) - np.cos(b)) / (np.sinh(b) - np.sin(b))
+    return np.cosh(b * x) + np.cos(b * x) - s * (np.sinh(b * x) + np.sin(b * x))
+
+
+def identified_bending_modes(data: FRFData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frequencies (Hz), damping ratios and residues (3, 6) of the 6 identified modes nearest the peer's."""
+    r = polymax(data, band=(5.0, 1000.0), order_max=60)
+    idx = [int(np.argmin(np.abs(r.frequency_hz - p))) for p in PEER_HZ]
+    return r.frequency_hz[idx], r.damping_ratio[idx], r.shapes[:, idx]
+
+
+def layout_from_residues(residues: np.ndarray, n_grid: int = 2001) -> dict[str, float]:
+    """Positions (fractions of L) of the drive point x_1 and of x_2, x_3 that fit the residue ratios best.
+
+    ``residues[j, n]`` of FRF ``j`` (hammer at ``x_j``, accelerometer at ``x_1``) and mode ``n``; the cost weighs
+    each mode by its drive-point residue.
+    """
+    r = residues.imag
+    xs = np.linspace(0.0, 0.5, n_grid)  # a free-free beam is symmetric: the half [0, L/2] says it all
+    shapes = np.array([free_free_shape(n, xs) for n in range(r.shape[1])])
+    best: tuple[float, float, list[float]] = (np.inf, 0.0, [])
+    for i, x1 in enumerate(xs):
+        if np.any(np.abs(shapes[:, i]) < 1e-3):
+            continue
+        pred = shapes / shapes[:, i][:, None]
+        cost, found = 0.0, []
+        for j in range(1, r.shape[0]):
+            e = (((pred - (r[j] / r[0])[:, None]) * r[0][:, None]) ** 2).sum(axis=0)
+            k = int(np.argmin(e))
+            cost += float(e[k])
+            found.append(float(xs[k]))
+        if cost < best[0]:
+            best = (cost, float(x1), found)
+    return {"x1": best[1], **{f"x{j + 2}": x for j, x in enumerate(best[2])}}
+
+
+def natural_frequencies(model: PelvisModel, theta: np.ndarray) -> np.ndarray:
+    """The first 6 bending frequencies (Hz): undamped, above the suspension's rigid-body modes."""
+    lam = sl.eigh(model.matrix("K", theta), model.matrix("M", theta), eigvals_only=True)
+    f = np.sqrt(np.abs(lam)) / (2 * np.pi)
+    return f[f > 10.0][:6]
+
+
+def _table(label: str, model_hz: np.ndarray, ident_hz: np.ndarray) -> list[dict[str, float]]:
+    print(f"\n{label}\n{'mode':>4} {'model (Hz)':>11} {'identified':>11} {'error (%)':>10}")
+    rows = []
+    for k, (a, b) in enumerate(zip(model_hz, ident_hz, strict=True)):
+        err = 100 * (a / b - 1)
+        print(f"{k + 1:>4} {a:11.3f} {b:11.3f} {err:+10.4f}")
+        rows.append({"mode": k + 1, "model_hz": float(a), "identified_hz": float(b), "error_pct": float(err)})
+    return rows
+
+
+def run(out: Path, n_boot: int) -> dict[str, Any]:
+    """Steps 1-5 of the module docstring; returns the JSON report."""
+    report: dict[str, Any] = {}
+    uff = txt_beam_to_uff(out / "beam_freefree.uff", BAND_HZ)
+    data = read_uff(uff)
+    report["noise_g"] = data.noise_g
+    f_id, z_id, res = identified_bending_modes(data)
+    report["identified"] = {"frequency_hz": f_id.tolist(), "damping_ratio": z_id.tolist()}
+    report["layout"] = layout_from_residues(res)
+    print("identified (Hz):", np.round(f_id, 3).tolist(), "\nlayout (x / L):", report["layout"])
+    model = build_model(load_model(MODEL))
+    rec = data.as_kind("receptance").band(*BAND_HZ).thinned(600)
+    t0 = time.perf_counter()
+    res_fit = fit(model, rec, n_starts=4, weights=(1.0, 1.0), rng=np.random.default_rng(0))
+    report["fit"] = {
+        "theta": dict(zip(model.parameters.names, res_fit.theta.tolist(), strict=True)),
+        "seconds": time.perf_counter() - t0,
+        "frequencies": _table("Euler-Bernoulli fit", natural_frequencies(model, res_fit.theta), f_id),
+    }
+    t0 = time.perf_counter()
+    d = diagnose(model, rec, DiagnoseSettings(n_boot=n_boot, identify=False), progress=print)
+    report["diagnose"] = d.to_json()
+    report["diagnose"]["seconds"] = time.perf_counter() - t0
+    report["diagnose"]["final_parameters"] = dict(
+        zip(d.final.model.parameters.names, d.final.theta.tolist(), strict=True)
+    )
+    report["after"] = _table(f"after diagnose ({d.verdict})", natural_frequencies(d.final.model, d.final.theta), f_id)
+    print("\nverdict:", d.verdict, "found:", d.found)
+    for c in report["diagnose"]["candidates"]:
+        print(f"  {c['name']:>24}: score p = {c['score_p_value']:.3g}, log B = {c['log_bayes_factor']}, {c['where']}")
+    print("chi2/dof:", report["diagnose"]["improvement"])
+    return report
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="out/analysis/beam")
+    parser.add_argument("--n-boot", type=int, default=200)
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report = run(out, args.n_boot)
+    (out / "beam_realdata.json").write_text(json.dumps(report, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()

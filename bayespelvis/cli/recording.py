@@ -1,0 +1,320 @@
+"""A user's recording for a model: checked against the model's channels, then the lines a command uses.
+
+:func:`check_recording` runs right after the file is read, before any heavy work:
+a recording whose labels are not the model's outputs (another structure, or
+another model file), that lacks some or has more, or whose channels sit at other
+nodes is refused in one line that says what to do. Mobility and accelerance are
+converted to receptance (the quantity of the likelihood and of the updating
+cost), which loses a 0 Hz line; the FRFs are put in the model's output order.
+
+:func:`choose_lines` picks the lines of a command from the recording: by default
+the lines of the updating grid (0-550 Hz every 10 Hz), the 56 lines the ``--case``
+runs of ``sample`` and ``update`` simulate, taken from the recording; or the
+recording's own lines in a band, every k-th (``--band``, ``--stride``). Its
+:class:`LineChoice` says what was taken, for the command's output and the run's
+provenance.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.frf.data import KIND_POWER, FRFData
+from bayespelvis.frf.grids import UPDATING_GRID
+from bayespelvis.model.assembly import PelvisModel
+
+__all__ = [
+    "MIN_LINES",
+    "LineChoice",
+    "RecordingCheck",
+    "add_line_options",
+    "check_recording",
+    "choose_lines",
+    "lines_from_args",
+]
+
+#: Fewest lines a fit or a posterior is computed from (the screening grid has 12).
+MIN_LINES = 10
+#: Lines of the recording matched to a grid frequency within this distance, Hz.
+MATCH_HZ = 1e-6
+#: The default choice takes the updating grid's lines when the recording holds at least this share of them
+#: (a lost 0 Hz line or band edge is named; a recording on another grid needs --band/--stride).
+GRID_SHARE = 0.9
+#: How the default choice is described.
+GRID_RULE = "the updating grid's lines, 0-550 Hz every 10 Hz, as the --case runs use"
+
+
+def _shown(labels: list[str] | tuple[str, ...], n: int = 4) -> str:
+    return ", ".join(labels[:n]) + (" ..." if len(labels) > n else "")
+
+
+@dataclass(frozen=True)
+class RecordingCheck:
+    """A recording as the model's receptances, and what was done to it.
+
+    Attributes
+    ----------
+    data : FRFData
+        Receptances in the model's output order.
+    kind : str
+        The kind the file declared (receptance, mobility, accelerance).
+    n_lines_file : int
+        Lines in the file.
+    notes : list of str
+        What was converted or reordered, for the command's output.
+    """
+
+    data: FRFData
+    kind: str
+    n_lines_file: int
+    notes: list[str] = field(default_factory=list)
+
+
+def check_recording(model: PelvisModel, data: FRFData, source: str) -> RecordingCheck:
+    """The recording checked against the model's outputs (labels, count, nodes, kind), as receptances.
+
+    Parameters
+    ----------
+    model : PelvisModel
+    data : FRFData
+        As read from the file.
+    source : str
+        The file, for the messages.
+
+    Raises
+    ------
+    DataError
+        One line: no FRF of the recording is an output of the model (another
+        structure, or another model file: ``--model``), some are not, some outputs
+        are missing, a channel sits at another node than the model's, or the FRF
+        kind cannot be converted to receptance.
+    """
+    labels = [c.label for c in model.outputs]
+    name = model.spec.name
+    n = len(data.labels)
+    foreign = [lab for lab in data.labels if lab not in labels]
+    if len(foreign) == n:
+        raise DataError(
+            f"{source}: none of its {n} FRFs ({_shown(data.labels)}) is an output of model {name!r} "
+            f"({_shown(labels, 2)}): a recording of another structure, or give its model file with --model"
+        )
+    if foreign:
+        raise DataError(
+            f"{source}: {len(foreign)} of its {n} FRFs are not outputs of model {name!r}: {_shown(foreign)} "
+            f"(the model file does not match the recording's channels: it has {len(labels)} outputs; give the"
+            " recording's model file with --model)"
+        )
+    missing = [lab for lab in labels if lab not in data.labels]
+    if missing:
+        raise DataError(
+            f"{source}: holds {n} FRFs, model {name!r} has {len(labels)} outputs; missing: {_shown(missing, 6)}"
+        )
+    node_of = {c.label: c.node for c in model.outputs}
+    nodes = data.response_nodes if len(data.response_nodes) == n else ()  # a file without per-FRF nodes
+    for lab, node in zip(data.labels, nodes, strict=True):
+        if int(node) != node_of[lab]:
+            raise DataError(
+                f"{source}: FRF {lab!r} is at node {int(node)}, model {name!r} has it at node {node_of[lab]} "
+                f"(a recording of another structure, or another node numbering)"
+            )
+    if data.kind not in KIND_POWER:
+        raise DataError(f"{source}: FRF kind {data.kind!r} is not a receptance, mobility or accelerance")
+    notes = []
+    order = [data.labels.index(lab) for lab in labels]
+    if order != list(range(n)):
+        data = data.select(order)
+        notes.append("FRFs put in the model's output order")
+    n_file = int(data.frequency_hz.size)
+    kind = data.kind
+    if kind != "receptance":
+        p = KIND_POWER[kind]
+        dropped = bool(data.frequency_hz[0] == 0)
+        data = data.as_kind("receptance")
+        notes.append(
+            f"{kind} converted to receptance (divided by {_DIVISOR[p]}"
+            + ("; its 0 Hz line cannot be divided and was dropped" if dropped else "")
+            + ")"
+            + ("; its g= taken as the noise amplitude of the receptances" if data.noise_g is not None else "")
+        )
+    return RecordingCheck(data=data, kind=kind, n_lines_file=n_file, notes=notes)
+
+
+_DIVISOR = {1: "j omega", 2: "(j omega)^2"}
+
+
+# --------------------------------------------------------------------------- the lines a command uses
+
+
+@dataclass(frozen=True)
+class LineChoice:
+    """The lines taken from a recording.
+
+    Attributes
+    ----------
+    data : FRFData
+        The chosen lines.
+    rule : str
+        How they were chosen (for the output).
+    missing_hz : (k,) ndarray
+        Grid frequencies the recording has no line at (the default rule).
+    n_available : int
+        Lines of the recording (after a conversion) the choice was made from.
+    note : str
+        Why lines may be missing (a conversion that dropped the 0 Hz line).
+    """
+
+    data: FRFData
+    rule: str
+    missing_hz: NDArray[np.float64]
+    n_available: int
+    note: str = ""
+
+    @property
+    def n_lines(self) -> int:
+        """Lines chosen."""
+        return int(self.data.frequency_hz.size)
+
+    def describe(self) -> str:
+        """One sentence: how many lines, of how many, by which rule, and what was missing."""
+        f = self.data.frequency_hz
+        span = "" if self.rule == GRID_RULE else f"; {f[0]:g}-{f[-1]:g} Hz"
+        text = f"{self.n_lines} of the recording's {self.n_available} lines ({self.rule}{span})"
+        if self.missing_hz.size:
+            text += f"; not in the recording: {_hz_list(self.missing_hz)}"
+            text += f" ({self.note})" if self.note else ""
+        return text
+
+    def record(self) -> dict[str, Any]:
+        """JSON record (the run's provenance)."""
+        return {
+            "rule": self.rule,
+            "n_lines": self.n_lines,
+            "n_available": self.n_available,
+            "band_hz": [float(self.data.frequency_hz[0]), float(self.data.frequency_hz[-1])],
+            "missing_hz": [float(x) for x in self.missing_hz],
+        }
+
+
+def _hz_list(f: NDArray[np.float64], n: int = 5) -> str:
+    shown = ", ".join(f"{x:g}" for x in f[:n]) + (" ..." if f.size > n else "")
+    return f"{shown} Hz"
+
+
+def _axis(f: NDArray[np.float64]) -> str:
+    if f.size < 2:
+        return f"1 line at {f[0]:g} Hz"
+    step = np.diff(f)
+    even = np.allclose(step, step[0], rtol=1e-6, atol=1e-9)
+    return f"{f.size} lines, {f[0]:g}-{f[-1]:g} Hz" + (f" every {step[0]:.6g} Hz" if even else "")
+
+
+def choose_lines(
+    data: FRFData,
+    band: tuple[float, float] | None = None,
+    stride: int | None = None,
+    source: str = "data",
+    note: str = "",
+) -> LineChoice:
+    """The lines of a recording a command uses.
+
+    Parameters
+    ----------
+    data : FRFData
+        The recording (receptances, after :func:`check_recording`).
+    band : (f_min, f_max), Hz, optional
+        The recording's own lines in this band (every ``stride``-th).
+    stride : int, optional
+        Every k-th line of the recording (in ``band``, default the whole recording).
+    source : str
+        The file, for the messages.
+    note : str
+        Why lines may be missing (e.g. "its 0 Hz line was dropped by the conversion ..."), for the
+        messages and :meth:`LineChoice.describe`.
+
+    Returns
+    -------
+    LineChoice
+        Without ``band`` and ``stride``: the lines of the updating grid (0-550 Hz
+        every 10 Hz) that the recording holds, within 1e-6 Hz, when it holds at least
+        :data:`GRID_SHARE` of them (those it lacks are named in :meth:`LineChoice.describe`).
+
+    Raises
+    ------
+    DataError
+        If fewer than :data:`MIN_LINES` lines are chosen (by default: the recording
+        holds fewer than :data:`GRID_SHARE` of the grid's lines), naming the
+        recording's axis and the options that choose others.
+    ParameterError
+        If ``band`` is not an increasing pair of frequencies >= 0 or ``stride`` < 1.
+    """
+    f = data.frequency_hz
+    hint = "choose lines with --band F_MIN F_MAX and --stride K"
+    why = f"; {note}" if note else ""
+    if band is None and stride is None:
+        grid = UPDATING_GRID.frequency_hz
+        idx = np.clip(np.searchsorted(f, grid - MATCH_HZ), 0, f.size - 1)
+        found = np.abs(f[idx] - grid) <= MATCH_HZ
+        rule = GRID_RULE
+        need = max(MIN_LINES, int(np.ceil(GRID_SHARE * grid.size)))
+        if np.sum(found) < need:
+            first = _hz_list(np.asarray(grid[~found], dtype=float), 3)
+            raise DataError(
+                f"{source}: holds {int(np.sum(found))} of the updating grid's {grid.size} lines (0-550 Hz every "
+                f"10 Hz; none at {first}) where the default needs {need} (the recording: {_axis(f)}{why}); {hint}"
+            )
+        chosen = replace(data, frequency_hz=f[idx[found]], H=data.H[:, idx[found]])
+        return LineChoice(chosen, rule, np.asarray(grid[~found], dtype=float), int(f.size), note)
+    k = 1 if stride is None else int(stride)
+    if k < 1:
+        raise ParameterError(f"--stride {stride}: must be >= 1")
+    if band is None:
+        lo, hi = float(f[0]), float(f[-1])
+        where = "all lines"
+    else:
+        lo, hi = (float(x) for x in band)
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or not lo < hi:
+            raise ParameterError(f"--band {lo:g} {hi:g}: must be two frequencies 0 <= F_MIN < F_MAX, Hz")
+        if hi < f[0] or lo > f[-1]:
+            raise DataError(f"{source}: --band {lo:g} {hi:g} Hz holds no line of the recording ({_axis(f)}{why})")
+        where = f"the lines in {lo:g}-{hi:g} Hz"
+    sel = np.flatnonzero((f >= lo) & (f <= hi))[::k]
+    rule = where if k == 1 else f"every {k}th of {where}"
+    if sel.size < MIN_LINES:
+        raise DataError(
+            f"{source}: {rule} are {sel.size} lines where at least {MIN_LINES} are needed "
+            f"(the recording: {_axis(f)}{why}); {hint}"
+        )
+    chosen = replace(data, frequency_hz=f[sel], H=data.H[:, sel])
+    return LineChoice(chosen, rule, np.zeros(0), int(f.size), note)
+
+
+def add_line_options(parser: argparse.ArgumentParser) -> None:
+    """``--band F_MIN F_MAX`` and ``--stride K``: which lines of a recording a command uses."""
+    parser.add_argument(
+        "--band",
+        type=float,
+        nargs=2,
+        metavar=("F_MIN", "F_MAX"),
+        help="use the recording's own lines in this band, Hz (default: the updating grid's 56 lines, "
+        "0-550 Hz every 10 Hz, taken from the recording, as the --case runs use)",
+    )
+    parser.add_argument(
+        "--stride",
+        type=int,
+        metavar="K",
+        help="use every K-th line of the recording (in --band, default all of it)",
+    )
+
+
+def lines_from_args(args: argparse.Namespace, recording: RecordingCheck, source: str) -> LineChoice:
+    """:func:`choose_lines` with ``--band`` and ``--stride``; a line lost in the conversion named in the errors."""
+    note = ""
+    if recording.data.frequency_hz.size < recording.n_lines_file:
+        note = f"its 0 Hz line was dropped by the conversion of {recording.kind} to receptance"
+    return choose_lines(recording.data, args.band, args.stride, source, note)
