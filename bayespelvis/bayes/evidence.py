@@ -100,6 +100,8 @@ def importance_log_evidence(
     # Z = int L p(theta) d theta = int L p(theta(x)) prod(scale) dx: the weights of draws x ~ q carry the Jacobian
     log_w = log_p - log_q + np.sum(np.log(posterior.scale))
     finite = np.isfinite(log_w)
+    if not finite.any():  # every draw outside the support or the likelihood's domain: no estimate
+        return Evidence(float("-inf"), float("inf"), "importance", 0.0, n)
     lw = np.where(finite, log_w, -np.inf)
     log_z = special.logsumexp(lw) - np.log(n)
     w = np.exp(lw - lw.max())

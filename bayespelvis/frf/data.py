@@ -152,8 +152,15 @@ class FRFData:
         n = self.frequency_hz.size
         if n <= max_lines:
             return self
-        keep = np.arange(0, n, int(np.ceil(n / max_lines)))
-        return _replace(self, frequency_hz=self.frequency_hz[keep], H=self.H[:, keep])
+        return self.at_lines(np.arange(0, n, int(np.ceil(n / max_lines))))
+
+    def at_lines(self, index: ArrayLike) -> FRFData:
+        """The lines ``index`` of the frequency axis (increasing indices)."""
+        idx = np.atleast_1d(np.asarray(index, dtype=int))
+        n = self.frequency_hz.size
+        if idx.size == 0 or idx.min() < 0 or idx.max() >= n or np.any(np.diff(idx) <= 0):
+            raise DataError(f"line indices must increase within [0, {n}), got {idx[:5].tolist()} ...")
+        return _replace(self, frequency_hz=self.frequency_hz[idx], H=self.H[:, idx])
 
     def select(self, index: ArrayLike) -> FRFData:
         """A subset of the FRFs (by index)."""

@@ -2,8 +2,8 @@
 
 Composes :mod:`bayespelvis.diagnose` with the updating search and the identification tools:
 
-1. lines: at most ``max_lines`` lines of the recording (every k-th; the 0.05 Hz
-   recording's 11001 lines -> every 20th, 551 lines at 1 Hz), stated in the result;
+1. lines: every k-th line of the recording (at most ``max_lines``; the 0.05 Hz
+   recording's 11001 lines -> every 19th, 579 lines), stated in the result;
 2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
    consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
 3. the baseline fit: the global search of the model's default version;
@@ -300,12 +300,12 @@ def _checked(refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: Diag
 
 
 def _select(
-    rd: Round, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float = 0.0
+    rd: Round, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float = 0.0, restart: bool = True
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
 
     Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was
-    found (then nothing is accepted: the round is to be run again from it).
+    found and ``restart`` allows it (then nothing is accepted: the round is to be run again from it).
     """
     ranked = sorted(rd.family_p, key=lambda f: (rd.family_p[f], -rd.screen.statistic[rd.screen.best_of(f)]))
     leading = [f for f in ranked if rd.family_p[f] < s.alpha / 2][: s.n_refit] or ranked[:1]
@@ -315,7 +315,7 @@ def _select(
 
     log_z = laplace_log_evidence(post, res).log_z
     refits = tuple(refit_candidate(base, rd.screen, rd.screen.best_of(f), log_z) for f in leading)
-    better = _better_baseline(base, refits, res.log_prob, g)
+    better = _better_baseline(base, refits, res.log_prob, g) if restart else None
     if better is not None:
         return replace(rd, refits=refits, log_z=log_z), None, better
     refits = _checked(refits, post, res, s)
@@ -427,8 +427,8 @@ def _rounds(
             final = rd.baseline
             break
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
-        rd, after, better = _select(rd, data, g, s, g2_sd)
-        if better is not None and restarts < _MAX_RESTARTS:  # the fit had stopped in a worse basin: test again
+        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restarts < _MAX_RESTARTS)
+        if better is not None:  # the fit had stopped in a worse basin: test again
             say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
             theta, restarts = better, restarts + 1
             continue
