@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from bayespelvis.errors import ModelError
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["Bands", "ResidualMap", "benjamini_hochberg", "cell_index", "mode_bands", "residual_map"]
@@ -164,7 +165,10 @@ def modal_bands(model: PelvisModel, theta: NDArray[np.float64], frequency_hz: ND
         ep = exact_poles(model, theta)
         fr, z = ep.frequency_hz, ep.damping_ratio
     else:
-        fp = fixed_point_modes(model, theta)
+        try:
+            fp = fixed_point_modes(model, theta)
+        except ModelError:  # the fixed point has no solution here (a mode overdamped): no mode bands, one gap
+            return mode_bands(frequency_hz, np.zeros(0), np.zeros(0))
         fr, z = fp.frequency_hz, fp.damping_ratio
     keep = (fr > 0) & (fr < frequency_hz[-1] * 1.05)
     return mode_bands(frequency_hz, np.asarray(fr)[keep], np.maximum(np.asarray(z)[keep], 1e-4))

@@ -29,7 +29,7 @@ from bayespelvis.diagnose.baseline import Baseline, baseline_state
 from bayespelvis.diagnose.candidates import FAMILIES, library
 from bayespelvis.diagnose.consistency import Consistency, consistency_test
 from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws, omnibus_p_value
-from bayespelvis.diagnose.localize import ResidualMap, cell_index, modal_bands, residual_map
+from bayespelvis.diagnose.localize import Bands, ResidualMap, cell_index, modal_bands, residual_map
 from bayespelvis.diagnose.screen import Screen, screen
 from bayespelvis.diagnose.select import (
     LOG_BF_THRESHOLD,
@@ -238,10 +238,13 @@ def _round(
     g: float,
     s: DiagnoseSettings,
     g2_sd: float = 0.0,
+    bands: Bands | None = None,
 ) -> Round:
     base = baseline_state(model, data, theta, names, g)
     scr = screen(base, library(model))
-    bands = modal_bands(model, theta, data.frequency_hz)
+    # the map's cells: the first round's (the model file's modes at its fit) in every later round, so that the
+    # maps before and after compare cell by cell (and an extended model's modes need not exist)
+    bands = modal_bands(model, theta, data.frequency_hz) if bands is None else bands
     n_cells = base.data.n_out * len(bands.labels)
     cells = cell_index(base.data.n_out, data.frequency_hz.size, bands)
     null = null_draws(base, scr, cells, n_cells, np.random.default_rng(s.seed + 1), s.n_boot, g2_sd)
@@ -385,7 +388,7 @@ def diagnose(
         final_map = rounds[-1].map
     else:  # the last round added a candidate: the map of its fit, as a next round would compute it
         say("residual map of the final fit")
-        final_map = _round(current, data, theta, names, g, s, g2_sd).map
+        final_map = _round(current, data, theta, names, g, s, g2_sd, rounds[0].map.bands).map
     return Diagnosis(
         consistency, tuple(rounds), verdict, tuple(found), g, g_source, data.frequency_hz.size, final, modes, final_map
     )
@@ -421,7 +424,7 @@ def _rounds(
     k = 0
     while k < s.max_rounds:
         say(f"round {k + 1}: screening candidates and simulating the null")
-        rd = _round(current, data, theta, names, g, s, g2_sd)
+        rd = _round(current, data, theta, names, g, s, g2_sd, rounds[0].map.bands if rounds else None)
         if not rd.detection.detected:
             rounds.append(rd)
             final = rd.baseline

@@ -74,3 +74,41 @@ def test_extended_model_cache_never_returns_another_base_s_extension(monkeypatch
     cand = next(c for c in library(plain) if c.family == "structural_damping")
     assert extended_model(delayed, cand).output_laws  # the delay file's extension keeps its delay
     assert not extended_model(plain, cand).output_laws
+
+
+def test_a_model_whose_fixed_point_has_no_solution_gets_one_band_not_a_crash(monkeypatch, model):
+    """An extended model with a mode overdamped (benchmark clean_033: 'expected 18 underdamped modes, found 17')."""
+    from bayespelvis.diagnose import localize
+    from bayespelvis.errors import ModelError
+    from bayespelvis.modal import fixed_point
+
+    resonator = next(c for c in library(model) if c.family == "attached_resonator")
+    grown = extended_model(model, resonator)
+    assert not grown.polynomial
+
+    def overdamped(*_args, **_kwargs):
+        raise ModelError("expected 18 underdamped modes, found 17")
+
+    monkeypatch.setattr(fixed_point, "fixed_point_modes", overdamped)
+    theta = grown.parameters.nominal.copy()
+    bands = localize.modal_bands(grown, theta, LINES.frequency_hz)
+    assert bands.labels == ("gap",) or list(bands.labels) == ["gap"]
+
+
+def test_later_rounds_keep_the_first_round_s_map_cells(monkeypatch, model):
+    """Every round's map uses the first round's bands: ``_round`` given bands never computes modes."""
+    from bayespelvis.workflows import diagnose as wf
+    from tests.conftest import specimen
+
+    theta = specimen(model, 7, seed=5)
+    data = simulate(model, theta, LINES, noise=True, rng=np.random.default_rng(2))
+    names = model.free_parameters()
+    fast = wf.DiagnoseSettings(n_boot=50, identify=False)
+    first = wf._round(model, data, theta, names, data.noise_g, fast)
+
+    def no_modes(*_args, **_kwargs):
+        raise AssertionError("modes computed again")
+
+    monkeypatch.setattr(wf, "modal_bands", no_modes)
+    again = wf._round(model, data, theta, names, data.noise_g, fast, 0.0, first.map.bands)
+    assert again.map.bands is first.map.bands
