@@ -18,7 +18,7 @@ provenance.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -268,7 +268,7 @@ def choose_lines(
                 f"{source}: holds {int(np.sum(found))} of the updating grid's {grid.size} lines (0-550 Hz every "
                 f"10 Hz; none at {first}) where the default needs {need} (the recording: {_axis(f)}{why}); {hint}"
             )
-        chosen = replace(data, frequency_hz=f[idx[found]], H=data.H[:, idx[found]])
+        chosen = data.at_lines(idx[found])
         return LineChoice(chosen, rule, np.asarray(grid[~found], dtype=float), int(f.size), note)
     k = 1 if stride is None else int(stride)
     if k < 1:
@@ -290,7 +290,7 @@ def choose_lines(
             f"{source}: {rule} are {sel.size} lines where at least {MIN_LINES} are needed "
             f"(the recording: {_axis(f)}{why}); {hint}"
         )
-    chosen = replace(data, frequency_hz=f[sel], H=data.H[:, sel])
+    chosen = data.at_lines(sel)
     return LineChoice(chosen, rule, np.zeros(0), int(f.size), note)
 
 

@@ -210,7 +210,7 @@ def importance_check(post: Posterior, res: MapResult, rng: np.random.Generator, 
 
 
 def with_importance(refit: Refit, base: Evidence, rng: np.random.Generator) -> Refit:
-    """``refit`` with its importance-sampling evidence and, when both are reliable, its checked Bayes factor."""
+    """``refit`` with its importance-sampling evidence, its Bayes factor by it, and whether both are reliable."""
     if refit.posterior is None:
         return refit
     try:

@@ -145,7 +145,7 @@ class FRFData:
             raise DataError(
                 f"band [{f_min}, {f_max}] Hz is outside the data ({self.frequency_hz[0]}-{self.frequency_hz[-1]} Hz)"
             )
-        return _replace(self, frequency_hz=self.frequency_hz[sel], H=self.H[:, sel])
+        return self.at_lines(np.flatnonzero(sel))
 
     def thinned(self, max_lines: int) -> FRFData:
         """Every k-th line, so that at most ``max_lines`` remain (the data itself when it is short)."""

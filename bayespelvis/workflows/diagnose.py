@@ -288,8 +288,8 @@ def _supported(r: Refit) -> bool:
 
 
 def _checked(refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings) -> tuple[Refit, ...]:
-    """The two refits of largest Laplace ``log B`` in contention (above the threshold less ``log 20``) checked
-    by importance sampling against the baseline's importance-sampling evidence."""
+    """The two refits of largest positive Laplace ``log B`` checked by importance sampling against the
+    baseline's importance-sampling evidence."""
     contenders = sorted((r for r in refits if r.log_bayes_factor > 0.0), key=lambda r: -r.log_bayes_factor)[:_N_CHECKED]
     if not contenders:
         return refits
