@@ -13,6 +13,15 @@ library users (:func:`blas_threads`).
 A user's explicit choice wins: when ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS``,
 ``MKL_NUM_THREADS`` or ``BLIS_NUM_THREADS`` is set in the environment, the policy
 leaves the thread count alone.
+
+The compiled FRF kernel (:mod:`bayespelvis.frf._kernel`) runs a batch of parameter
+vectors in threads of its own, each single-threaded in BLAS: :func:`kernel_threads`
+gives their number, the usable cores unless ``BAYESPELVIS_KERNEL_THREADS`` or a
+user's ``OMP_NUM_THREADS`` / ``NUMBA_NUM_THREADS`` says otherwise (the BLAS-only
+variables, such as the Makefile's ``OPENBLAS_NUM_THREADS=1``, do not bind it; nor does
+the ``OMP_NUM_THREADS`` this policy exports itself, so the CLI keeps its cores, while
+the processes it starts with :func:`blas_threads` ``(children=True)``, such as the
+workers of ``bayespelvis study``, run one kernel thread each).
 """
 
 from __future__ import annotations
@@ -25,7 +34,15 @@ from threadpoolctl import threadpool_limits
 
 from bayespelvis.errors import ParameterError
 
-__all__ = ["BLAS_THREADS", "THREAD_VARIABLES", "apply_blas_policy", "blas_policy", "blas_threads"]
+__all__ = [
+    "BLAS_THREADS",
+    "KERNEL_THREADS_VARIABLE",
+    "THREAD_VARIABLES",
+    "apply_blas_policy",
+    "blas_policy",
+    "blas_threads",
+    "kernel_threads",
+]
 
 #: BLAS threads of the policy (small matrices: one).
 BLAS_THREADS = 1
@@ -33,7 +50,14 @@ BLAS_THREADS = 1
 #: Environment variables through which a user chooses the thread count; any one set disables the policy.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 
+#: Environment variable giving the thread count of the compiled kernel's batches.
+KERNEL_THREADS_VARIABLE = "BAYESPELVIS_KERNEL_THREADS"
+#: A user's variables that also bind the kernel's threads (the BLAS-only ones do not).
+_KERNEL_BINDING = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")
+
 _EXPORTED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+# Values this process's policy exported (not a user's choice), by variable.
+_POLICY_EXPORTS: dict[str, str] = {}
 
 
 def blas_policy(environ: Mapping[str, str] | None = None) -> int | None:
@@ -94,11 +118,12 @@ def blas_threads(limit: int | None = None, children: bool = False) -> Iterator[i
     saved = {name: os.environ.get(name) for name in _EXPORTED} if children else {}
     try:
         for name in saved:
-            os.environ[name] = str(applied)
+            os.environ[name] = _POLICY_EXPORTS[name] = str(applied)
         with threadpool_limits(limits=applied, user_api="blas"):
             yield applied
     finally:
         for name, value in saved.items():
+            _POLICY_EXPORTS.pop(name, None)
             if value is None:
                 os.environ.pop(name, None)
             else:
@@ -122,5 +147,52 @@ def apply_blas_policy() -> int | None:
         return None
     threadpool_limits(limits=limit, user_api="blas")
     for name in _EXPORTED:
-        os.environ[name] = str(limit)
+        os.environ[name] = _POLICY_EXPORTS[name] = str(limit)
     return limit
+
+
+def _positive(name: str, value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ParameterError(f"{name} must be a positive integer, got {value!r}")
+    return n
+
+
+def kernel_threads(environ: Mapping[str, str] | None = None) -> int:
+    """Threads of the compiled kernel's batches (each thread single-threaded in BLAS).
+
+    Parameters
+    ----------
+    environ : mapping, optional
+        The environment (default ``os.environ``).
+
+    Returns
+    -------
+    int
+        ``BAYESPELVIS_KERNEL_THREADS`` when set; else the smallest of the user's
+        ``OMP_NUM_THREADS`` and ``NUMBA_NUM_THREADS`` (a value this policy exported
+        excepted); else the cores this process may run on.
+
+    Raises
+    ------
+    ParameterError
+        If one of those variables is not a positive integer.
+    """
+    env = os.environ if environ is None else environ
+    value = env.get(KERNEL_THREADS_VARIABLE, "").strip()
+    if value:
+        return _positive(KERNEL_THREADS_VARIABLE, value)
+    chosen = [
+        _positive(name, v)
+        for name in _KERNEL_BINDING
+        if (v := env.get(name, "").strip()) and not (environ is None and _POLICY_EXPORTS.get(name) == v)
+    ]
+    if chosen:
+        return min(chosen)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)

@@ -198,19 +198,23 @@ class FRFLikelihood:
             return np.sum(r.real**2 + EQ6_IMAG_WEIGHT * r.imag**2, axis=-2)
         return np.sum(r.real**2 + r.imag**2, axis=-2)
 
-    def _from_residuals(self, r: NDArray[np.complex128]) -> NDArray[np.float64]:
+    def _from_sums(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Log-likelihood of the Gaussian noise models from the (weighted) sum of squares ``S``, (...)."""
         n = self.n_real
-        if self.noise == "gaussian":  # the sampler's hot path: sum of squares on the float64 view
+        if self.noise == "gaussian":
+            return -s / self.g**2 + self._gauss_const  # type: ignore[operator]  # var = g^2 / 2
+        const = gammaln(0.5 * n) - 0.5 * n * np.log(np.pi) - np.log(2.0)
+        if self.noise == "eq6":
+            const += 0.25 * n * np.log(EQ6_IMAG_WEIGHT)  # n / 2 complex residuals
+        with np.errstate(divide="ignore"):
+            return np.asarray(const - 0.5 * n * np.log(s))
+
+    def _from_residuals(self, r: NDArray[np.complex128]) -> NDArray[np.float64]:
+        if self.noise == "gaussian":  # sum of squares on the float64 view
             flat = r.view(np.float64).reshape(*r.shape[:-2], -1)  # r from residuals(): C-contiguous
-            ss = flat @ flat if flat.ndim == 1 else np.einsum("ij,ij->i", flat, flat)
-            return -ss / self.g**2 + self._gauss_const  # type: ignore[operator]  # var = g^2 / 2
+            return self._from_sums(flat @ flat if flat.ndim == 1 else np.einsum("ij,ij->i", flat, flat))
         if self.noise in ("jeffreys", "eq6"):
-            s = np.sum(self._line_terms(r), axis=-1)
-            const = gammaln(0.5 * n) - 0.5 * n * np.log(np.pi) - np.log(2.0)
-            if self.noise == "eq6":
-                const += 0.5 * (r.shape[-2] * r.shape[-1]) * np.log(EQ6_IMAG_WEIGHT)
-            with np.errstate(divide="ignore"):
-                return const - 0.5 * n * np.log(s)
+            return self._from_sums(np.sum(self._line_terms(r), axis=-1))
         g = self.g
         rho = np.abs(r)
         with np.errstate(divide="ignore"):
@@ -218,7 +222,16 @@ class FRFLikelihood:
         return np.sum(terms, axis=(-2, -1))
 
     def __call__(self, theta: ArrayLike) -> NDArray[np.float64]:
-        """Log-likelihood, () for one vector (n_free,), (n_batch,) for a batch."""
+        """Log-likelihood, () for one vector (n_free,), (n_batch,) for a batch.
+
+        The Gaussian noise models go through the compiled kernel's sum of squares when it runs
+        (:meth:`~bayespelvis.frf.modal_route.ModalEvaluator.sum_of_squares`: no residual array).
+        """
+        if self._evaluator is not None and self.noise != "eq8":
+            weights = (1.0, EQ6_IMAG_WEIGHT if self.noise == "eq6" else 1.0)
+            s = self._evaluator.sum_of_squares(self.full(theta), self.observed, weights)
+            if s is not None:
+                return np.asarray(self._from_sums(s))
         return np.asarray(self._from_residuals(self.residuals(theta)))
 
     def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:

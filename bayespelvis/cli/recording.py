@@ -8,9 +8,11 @@ converted to receptance (the quantity of the likelihood and of the updating
 cost), which loses a 0 Hz line; the FRFs are put in the model's output order.
 
 :func:`choose_lines` picks the lines of a command from the recording: by default
-the lines of the updating grid (0-550 Hz every 10 Hz), the 56 lines the ``--case``
-runs of ``sample`` and ``update`` simulate, taken from the recording; or the
-recording's own lines in a band, every k-th (``--band``, ``--stride``). Its
+those of the model file's ``[model] lines`` rule (the pelvis: the updating grid,
+0-550 Hz every 10 Hz, the 56 lines the ``--case`` runs of ``sample`` and
+``update`` simulate, taken from the recording; a beam: the recording's lines up to
+``f_max_hz``, at most 1000); or the recording's own lines in a band, every k-th
+(``--band``, ``--stride``). Its
 :class:`LineChoice` says what was taken, for the command's output and the run's
 provenance.
 """
@@ -28,6 +30,7 @@ from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import KIND_POWER, FRFData
 from bayespelvis.frf.grids import UPDATING_GRID
 from bayespelvis.model.assembly import PelvisModel
+from bayespelvis.model.spec import LineRule
 
 __all__ = [
     "MIN_LINES",
@@ -47,7 +50,7 @@ MATCH_HZ = 1e-6
 #: (a lost 0 Hz line or band edge is named; a recording on another grid needs --band/--stride).
 GRID_SHARE = 0.9
 #: How the default choice is described.
-GRID_RULE = "the updating grid's lines, 0-550 Hz every 10 Hz, as the --case runs use"
+GRID_RULE = LineRule(updating=True).describe()
 
 
 def _shown(labels: list[str] | tuple[str, ...], n: int = 4) -> str:
@@ -74,6 +77,13 @@ class RecordingCheck:
     kind: str
     n_lines_file: int
     notes: list[str] = field(default_factory=list)
+
+    @property
+    def conversion_note(self) -> str:
+        """Why a line of the file is not in :attr:`data` (the 0 Hz line a conversion drops), or ""."""
+        if self.data.frequency_hz.size < self.n_lines_file:
+            return f"its 0 Hz line was dropped by the conversion of {self.kind} to receptance"
+        return ""
 
 
 def check_recording(model: PelvisModel, data: FRFData, source: str) -> RecordingCheck:
@@ -220,6 +230,7 @@ def choose_lines(
     stride: int | None = None,
     source: str = "data",
     note: str = "",
+    rule: LineRule | None = None,
 ) -> LineChoice:
     """The lines of a recording a command uses.
 
@@ -236,13 +247,17 @@ def choose_lines(
     note : str
         Why lines may be missing (e.g. "its 0 Hz line was dropped by the conversion ..."), for the
         messages and :meth:`LineChoice.describe`.
+    rule : LineRule, optional
+        The model file's default (``[model] lines``, :attr:`ModelSpec.lines`), used without ``band`` and
+        ``stride``; default the updating grid.
 
     Returns
     -------
     LineChoice
-        Without ``band`` and ``stride``: the lines of the updating grid (0-550 Hz
-        every 10 Hz) that the recording holds, within 1e-6 Hz, when it holds at least
-        :data:`GRID_SHARE` of them (those it lacks are named in :meth:`LineChoice.describe`).
+        Without ``band`` and ``stride``, by ``rule``: the lines of the updating grid (0-550 Hz every 10 Hz)
+        that the recording holds, within 1e-6 Hz, when it holds at least :data:`GRID_SHARE` of them (those it
+        lacks are named in :meth:`LineChoice.describe`); or the recording's lines in the rule's band, every
+        k-th so that at most its ``max_lines`` remain.
 
     Raises
     ------
@@ -254,44 +269,70 @@ def choose_lines(
         If ``band`` is not an increasing pair of frequencies >= 0 or ``stride`` < 1.
     """
     f = data.frequency_hz
-    hint = "choose lines with --band F_MIN F_MAX and --stride K"
     why = f"; {note}" if note else ""
+    rule = LineRule(updating=True) if rule is None else rule
+    if band is None and stride is None and rule.updating:
+        return _grid_lines(data, source, note)
     if band is None and stride is None:
-        grid = UPDATING_GRID.frequency_hz
-        idx = np.clip(np.searchsorted(f, grid - MATCH_HZ), 0, f.size - 1)
-        found = np.abs(f[idx] - grid) <= MATCH_HZ
-        rule = GRID_RULE
-        need = max(MIN_LINES, int(np.ceil(GRID_SHARE * grid.size)))
-        if np.sum(found) < need:
-            first = _hz_list(np.asarray(grid[~found], dtype=float), 3)
-            raise DataError(
-                f"{source}: holds {int(np.sum(found))} of the updating grid's {grid.size} lines (0-550 Hz every "
-                f"10 Hz; none at {first}) where the default needs {need} (the recording: {_axis(f)}{why}); {hint}"
-            )
-        chosen = data.at_lines(idx[found])
-        return LineChoice(chosen, rule, np.asarray(grid[~found], dtype=float), int(f.size), note)
+        assert rule.band is not None
+        lo, hi = rule.band
+        n_in = int(np.count_nonzero((f >= lo) & (f <= hi)))
+        k = max(1, -(-n_in // rule.max_lines))
+        where = f"the model file's band {lo:g}-{hi:g} Hz ([model] lines)"
+        if n_in == 0:
+            raise DataError(f"{source}: holds no line in {where} (the recording: {_axis(f)}{why}); {_HINT}")
+        return _band_lines(data, lo, hi, k, where, source, note)
     k = 1 if stride is None else int(stride)
     if k < 1:
         raise ParameterError(f"--stride {stride}: must be >= 1")
     if band is None:
-        lo, hi = float(f[0]), float(f[-1])
-        where = "all lines"
-    else:
-        lo, hi = (float(x) for x in band)
-        if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or not lo < hi:
-            raise ParameterError(f"--band {lo:g} {hi:g}: must be two frequencies 0 <= F_MIN < F_MAX, Hz")
-        if hi < f[0] or lo > f[-1]:
-            raise DataError(f"{source}: --band {lo:g} {hi:g} Hz holds no line of the recording ({_axis(f)}{why})")
-        where = f"the lines in {lo:g}-{hi:g} Hz"
+        return _band_lines(data, float(f[0]), float(f[-1]), k, "all lines", source, note)
+    lo, hi = (float(x) for x in band)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or not lo < hi:
+        raise ParameterError(f"--band {lo:g} {hi:g}: must be two frequencies 0 <= F_MIN < F_MAX, Hz")
+    if hi < f[0] or lo > f[-1]:
+        raise DataError(f"{source}: --band {lo:g} {hi:g} Hz holds no line of the recording ({_axis(f)}{why})")
+    return _band_lines(data, lo, hi, k, f"the lines in {lo:g}-{hi:g} Hz", source, note)
+
+
+_HINT = "choose lines with --band F_MIN F_MAX and --stride K"
+
+
+def _grid_lines(data: FRFData, source: str, note: str) -> LineChoice:
+    """The updating grid's lines that the recording holds (at least :data:`GRID_SHARE` of them)."""
+    f = data.frequency_hz
+    grid = UPDATING_GRID.frequency_hz
+    idx = np.clip(np.searchsorted(f, grid - MATCH_HZ), 0, f.size - 1)
+    found = np.abs(f[idx] - grid) <= MATCH_HZ
+    need = max(MIN_LINES, int(np.ceil(GRID_SHARE * grid.size)))
+    if np.sum(found) < need:
+        first = _hz_list(np.asarray(grid[~found], dtype=float), 3)
+        why = f"; {note}" if note else ""
+        raise DataError(
+            f"{source}: holds {int(np.sum(found))} of the updating grid's {grid.size} lines (0-550 Hz every "
+            f"10 Hz; none at {first}) where the default needs {need} (the recording: {_axis(f)}{why}); {_HINT}"
+        )
+    return LineChoice(data.at_lines(idx[found]), GRID_RULE, np.asarray(grid[~found], dtype=float), int(f.size), note)
+
+
+def _ordinal(k: int) -> str:
+    """``2nd``, ``3rd``, ``11th``, ``21st``."""
+    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
+    return f"{k}{suffix}"
+
+
+def _band_lines(data: FRFData, lo: float, hi: float, k: int, where: str, source: str, note: str) -> LineChoice:
+    """Every ``k``-th line of the recording in ``[lo, hi]`` Hz (at least :data:`MIN_LINES`)."""
+    f = data.frequency_hz
     sel = np.flatnonzero((f >= lo) & (f <= hi))[::k]
-    rule = where if k == 1 else f"every {k}th of {where}"
+    rule = where if k == 1 else f"every {_ordinal(k)} of {where}"
     if sel.size < MIN_LINES:
+        why = f"; {note}" if note else ""
         raise DataError(
             f"{source}: {rule} are {sel.size} lines where at least {MIN_LINES} are needed "
-            f"(the recording: {_axis(f)}{why}); {hint}"
+            f"(the recording: {_axis(f)}{why}); {_HINT}"
         )
-    chosen = data.at_lines(sel)
-    return LineChoice(chosen, rule, np.zeros(0), int(f.size), note)
+    return LineChoice(data.at_lines(sel), rule, np.zeros(0), int(f.size), note)
 
 
 def add_line_options(parser: argparse.ArgumentParser) -> None:
@@ -301,8 +342,9 @@ def add_line_options(parser: argparse.ArgumentParser) -> None:
         type=float,
         nargs=2,
         metavar=("F_MIN", "F_MAX"),
-        help="use the recording's own lines in this band, Hz (default: the updating grid's 56 lines, "
-        "0-550 Hz every 10 Hz, taken from the recording, as the --case runs use)",
+        help="use the recording's own lines in this band, Hz (default: the model file's [model] lines: for the "
+        "pelvis the updating grid's 56 lines, 0-550 Hz every 10 Hz, taken from the recording, as the --case runs "
+        "use; for other families the recording's lines up to f_max_hz, at most 1000)",
     )
     parser.add_argument(
         "--stride",
@@ -312,9 +354,9 @@ def add_line_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def lines_from_args(args: argparse.Namespace, recording: RecordingCheck, source: str) -> LineChoice:
-    """:func:`choose_lines` with ``--band`` and ``--stride``; a line lost in the conversion named in the errors."""
-    note = ""
-    if recording.data.frequency_hz.size < recording.n_lines_file:
-        note = f"its 0 Hz line was dropped by the conversion of {recording.kind} to receptance"
-    return choose_lines(recording.data, args.band, args.stride, source, note)
+def lines_from_args(
+    args: argparse.Namespace, recording: RecordingCheck, source: str, rule: LineRule | None = None
+) -> LineChoice:
+    """:func:`choose_lines` with ``--band`` and ``--stride`` (else the model file's ``rule``); a line lost in
+    the conversion named in the errors."""
+    return choose_lines(recording.data, args.band, args.stride, source, recording.conversion_note, rule)

@@ -122,7 +122,7 @@ def _recording(args: argparse.Namespace, model: PelvisModel, meta: dict[str, obj
     _check_noise_model(args, rec.data)
     for note in rec.notes:
         _log.info(f"{source}: {note}")
-    choice = lines_from_args(args, rec, source)
+    choice = lines_from_args(args, rec, source, model.spec.lines)
     _log.info(f"lines: {choice.describe()}")
     if choice.n_lines > 2 * _CASE_LINES:
         _log.info(

@@ -42,6 +42,7 @@ from bayespelvis.io.uff import read_uff
 from bayespelvis.modal.fixed_point import fixed_point_modes
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.cases import get_case
+from bayespelvis.model.spec import LineRule
 from bayespelvis.update.evaluation import compare_to_truth
 from bayespelvis.update.paper import PAPER_MAX_TRIALS, paper_procedure
 from bayespelvis.update.result import UpdateResult
@@ -67,10 +68,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--noise-free", action="store_true", help="with --case: no Eq. 8 noise")
     p.add_argument(
         "--lines",
-        choices=("updating", "all"),
-        default="updating",
-        help="use the 56 lines of the updating grid taken from the file (default; those the file lacks are "
-        "named) or every line of the file",
+        choices=("model", "updating", "all"),
+        default="model",
+        help="the lines of the file to fit: the model file's [model] lines (default; the pelvis files: the 56 "
+        "lines of the updating grid, those the file lacks named), the updating grid's, or every line",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", help="write the full result (optimum, cost, trial log, modes) as JSON")
@@ -104,12 +105,10 @@ def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.nda
     rec = check_recording(model, read_uff(args.data), source)
     for note in rec.notes:
         _log.info(f"{source}: {note}")
-    note = ""
-    if rec.data.frequency_hz.size < rec.n_lines_file:
-        note = f"its 0 Hz line was dropped by the conversion of {rec.kind} to receptance"
-    stride = None if args.lines == "updating" else 1
+    rule = LineRule(updating=True) if args.lines == "updating" else model.spec.lines
+    stride = 1 if args.lines == "all" else None
     try:
-        choice = choose_lines(rec.data, stride=stride, source=source, note=note)
+        choice = choose_lines(rec.data, stride=stride, source=source, note=rec.conversion_note, rule=rule)
     except DataError as exc:
         raise DataError(str(exc).replace("--band F_MIN F_MAX and --stride K", "--lines all")) from None
     _log.info(f"lines: {choice.describe()}")

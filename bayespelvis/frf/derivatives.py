@@ -84,6 +84,7 @@ class ModalJacobian:
         self._columns()
         self._last: tuple[NDArray[np.float64], ModalFactors | None] | None = None
         self._work: dict[str, NDArray[np.complex128]] = {}
+        self._kernel_work: NDArray[np.float64] | None = None
 
     def _columns(self) -> None:
         """The columns of ``dZ``: basis matrices (constant), law columns (matrix filled per call)."""
@@ -198,6 +199,8 @@ class ModalJacobian:
     def _structural(self, theta: NDArray[np.float64], f: ModalFactors, dh: NDArray[np.complex128]) -> None:
         """``dH`` before the output laws into ``dh`` (n_out, F, n_p).
 
+        The same steps run compiled on the fast path when the kernel runs
+        (:func:`bayespelvis.frf._kernel_numba.fast_jacobian`: the element-wise passes fused).
         Flops per call (n = 18 dofs, r = 8 dashpots, F lines, P columns): ``4 n^3 P``
         (``G_p``), ``4 n^2 F P`` (``G_p x'``), ``8 r n F P`` (``U`` and ``U^T``),
         ``8 r^2 F P`` (the inverses), ``4 n_out n F P`` (``T Phi``): ~6 Mflop for
@@ -210,6 +213,13 @@ class ModalJacobian:
             mats = mats.copy()
             for c, x, _ in self._law_cols:
                 mats[c] = self.model.matrix_spec(x).evaluate(theta[self.model.matrix_index(x)])
+        plan = self.evaluator._plan()
+        if plan is not None and f.e.dtype == np.float64 and dh.flags.c_contiguous:  # the fast path, compiled
+            work = self._kernel_work
+            if work is None:
+                work = self._kernel_work = plan.jacobian_work(n, f.u.shape[0], npar)
+            plan.jacobian(f, mats, self._owner, npar, self._coefficients(theta, f), dh, work)
+            return
         g_mat = np.ascontiguousarray((phi.T @ mats @ phi).transpose(2, 1, 0)).reshape(n, n * ncol)  # [m, (i, c)]
         x2 = np.concatenate([f.xq.real.T, f.xq.imag.T])  # (2F, n)
         v2 = (x2 @ g_mat).reshape(2, nf, n, ncol)  # G_c x', (re | im, F, n, c)
@@ -222,8 +232,7 @@ class ModalJacobian:
         v *= f.e[:, :, None]  # D^-1 V
         uev = _cv(f.u @ _rv(v.reshape(n, nf * npar))).reshape(-1, nf, npar)
         q = self._buffer("q", uev.shape)
-        np.matmul(f.ainv, uev.transpose(1, 0, 2), out=q.transpose(1, 0, 2))
-        q *= f.wt[:, :, None]
+        np.matmul(f.wainv, uev.transpose(1, 0, 2), out=q.transpose(1, 0, 2))  # Wt A^-1 U D^-1 V
         r = _cv(np.ascontiguousarray(f.u.T) @ _rv(q.reshape(-1, nf * npar))).reshape(n, nf, npar)
         r *= f.e[:, :, None]
         np.subtract(v, r, out=r)  # Z'^-1 (-c_p G_p x')

@@ -37,6 +37,11 @@ undamped natural frequency: when ``|D|`` on some line is below ``1e-9`` of the
 scale of its rounding error, ``max|c_K| max|lambda| + max|c_M|`` (the eigenvalues
 are exact to ``eps lambda_max``, not to ``eps lambda_i``), the evaluator solves
 that parameter vector directly.
+
+The fast path runs compiled (numba, :mod:`bayespelvis.frf._kernel`) when it is available and
+``BAYESPELVIS_KERNEL`` is not ``numpy``: the same steps as loops over the lines, batches in threads;
+the NumPy methods here stay the reference, and take every vector the kernel declines (a line within
+the margin, a negative dashpot scale, a mass matrix that is not positive definite).
 """
 
 from __future__ import annotations
@@ -52,7 +57,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
 from bayespelvis.errors import ModelError, ParameterError
-from bayespelvis.frf.outputs import apply_output_laws
+from bayespelvis.frf._kernel import FastPlan
+from bayespelvis.frf._kernel import backend as kernel_backend
+from bayespelvis.frf.outputs import apply_output_laws, output_factor
 from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
 
@@ -60,6 +67,7 @@ __all__ = [
     "ModalBasis",
     "ModalEvaluator",
     "ModalFactors",
+    "damping_rank",
     "frf_modal",
     "modal_applicable",
     "modal_basis",
@@ -69,6 +77,9 @@ __all__ = [
 
 # Woodbury is trusted when every |c_K lambda_i + c_M| exceeds this fraction of max|c_K| max|lambda| + max|c_M|.
 WOODBURY_MARGIN = 1e-9
+#: The same without a low-rank damping part (:func:`_unsafe`): ``D`` within 1e-13 of its scale is a line on an
+#: undamped natural frequency.
+DIAGONAL_MARGIN = 1e-13
 # Evaluators kept per model (one per grid; the sampler and the optimizers use one or two grids).
 _CACHE_SIZE = 8
 # Parameter vectors per block of the fast path: measured fastest (7.6 ms for 64 vectors against 9.9 ms in one block).
@@ -246,6 +257,16 @@ def _eigenbasis(
     return _cholesky_basis(k, m)
 
 
+def damping_rank(model: PelvisModel) -> int:
+    """Rank of the modal route's low-rank damping part: 0 when ``C`` is exactly zero (no parameter scales its
+    factors, or they are zero) or the route does not apply; the guard (:func:`_unsafe`) and the route choice
+    (:func:`bayespelvis.frf.synthesis.auto_method`) depend on it."""
+    if not modal_applicable(model):
+        return 0
+    kern = _kernel(model)
+    return kern.rank if np.size(kern.c_weights) and np.any(kern.factors) else 0
+
+
 def modal_basis(model: PelvisModel, theta: NDArray[np.float64]) -> ModalBasis:
     """:class:`ModalBasis` of a (validated) batch of parameter vectors (n_batch, n_param)."""
     kern = _kernel(model)
@@ -388,8 +409,8 @@ class ModalFactors:
         ``D^-1``, ``D = c_K Lambda + c_M I``.
     wt : (n_rank, n_freq) complex ndarray
         ``Wt = c_C W``.
-    ainv : (n_freq, n_rank, n_rank) complex ndarray
-        ``(I + U D^-1 U^T Wt)^-1``.
+    wainv : (n_freq, n_rank, n_rank) complex ndarray
+        ``Wt (I + U D^-1 U^T Wt)^-1`` (the inverse capacitance matrix, rows scaled by ``Wt``).
     xq : (n_dof, n_freq) complex ndarray
         Modal response ``x' = Z'^-1 Phi^T b``; the structural FRFs are ``tq @ xq``.
     """
@@ -401,7 +422,7 @@ class ModalFactors:
     coef: tuple[NDArray[Any], NDArray[Any], NDArray[np.complex128]]
     e: NDArray[Any]
     wt: NDArray[np.complex128]
-    ainv: NDArray[np.complex128]
+    wainv: NDArray[np.complex128]
     xq: NDArray[np.complex128]
 
 
@@ -415,15 +436,34 @@ def _cv(a: NDArray[np.float64]) -> NDArray[np.complex128]:
     return a.view(np.complex128)
 
 
-def _unsafe(lam: NDArray[np.float64], ck: NDArray[Any], cm: NDArray[Any], dd: NDArray[Any]) -> NDArray[np.bool_]:
-    """Per vector (n_batch,): whether some line has ``|D| <= WOODBURY_MARGIN (max|c_K| max|lambda| + max|c_M|)``.
+def _unsafe_lines(
+    lam: NDArray[np.float64], ck: NDArray[Any], cm: NDArray[Any], dd: NDArray[Any], rank: int
+) -> NDArray[np.bool_]:
+    """Per vector and line (n_batch, n_freq): whether the line has ``|D| <= margin (max|c_K| max|lambda| + max|c_M|)``.
 
-    ``D`` then has fewer than ~7 correct digits (the absolute error of ``D``, from the
-    eigenvalues and the sum, scales with ``lambda_max``, not with the mode's own ``lambda``).
-    ``lam`` (B, n), ``ck, cm`` (B, F), ``dd = D^-1`` (B, n, F).
+    With a low-rank damping part (``rank`` > 0) the margin is :data:`WOODBURY_MARGIN`: ``D`` then
+    has fewer than ~7 correct digits (the absolute error of ``D``, from the eigenvalues and the
+    sum, scales with ``lambda_max``, not with the mode's own ``lambda``), and the Woodbury step,
+    which subtracts the dashpots' correction from ``D^-1``, loses them. Without one (``rank`` 0:
+    damping only in the coefficients, e.g. a loss factor) there is no cancellation and the
+    route is ``Phi D^-1 Phi^T b``: the margin is :data:`DIAGONAL_MARGIN` (a line on an undamped
+    natural frequency). A finite-element model's ``lambda_max`` is 1e7-1e11 times its first
+    flexible ``lambda``, and the Woodbury margin would send every line of every vector to the
+    direct solve (50 times slower); the modal route's error there is measured in
+    ``tests/frf/test_modal_route.py`` (the free-free beam: 3.6e-7 of the peak on 20-1000 Hz,
+    5.5e-6 at 1 Hz beside its 0.5 Hz suspension modes; the direct solve 2.8e-9, 4.5e-8).
+    ``lam`` (B, n), ``ck, cm`` (B, F), ``dd = D^-1`` (B, n, F); :func:`_unsafe` per vector.
     """
+    margin = WOODBURY_MARGIN if rank > 0 else DIAGONAL_MARGIN
     scale = np.abs(ck).max(axis=-1) * np.abs(lam).max(axis=-1) + np.abs(cm).max(axis=-1)
-    return np.asarray(np.abs(dd).max(axis=(1, 2)) * WOODBURY_MARGIN * scale >= 1.0)
+    return np.asarray(np.abs(dd).max(axis=1) * (margin * scale)[:, None] >= 1.0)
+
+
+def _unsafe(
+    lam: NDArray[np.float64], ck: NDArray[Any], cm: NDArray[Any], dd: NDArray[Any], rank: int
+) -> NDArray[np.bool_]:
+    """Per vector (n_batch,): whether some line is unsafe (:func:`_unsafe_lines`)."""
+    return np.asarray(_unsafe_lines(lam, ck, cm, dd, rank).any(axis=1))
 
 
 class ModalEvaluator:
@@ -472,6 +512,10 @@ class ModalEvaluator:
         self._laws = bool(model.output_laws)
         self._kern = kern
         self._rank = kern.rank
+        #: the rank of the damping's low-rank part for :func:`_unsafe`: 0 when ``C`` is exactly zero (no parameter
+        #: scales its factors, or they are zero: a beam's placeholder ``viscous`` term)
+        self._guard_rank = kern.rank if np.size(kern.c_weights) and np.any(kern.factors) else 0
+        self._margin = WOODBURY_MARGIN if self._guard_rank > 0 else DIAGONAL_MARGIN
         self._stacked = np.vstack([kern.factors, model.output_map[rows], model.input_vector[None, :]])
         plan = _affine_coefficients(model, w)
         fast = (
@@ -527,10 +571,81 @@ class ModalEvaluator:
         (n_outputs, n_freq) or (n_batch, n_outputs, n_freq) complex ndarray, m/N
         """
         t = theta if theta.ndim == 2 else theta[None, :]
-        h = self._fast_chunked(t) if self.fast else self._general(t)
+        plan = self._plan()
+        if plan is not None:
+            h = self._compiled(plan, t)
+        else:
+            h = self._fast_chunked(t) if self.fast else self._general(t)
         if self._laws:
             h = apply_output_laws(self.model, t, self.omega, h, cast(Sequence[int], self.outputs))
         return h if theta.ndim == 2 else h[0]
+
+    def sum_of_squares(
+        self, theta: NDArray[np.float64], observed: NDArray[np.complex128], weights: tuple[float, float]
+    ) -> NDArray[np.float64] | None:
+        """``sum w_re Re(r)^2 + w_im Im(r)^2`` of ``r = H(theta) - observed`` on the compiled kernel; None without it.
+
+        The residuals are never stored (the Gaussian likelihoods' hot path).
+
+        Parameters
+        ----------
+        theta : (n_param,) or (n_batch, n_param) ndarray
+            Validated full parameter vector(s), SI units.
+        observed : (n_outputs, n_freq) complex ndarray, m/N
+            Data on the evaluator's outputs and grid.
+        weights : (float, float)
+            ``(w_re, w_im)``.
+
+        Returns
+        -------
+        () or (n_batch,) ndarray, (m/N)^2, or None
+            None when the fast path does not run compiled (the caller computes the residuals).
+        """
+        plan = self._plan()
+        if plan is None:
+            return None
+        t = theta if theta.ndim == 2 else theta[None, :]
+        factor = None
+        if self._laws:
+            f = output_factor(self.model, t, self.omega, cast(Sequence[int], self.outputs))
+            if f is not None:  # (B or 1, n_sel or 1, F) in full: a gain law broadcasts along the lines
+                f = f if f.ndim == 3 else f[None]
+                factor = np.ascontiguousarray(np.broadcast_to(f, (*f.shape[:2], self.omega.size)))
+        ss, status = plan.sums(t, observed, weights, factor)
+        if status.any():  # the reference path for the vectors the kernel declined
+            bad = status != 0
+            r = self(t[bad]) - observed
+            ss[bad] = weights[0] * np.sum(r.real**2, axis=(1, 2)) + weights[1] * np.sum(r.imag**2, axis=(1, 2))
+        return ss if theta.ndim == 2 else ss[0]
+
+    # ------------------------------------------------------------------ compiled kernel
+    def _plan(self) -> FastPlan | None:
+        """The compiled kernel's constants of the fast path (built on first use); None on the NumPy backend."""
+        if not self.fast or kernel_backend() != "numba":
+            return None
+        plan = self.__dict__.get("_fast_plan")
+        if plan is None:
+            plan = self._fast_plan = FastPlan(self)
+        return cast(FastPlan, plan)
+
+    def _factorize_compiled(self, plan: FastPlan, theta: NDArray[np.float64]) -> ModalFactors | None:
+        """:meth:`factorize` by the kernel (``Wt A^-1 = j S B^-1 S``); None where it declines the vector."""
+        got = plan.factors(theta)
+        if got is None:
+            return None
+        lam, phi, rq, coef, e, wainv, xq = got
+        r = self._rank
+        cc = 1j * coef[2]
+        wt = (theta[self._kern.c_index] @ self._kern.c_weights)[:, None] * cc[None, :]
+        return ModalFactors(lam, phi, rq[:r], rq[r:-1], (coef[0], coef[1], cc), e, wt, wainv, xq)
+
+    def _compiled(self, plan: FastPlan, t: NDArray[np.float64]) -> NDArray[np.complex128]:
+        """Structural FRFs (B, n_sel, F) by the kernel; the vectors it declines by :meth:`_fast_chunked`."""
+        h, status = plan.frf(t)
+        if status.any():
+            bad = status != 0
+            h[bad] = self._fast_chunked(t[bad])
+        return h
 
     # ------------------------------------------------------------------ shared steps
     def _basis(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
@@ -555,8 +670,14 @@ class ModalEvaluator:
         None when a line falls close to an undamped natural frequency (:func:`_unsafe`):
         the caller then solves directly. Structural FRFs (no output laws) are
         ``f.tq @ f.xq``. Cost: the basis of :meth:`__call__` plus ``n_freq`` 8 x 8
-        complex inverses (``~ 8/3 r^3`` complex flops per line).
+        complex inverses (``~ 8/3 r^3`` complex flops per line). Compiled on the fast path
+        when the kernel runs (:meth:`_factorize_compiled`).
         """
+        plan = self._plan()
+        if plan is not None:
+            f = self._factorize_compiled(plan, theta)
+            if f is not None:
+                return f
         lam, phi, u, tq, bq, wv, tl = (x[0] for x in self._basis(theta[None, :]))
         if self.fast:
             ck, cm, cci = self._fast_coefficients(tl[None])[0]
@@ -566,18 +687,18 @@ class ModalEvaluator:
             zero = np.zeros(self.omega.size, dtype=complex)
             ck, cm, cc = (np.broadcast_to(coef.get(x, zero), self.omega.shape) for x in ("K", "M", "C"))
         e = np.reciprocal(lam[:, None] * ck[None, :] + cm[None, :])  # D^-1, (n, F)
-        if _unsafe(lam[None], ck[None], cm[None], e[None])[0]:
+        if _unsafe(lam[None], ck[None], cm[None], e[None], self._guard_rank)[0]:
             return None
         wt = wv[:, None] * cc[None, :]  # (r, F)
         if self.fast:
             a = _capacitance(u[None], e[None], (wv[:, None] * cci[None, :])[None], imaginary=True)[0]
         else:
             a = _capacitance(u[None], e[None], wt[None])[0]
-        ainv = np.linalg.inv(a)  # (F, r, r)
+        wainv = np.linalg.inv(a) * wt.T[:, :, None]  # Wt (I + U D^-1 U^T Wt)^-1, (F, r, r)
         eb = e * bq[:, None]  # D^-1 Phi^T b, (n, F)
-        y = wt * np.einsum("fij,jf->if", ainv, u @ eb)  # Wt (I + U D^-1 U^T Wt)^-1 U D^-1 Phi^T b, (r, F)
+        y = np.einsum("fij,jf->if", wainv, u @ eb)  # Wt (I + U D^-1 U^T Wt)^-1 U D^-1 Phi^T b, (r, F)
         xq = eb - e * _cv(np.ascontiguousarray(u.T) @ _rv(np.ascontiguousarray(y)))
-        return ModalFactors(lam, phi, u, tq, (ck, cm, cc), e, wt, ainv, xq)
+        return ModalFactors(lam, phi, u, tq, (ck, cm, cc), e, wt, wainv, xq)
 
     # ------------------------------------------------------------------ paths
     def _fast_chunked(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
@@ -609,8 +730,8 @@ class ModalEvaluator:
             cm_max = self._cm_absmax if self._cm_absmax is not None else float(np.abs(cm).max())
             lam_max = max(float(lam[:, -1].max()), -float(lam[:, 0].min()))
             scale = float(np.abs(ck).max()) * lam_max + cm_max
-            if max(float(dd.max()), -float(dd.min())) * WOODBURY_MARGIN * scale >= 1.0:
-                return self._guarded(t, _unsafe(lam, ck, cm, dd))
+            if max(float(dd.max()), -float(dd.min())) * self._margin * scale >= 1.0:
+                return self._guarded(t, _unsafe(lam, ck, cm, dd, self._guard_rank))
         a = _capacitance(u, dd, wti, imaginary=True)  # I + U D^-1 U^T Wt, (B, F, r, r)
         y = (u * bq[:, None, :]) @ dd  # U D^-1 Phi^T b, (B, r, F), real
         z = np.linalg.solve(a, np.swapaxes(y, 1, 2)[..., None])[..., 0]  # (B, F, r)
@@ -629,21 +750,33 @@ class ModalEvaluator:
             out[i] = self._direct(t[i])
         return out
 
-    def _direct(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
-        """Structural FRFs of one vector by a direct solve per line, (n_sel, F)."""
-        z = dynamic_stiffness(self.model, t, self.omega)
+    def _direct(self, t: NDArray[np.float64], lines: NDArray[np.intp] | None = None) -> NDArray[np.complex128]:
+        """Structural FRFs of one vector by a direct solve per line, (n_sel, F), or (n_sel, len(lines))."""
+        z = dynamic_stiffness(self.model, t, self.omega if lines is None else self.omega[lines])
         x = np.linalg.solve(z, np.broadcast_to(self.model.input_vector.astype(complex), z.shape[:-1])[..., None])
         return np.asarray(self.model.output_map[self.outputs] @ x[..., 0].T)
 
     def _general(self, t: NDArray[np.float64]) -> NDArray[np.complex128]:
-        """Any frequency laws: complex coefficients from the terms at every call; guarded as the fast path."""
+        """Any frequency laws: complex coefficients from the terms at every call; guarded as the fast path.
+
+        Without low-rank damping the unsafe lines alone are solved directly (a fine grid through a finite-element
+        model's suspension modes has a few); with it, a vector with an unsafe line is solved directly on every line.
+        """
         basis = modal_basis(self.model, t)
         coef = term_coefficients(self.model, t, self.omega)
-        x = modal_resolvent(basis, coef, basis.bq[:, :, None])[..., 0]  # (B, F, n)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            dd = np.reciprocal(basis.lam[:, :, None] * coef["K"][:, None, :] + coef["M"][:, None, :])
+            bad = _unsafe_lines(basis.lam, coef["K"], coef["M"], dd, self._guard_rank)
+            if self._guard_rank > 0 and bad.any():
+                bad[bad.any(axis=1)] = True
+            try:
+                x = modal_resolvent(basis, coef, basis.bq[:, :, None])[..., 0]  # (B, F, n)
+            except np.linalg.LinAlgError:  # a singular capacitance on some line: every line of every vector
+                x, bad = np.zeros((t.shape[0], self.omega.size, self.model.n_dof), dtype=complex), np.ones_like(bad)
         h = np.asarray(basis.tq[:, self.outputs] @ np.swapaxes(x, -1, -2))  # (B, n_sel, F)
-        dd = np.reciprocal(basis.lam[:, :, None] * coef["K"][:, None, :] + coef["M"][:, None, :])
-        for i in np.flatnonzero(_unsafe(basis.lam, coef["K"], coef["M"], dd)):
-            h[i] = self._direct(t[i])
+        for i in np.flatnonzero(bad.any(axis=1)):
+            lines = np.flatnonzero(bad[i])
+            h[i][:, lines] = self._direct(t[i], lines)
         return h
 
 

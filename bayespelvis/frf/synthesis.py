@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.modal_route import (
     ModalBasis,
+    damping_rank,
     frf_modal,
     modal_applicable,
     modal_basis,
@@ -124,10 +125,14 @@ def frf_poles(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray
 def auto_method(model: PelvisModel, n_freq: int) -> str:
     """The route :func:`frf` takes with ``method="auto"`` for ``n_freq`` lines.
 
-    ``"poles"`` above 600 lines when every term is polynomial in ``s``, else
-    ``"modal"`` when it applies (:func:`modal_applicable`), else ``"direct"``.
+    ``"poles"`` above 600 lines when every term is polynomial in ``s`` and the
+    modal route would solve a low-rank damping part per line (what the poles save;
+    a model without one, e.g. a finite-element beam with a loss factor, costs the
+    modal route ``n_dof`` per line but the poles a ``2 n_dof`` eigenproblem and its
+    refinement per vector: 0.1 s for an 82-dof beam), else ``"modal"`` when it
+    applies (:func:`modal_applicable`), else ``"direct"``.
     """
-    if n_freq > _POLES_ABOVE and model.polynomial:
+    if n_freq > _POLES_ABOVE and model.polynomial and damping_rank(model) > 0:
         return "poles"
     if modal_applicable(model):
         return "modal"

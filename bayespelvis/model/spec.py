@@ -8,8 +8,10 @@ beyond what the file says:
     that assembles ``M, K, C``, the outputs and the input from ``[geometry]``;
     :mod:`bayespelvis.model.families`), ``f_max_hz`` (``omega_max`` of the
     frequency laws), family constants (``grounding_factor`` of the pelvis),
-    ``default_version``, and optionally ``extends = "base.toml"``: the file adds
-    to (and overrides) a base file, see :func:`load_model`.
+    ``default_version``, ``lines`` (the lines of a recording that ``update`` and
+    ``sample`` fit by default, :class:`LineRule`), and optionally
+    ``extends = "base.toml"``: the file adds to (and overrides) a base file, see
+    :func:`load_model`.
 ``[parameters.NAME]``
     ``value`` (nominal, SI), ``unit`` (which fixes the kind, :data:`UNIT_KINDS`),
     ``prior`` (uniform, normal, lognormal, halfnormal; :data:`PRIOR_DISTRIBUTIONS`),
@@ -54,11 +56,13 @@ __all__ = [
     "PRIOR_DISTRIBUTIONS",
     "UNIT_KINDS",
     "LawSpec",
+    "LineRule",
     "ModelSpec",
     "ParameterSpec",
     "Prior",
     "VersionSpec",
     "builtin_model_path",
+    "default_line_rule",
     "default_model_path",
     "extended",
     "load_model",
@@ -117,7 +121,21 @@ PRIOR_DISTRIBUTIONS: dict[str, tuple[str, ...]] = {
 }
 
 _TOP_LEVEL = ("model", "geometry", "parameters", "terms", "output_laws", "versions", "reproduction")
-_MODEL_KEYS = ("name", "description", "source", "family", "f_max_hz", "grounding_factor", "default_version", "extends")
+_MODEL_KEYS = (
+    "name",
+    "description",
+    "source",
+    "family",
+    "f_max_hz",
+    "grounding_factor",
+    "default_version",
+    "lines",
+    "extends",
+)
+#: ``[model] lines`` keys of a band rule.
+_LINE_KEYS = ("band", "max_lines")
+#: Most lines a band rule may ask for by default (a 28 x 20000-line Jacobian of 40 parameters is ~360 MB).
+MAX_RULE_LINES = 20000
 _PARAMETER_KEYS = ("value", "unit", "prior", "fixed", "description")
 _MAX_EXTENDS = 8
 
@@ -190,6 +208,67 @@ class VersionSpec:
 
 
 @dataclass(frozen=True)
+class LineRule:
+    """Which lines of a recording a fit takes by default (``[model] lines`` of the file).
+
+    ``lines = "updating"``: the paper's updating grid (0-550 Hz every 10 Hz), the lines the ``--case`` runs
+    simulate, taken from the recording. ``lines = {band = [F_MIN, F_MAX], max_lines = N}``: the recording's own
+    lines in the band (Hz), every k-th with the smallest ``k`` that keeps at most ``N`` (default 1000). Without
+    the key: the family's default (:func:`default_line_rule`).
+
+    Attributes
+    ----------
+    updating : bool
+        The updating-grid rule.
+    band : (float, float) or None, Hz
+    max_lines : int
+    """
+
+    updating: bool
+    band: tuple[float, float] | None = None
+    max_lines: int = 1000
+
+    def describe(self) -> str:
+        """The rule in words, for outputs."""
+        if self.updating:
+            return "the updating grid's lines, 0-550 Hz every 10 Hz, as the --case runs use"
+        assert self.band is not None
+        return f"the model file's lines: {self.band[0]:g}-{self.band[1]:g} Hz, at most {self.max_lines}"
+
+
+def default_line_rule(family: str, f_max_hz: float) -> LineRule:
+    """The default rule of a family: the paper's updating grid for the pelvis, else 0 to ``f_max_hz``, 1000 lines."""
+    if family == "pelvis":
+        return LineRule(updating=True)
+    return LineRule(updating=False, band=(0.0, float(f_max_hz)), max_lines=1000)
+
+
+def _parse_lines(value: Any, family: str, f_max_hz: float) -> LineRule:
+    """``[model] lines``: ``"updating"`` or ``{band = [lo, hi], max_lines = N}``."""
+    if value is None:
+        return default_line_rule(family, f_max_hz)
+    if isinstance(value, str):
+        if value != "updating":
+            raise ModelError(f'model.lines: expected "updating" or a table {{band, max_lines}}, got {value!r}')
+        return LineRule(updating=True)
+    if not isinstance(value, Mapping):
+        raise ModelError(f'model.lines: expected "updating" or a table {{band, max_lines}}, got {value!r}')
+    for key in value:
+        if key not in _LINE_KEYS:
+            raise ModelError(f"model.lines.{key}: unknown key, expected one of {list(_LINE_KEYS)}")
+    band = _get(value, "band", "model.lines")
+    if not isinstance(band, Sequence) or isinstance(band, str) or len(band) != 2:
+        raise ModelError(f"model.lines.band: expected [F_MIN, F_MAX] in Hz, got {band!r}")
+    lo, hi = (_number(b, f"model.lines.band[{i}]") for i, b in enumerate(band))
+    if lo < 0 or not lo < hi:
+        raise ModelError(f"model.lines.band: must be 0 <= F_MIN < F_MAX, got {band!r}")
+    n = value.get("max_lines", 1000)
+    if isinstance(n, bool) or not isinstance(n, int) or not 10 <= n <= MAX_RULE_LINES:
+        raise ModelError(f"model.lines.max_lines: expected an integer in [10, {MAX_RULE_LINES}], got {n!r}")
+    return LineRule(updating=False, band=(lo, hi), max_lines=n)
+
+
+@dataclass(frozen=True)
 class ModelSpec:
     """A validated model file.
 
@@ -212,6 +291,8 @@ class ModelSpec:
         In the order of the file.
     default_version : str
         The version commands use when none is given.
+    lines : LineRule
+        The lines of a recording that fits take by default.
     path : str
         File the spec was read from ("" if parsed from a mapping).
     reproduction : dict of str to tuple of float
@@ -232,6 +313,7 @@ class ModelSpec:
     output_laws: tuple[LawSpec, ...]
     versions: tuple[VersionSpec, ...]
     default_version: str
+    lines: LineRule = field(default_factory=lambda: LineRule(updating=True))
     path: str = ""
     reproduction: dict[str, tuple[float, ...]] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
@@ -417,6 +499,7 @@ def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
         output_laws=output_laws,
         versions=versions,
         default_version=default_version,
+        lines=_parse_lines(model.get("lines"), family_name, f_max),
         path=path,
         reproduction=_parse_reproduction(raw.get("reproduction", {})),
         raw=copy.deepcopy(dict(raw)),

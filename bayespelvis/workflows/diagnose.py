@@ -3,7 +3,8 @@
 Composes :mod:`bayespelvis.diagnose` with the updating search and the identification tools:
 
 1. lines: every k-th line of the recording (at most ``max_lines``; the 0.05 Hz
-   recording's 11001 lines -> every 19th, 579 lines), stated in the result;
+   recording's 11001 lines -> every 19th, 579 lines), in the model file's band
+   when its ``[model] lines`` gives one, stated in the result;
 2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
    consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
 3. the baseline fit: the global search of the model's default version;
@@ -195,9 +196,10 @@ def _nan_none(x: float) -> float | None:
     return None if not np.isfinite(x) else float(x)
 
 
-def select_lines(data: FRFData, max_lines: int) -> FRFData:
-    """The lines a diagnosis uses: :meth:`FRFData.thinned` (every k-th, at most ``max_lines``)."""
-    return data.thinned(max_lines)
+def select_lines(data: FRFData, max_lines: int, band: tuple[float, float] | None = None) -> FRFData:
+    """The lines a diagnosis uses: :meth:`FRFData.thinned` (every k-th, at most ``max_lines``) of those in
+    ``band`` (Hz; the model file's ``[model] lines`` band, when it gives one)."""
+    return (data if band is None else data.band(*band)).thinned(max_lines)
 
 
 def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tuple[Consistency, float, str, float]:
@@ -209,7 +211,7 @@ def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tup
     test is then slightly conservative).
     """
     rows = match_outputs(model, data, require_all=True)
-    used = np.isin(data.frequency_hz, select_lines(data, settings.max_lines).frequency_hz)
+    used = np.isin(data.frequency_hz, select_lines(data, settings.max_lines, model.spec.lines.band).frequency_hz)
     rest = ~used if np.count_nonzero(~used) >= _MIN_NOISE_LINES else np.ones_like(used)
     rng = np.random.default_rng(settings.seed)
     cons = consistency_test(model.output_map[rows], data.H, data.noise_g, rng, n_boot=300)
@@ -367,7 +369,7 @@ def diagnose(
     rec = recording if recording.kind == "receptance" else recording.as_kind("receptance")
     # an estimated g carries its own standard error into every null (detect.null_draws); the file's g is exact
     consistency, g, g_source, g2_sd = _noise(model, rec, s)
-    data = select_lines(rec, s.max_lines)
+    data = select_lines(rec, s.max_lines, model.spec.lines.band)
     say(f"baseline fit of {model.spec.name} on {data.frequency_hz.size} lines")
     names = model.free_parameters()
     # the Gaussian ML fit (weights 1, 1: Eq. 8 gives real and imaginary parts one variance), so that P r = 0

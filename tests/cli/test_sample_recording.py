@@ -21,6 +21,7 @@ from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.grids import UPDATING_GRID, FrequencyGrid
 from bayespelvis.io.uff import read_uff, write_uff
+from bayespelvis.model.spec import LineRule
 from tests.conftest import specimen
 
 ERROR = re.compile(r"^bayespelvis [a-z]+: error: \S.*$")
@@ -82,6 +83,22 @@ def test_band_and_stride_take_the_recordings_own_lines(model, recording):
     assert every.n_lines == 111 and every.rule == "every 100th of all lines"
     both = choose_lines(data, band=(100.0, 200.0), stride=20)
     assert_allclose(np.diff(both.data.frequency_hz), 1.0) and both.describe().startswith("101 of the recording's")
+
+
+def test_a_band_rule_of_the_model_file_takes_every_kth_line_of_its_band(model, recording):
+    """``[model] lines = {band, max_lines}``: the smallest stride that keeps at most max_lines of the band."""
+    data = check_recording(model, recording, "r").data
+    rule = LineRule(updating=False, band=(100.0, 300.0), max_lines=1000)  # 4001 lines in the band: every 5th
+    choice = choose_lines(data, rule=rule)
+    assert choice.n_lines == 801 and choice.data.frequency_hz[[0, -1]].tolist() == [100.0, 300.0]
+    assert choice.rule == "every 5th of the model file's band 100-300 Hz ([model] lines)"
+    whole = choose_lines(data, rule=LineRule(updating=False, band=(0.0, 550.0), max_lines=20000))
+    assert whole.n_lines == 11001 and whole.rule == "the model file's band 0-550 Hz ([model] lines)"
+    assert choose_lines(data, band=(250.0, 300.0), rule=rule).n_lines == 1001  # --band overrides the rule
+    with pytest.raises(DataError, match=r"r: holds no line in the model file's band 600-700 Hz .*--band F_MIN"):
+        choose_lines(data, source="r", rule=LineRule(updating=False, band=(600.0, 700.0)))
+    with pytest.raises(DataError, match=r"every 11th of the model file's band 100-100.5 Hz.*are 1 lines"):
+        choose_lines(data, source="r", rule=LineRule(updating=False, band=(100.0, 100.5), max_lines=1))
 
 
 @pytest.mark.parametrize(

@@ -288,3 +288,70 @@ def test_general_path_is_guarded_too(model):
     paper = ModalEvaluator(model, omega)
     paper.fast = False
     assert peak_relative_error(paper(theta[:20]), frf_direct(model, theta[:20], omega)) < ROUTES_RTOL
+
+
+# tolerances of the beam's modal route against a refined direct solve, fraction of the peak receptance (measured
+# 3.6e-7 on 20-1000 Hz and 5.5e-6 at 1 Hz, beside the 0.5 Hz suspension modes: the eigenvalues' absolute error
+# eps * lambda_max, lambda_max 2e11 times the first rigid-body lambda)
+BEAM_BAND_RTOL = 2e-6
+BEAM_LOW_RTOL = 3e-5
+
+
+def _refined_direct(model, theta, omega):
+    """A direct solve with two steps of iterative refinement, residuals in extended precision (the truth)."""
+    from bayespelvis.frf.stiffness import dynamic_stiffness
+
+    z = dynamic_stiffness(model, theta, omega)
+    b = np.broadcast_to(model.input_vector.astype(complex), z.shape[:-1])[..., None]
+    x = np.linalg.solve(z, b)
+    for _ in range(2):
+        zx = np.einsum("fij,fjk->fik", z.astype(np.clongdouble), x.astype(np.clongdouble))
+        x = x + np.linalg.solve(z, (b - zx).astype(complex))
+    return model.output_map @ x[..., 0].T
+
+
+def test_a_beam_with_a_loss_factor_takes_the_modal_route_on_every_line():
+    """No low-rank damping (the beam's C is exactly zero): the Woodbury margin does not apply, so a finite-element
+    model's large lambda_max does not send every line to the direct solve (before: 204 s for one beam update on
+    981 lines, now 4 s); the route's error stays within its tolerance of the peak."""
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+    from bayespelvis.model.specimens import draw_specimen
+
+    beam = build_model(load_model("beam-freefree.toml"))
+    f = np.r_[1.0, 2.0, np.arange(20.0, 1001.0, 7.0), 51.476, 141.878]  # two lines on damped peaks
+    f.sort()
+    omega = 2 * np.pi * f
+    ev = modal_evaluator(beam, omega)
+    for seed in (1, 2):
+        theta = draw_specimen(beam, np.random.default_rng(seed))
+        assert ev.factorize(theta) is not None  # the modal route, not the direct fallback
+        h, truth = ev(theta[None])[0], _refined_direct(beam, theta, omega)
+        err = np.abs(h - truth) / np.abs(truth).max()
+        assert err[:, f >= 20].max() <= BEAM_BAND_RTOL
+        assert err.max() <= BEAM_LOW_RTOL
+
+
+def test_a_beams_unsafe_lines_alone_are_solved_directly():
+    """A 0.05 Hz grid through the beam's suspension modes (undamped: the loss factor acts on K, whose rigid-body
+    part is the suspension's 100 N/m only): the lines beside them go to the direct solve, the others stay modal."""
+    from bayespelvis.frf.modal_route import _unsafe_lines
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+
+    beam = build_model(load_model("beam-freefree.toml"))
+    theta = beam.parameters.nominal
+    f = np.r_[np.arange(0.0, 2.0, 0.05), np.arange(20.0, 200.0, 0.5)]
+    omega = 2 * np.pi * f
+    ev = modal_evaluator(beam, omega)
+    basis = modal_basis(beam, theta[None])
+    from bayespelvis.frf.stiffness import term_coefficients
+
+    coef = term_coefficients(beam, theta[None], omega)
+    dd = 1.0 / (basis.lam[:, :, None] * coef["K"][:, None, :] + coef["M"][:, None, :])
+    bad = _unsafe_lines(basis.lam, coef["K"], coef["M"], dd, 0)[0]
+    assert 0 < bad.sum() <= 4 and f[bad].max() < 1.0  # the lines at the suspension modes, no other
+    h, truth = ev(theta[None])[0], _refined_direct(beam, theta, omega)
+    err = np.abs(h - truth) / np.abs(truth).max()
+    assert_array_equal(h[:, bad], ev._direct(theta, np.flatnonzero(bad)))  # solved directly
+    assert err.max() <= BEAM_LOW_RTOL

@@ -15,7 +15,7 @@ from numpy.testing import assert_allclose
 from bayespelvis.errors import ModelError
 from bayespelvis.model.geometry import mirror
 from bayespelvis.model.paper import PAPER_PARAMETERS_20
-from bayespelvis.model.spec import default_model_path, load_model, parse_model
+from bayespelvis.model.spec import LineRule, default_line_rule, default_model_path, load_model, parse_model
 
 ROOT = Path(__file__).parents[2]
 
@@ -76,6 +76,18 @@ def test_default_parameters_are_table_1(paper_tables):
         else:
             assert p.value == 0.0
         assert p.prior is not None
+
+
+def test_the_line_rule_of_each_family_and_of_a_file():
+    """``[model] lines``: the pelvis's default is the updating grid, another family's its band up to f_max_hz."""
+    pelvis = load_model(default_model_path())
+    assert pelvis.lines == LineRule(updating=True)
+    beam = load_model("beam-freefree.toml")
+    assert beam.lines == LineRule(updating=False, band=(20.0, 1000.0), max_lines=1000)
+    assert default_line_rule("beam", 800.0) == LineRule(updating=False, band=(0.0, 800.0), max_lines=1000)
+    raw = _set(_raw(), "model.lines", {"band": [5.0, 400.0], "max_lines": 200})
+    assert parse_model(raw).lines == LineRule(updating=False, band=(5.0, 400.0), max_lines=200)
+    assert parse_model(_set(_raw(), "model.lines", "updating")).lines.updating
 
 
 def test_mirror_flips_x_only():
@@ -200,6 +212,24 @@ BROKEN = [
     ),
     ("parameters.k_pv.prior", {"distribution": "lognormal", "median": 5e3}, r"parameters\.k_pv\.prior\.sigma: missing"),
     ("extra_section", {"a": 1}, r"extra_section: unknown section"),
+    ("model.lines", "all", r"model\.lines: expected \"updating\" or a table \{band, max_lines\}, got 'all'"),
+    ("model.lines", 56, r"model\.lines: expected \"updating\" or a table"),
+    ("model.lines", {"max_lines": 100}, r"model\.lines\.band: missing"),
+    ("model.lines", {"band": [20.0, 10.0]}, r"model\.lines\.band: must be 0 <= F_MIN < F_MAX, got \[20\.0, 10\.0\]"),
+    ("model.lines", {"band": [-1.0, 10.0]}, r"model\.lines\.band: must be 0 <= F_MIN < F_MAX"),
+    ("model.lines", {"band": [0.0]}, r"model\.lines\.band: expected \[F_MIN, F_MAX\] in Hz, got \[0\.0\]"),
+    ("model.lines", {"band": [0.0, "9"]}, r"model\.lines\.band\[1\]: expected a number, got '9'"),
+    (
+        "model.lines",
+        {"band": [0.0, 9.0], "max_lines": 5},
+        r"model\.lines\.max_lines: expected an integer in \[10, 20000\], got 5",
+    ),
+    ("model.lines", {"band": [0.0, 9.0], "max_lines": 1e3}, r"model\.lines\.max_lines: expected an integer"),
+    (
+        "model.lines",
+        {"band": [0.0, 9.0], "stride": 2},
+        r"model\.lines\.stride: unknown key, expected one of \['band', 'max_lines'\]",
+    ),
 ]
 
 
