@@ -25,6 +25,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from bayespelvis.cli.common import add_model_option, model_from_args, print_json
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
@@ -132,6 +134,15 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> FRFData:
     data = check_channels(model, data, source).data
     if data.frequency_hz.size < MIN_LINES:
         raise DataError(f"{source}: {data.frequency_hz.size} usable lines, a diagnosis needs at least {MIN_LINES}")
+    band = model.spec.lines.band
+    if band is not None:
+        f = data.frequency_hz
+        n_in = int(np.count_nonzero((f >= band[0]) & (f <= band[1])))
+        if n_in < MIN_LINES:
+            raise DataError(
+                f"{source}: {n_in} of its lines lie in the model file's band {band[0]:g}-{band[1]:g} Hz ([model] "
+                f"lines; the recording: {f[0]:g}-{f[-1]:g} Hz), a diagnosis needs at least {MIN_LINES}"
+            )
     return data
 
 

@@ -273,8 +273,7 @@ def choose_lines(
     rule = LineRule(updating=True) if rule is None else rule
     if band is None and stride is None and rule.updating:
         return _grid_lines(data, source, note)
-    if band is None and stride is None:
-        assert rule.band is not None
+    if band is None and stride is None and rule.band is not None:
         lo, hi = rule.band
         n_in = int(np.count_nonzero((f >= lo) & (f <= hi)))
         k = max(1, -(-n_in // rule.max_lines))

@@ -9,9 +9,10 @@ chosen grid with Eq. 8 noise (seeded), samples, and writes the checkpoint
 mobility or accelerance, converted to receptance; noise model ``gaussian``
 with the file's ``g=``, ``jeffreys`` when the file carries none). The file is
 checked against the model before any work. The posterior is computed on the
-updating grid's lines (0-550 Hz every 10 Hz) taken from the recording, the
-lines the ``--case`` runs simulate, unless ``--band``/``--stride`` choose the
-recording's own lines; the output says which. The netCDF stores the per-line
+lines of the model file's ``[model] lines`` (the pelvis files: the updating
+grid's lines, 0-550 Hz every 10 Hz, taken from the recording, the lines the
+``--case`` runs simulate; a beam: its band, at most 1000 lines) unless
+``--band``/``--stride`` choose the recording's own lines; the output says which. The netCDF stores the per-line
 log-likelihood (PSIS-LOO) when the run has at most 600 lines, or on request
 (``--pointwise``).
 """

@@ -9,7 +9,7 @@ Backend (:func:`backend`): ``BAYESPELVIS_KERNEL=numpy`` forces the NumPy path; o
 imported on the first evaluation (never at the import of the package: a command that computes no
 FRF pays nothing), and when it cannot be imported the NumPy path runs after one warning. The
 compiled code is cached on disk (numba's ``cache=True``, in ``__pycache__`` beside the module), so
-only the first run on a machine compiles (~10 s).
+only the first run on a machine compiles (~20-25 s).
 
 Threads: a batch of vectors (the sampler's walkers) is split into contiguous slices, one vector
 with many lines into ranges of line blocks, and the slices run in a thread pool with the GIL
@@ -55,7 +55,7 @@ def _load() -> ModuleType | None:
     if _module is None and not _import_failed:
         try:
             _module = importlib.import_module("bayespelvis.frf._kernel_numba")
-        except ImportError as exc:
+        except (ImportError, RuntimeError, OSError) as exc:  # no numba, or no writable place for its JIT cache
             _import_failed = True
             warnings.warn(
                 f"bayespelvis: the compiled FRF kernel is unavailable ({exc}); using the NumPy path",

@@ -54,7 +54,7 @@ STATUS_NEGATIVE = 2
 STATUS_PIVOT = 3
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _basis(
     tt: np.ndarray,
     dims: np.ndarray,
@@ -109,7 +109,7 @@ def _basis(
     return lam, phi, stacked @ phi, ok
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _cholesky_inverse(m: np.ndarray) -> tuple[np.ndarray, bool]:
     """``L^-1`` of ``M = L L^T`` (lower triangular, (n, n)); False when ``M`` is not positive definite."""
     n = m.shape[0]
@@ -138,7 +138,7 @@ def _cholesky_inverse(m: np.ndarray) -> tuple[np.ndarray, bool]:
     return inv, True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _capacitance(
     lam: np.ndarray,
     uu: np.ndarray,
@@ -196,7 +196,7 @@ def _capacitance(
     return emax, status
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _response(
     u: np.ndarray,
     bq: np.ndarray,
@@ -234,7 +234,7 @@ def _response(
             xi[k, f] *= e[k, f]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _ldlt(br: np.ndarray, bi: np.ndarray, r: int) -> int:
     """``B = L D L^T`` in place on every line (complex symmetric, packed lower triangle (r (r+1)/2, nf)).
 
@@ -275,7 +275,7 @@ def _ldlt(br: np.ndarray, bi: np.ndarray, r: int) -> int:
     return STATUS_OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _ldlt_solve(br: np.ndarray, bi: np.ndarray, cr: np.ndarray, ci: np.ndarray, r: int) -> None:
     """Solve ``L D L^T x = c`` in place on every line (factors of :func:`_ldlt`); ``c`` (r, nf) becomes ``x``."""
     nf = br.shape[1]
@@ -307,7 +307,7 @@ def _ldlt_solve(br: np.ndarray, bi: np.ndarray, cr: np.ndarray, ci: np.ndarray, 
                 ci[k, f] -= lr * ci[i, f] + li * cr[i, f]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _emit(
     h: np.ndarray, m: int, f0: int, factor: np.ndarray, observed: np.ndarray, weights: np.ndarray, out: np.ndarray
 ) -> float:
@@ -337,7 +337,7 @@ def _emit(
     return ss
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _coefficients(tt: np.ndarray, off: int, base: np.ndarray, slope: np.ndarray) -> np.ndarray:
     """``c_K, c_M, c_C / j`` (3, F) of one vector: ``base + tl @ slope`` (``tl = tt[off:]``)."""
     c = base.copy()
@@ -351,7 +351,7 @@ def _coefficients(tt: np.ndarray, off: int, base: np.ndarray, slope: np.ndarray)
     return c
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _vector(
     tt: np.ndarray,
     dims: np.ndarray,
@@ -408,7 +408,7 @@ def _vector(
     return lam, phi, rq, uu, sw, c, ckmax * lmax + cmmax, status
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def fast_factors(
     tt: np.ndarray,
     dims: np.ndarray,
@@ -483,7 +483,7 @@ def fast_factors(
     return lam, phi, rq, c, e, wainv, xq, STATUS_OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def fast_batch(
     tt: np.ndarray,
     dims: np.ndarray,
@@ -619,7 +619,7 @@ def fast_batch(
     return ss_out, status
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _carve(work: np.ndarray, n: int, r: int, nsel: int, fp: int) -> tuple[np.ndarray, ...]:
     """Ten (rows, fp) views of ``work``: V (re, im, n rows), U V, Q (r rows each), R (n), H (n_sel)."""
     rows = (n, n, r, r, r, r, n, n, nsel, nsel)
@@ -631,7 +631,7 @@ def _carve(work: np.ndarray, n: int, r: int, nsel: int, fp: int) -> tuple[np.nda
     return views[0], views[1], views[2], views[3], views[4], views[5], views[6], views[7], views[8], views[9]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def fast_jacobian(
     phi: np.ndarray,
     mats: np.ndarray,

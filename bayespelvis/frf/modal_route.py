@@ -456,7 +456,8 @@ def _unsafe_lines(
     """
     margin = WOODBURY_MARGIN if rank > 0 else DIAGONAL_MARGIN
     scale = np.abs(ck).max(axis=-1) * np.abs(lam).max(axis=-1) + np.abs(cm).max(axis=-1)
-    return np.asarray(np.abs(dd).max(axis=1) * (margin * scale)[:, None] >= 1.0)
+    worst = np.abs(dd).max(axis=1)  # a line with D exactly 0 has dd nan (0j reciprocal) or inf: unsafe as well
+    return np.asarray(~np.isfinite(worst) | (worst * (margin * scale)[:, None] >= 1.0))
 
 
 def _unsafe(

@@ -59,6 +59,8 @@ FRF_METHODS = ("auto", "direct", "modal", "poles")
 # Above this many lines the pole-residue route is faster than the modal one (measured, see benchmarks).
 _POLES_ABOVE = 600
 _CHUNK = 2048
+# Most entries of Z held at once by the direct solve (2^23 complex: 128 MiB).
+_DIRECT_BLOCK = 2**23
 # Lines per block of the pole-residue sum (fits the cache; measured fastest on 11001 lines).
 _POLE_CHUNK = 1024
 
@@ -86,16 +88,23 @@ def frf_direct(model: PelvisModel, theta: ArrayLike, omega: ArrayLike, refine: b
     tb = np.atleast_2d(t)
     out = np.empty((tb.shape[0], model.n_out, w.size), dtype=complex)
     b = model.input_vector.astype(complex)
-    for i0 in range(0, w.size, _CHUNK):
-        sl = slice(i0, i0 + _CHUNK)
-        z = dynamic_stiffness(model, tb, w[sl])
-        rhs = np.broadcast_to(b[:, None], (*z.shape[:-1], 1))
-        x = np.linalg.solve(z, rhs)[..., 0]
-        if refine:
-            zl = z.astype(np.clongdouble)
-            r = b.astype(np.clongdouble) - np.einsum("...ij,...j->...i", zl, x.astype(np.clongdouble))
-            x = x + np.linalg.solve(z, r.astype(complex)[..., None])[..., 0]
-        out[:, :, sl] = np.einsum("oj,bfj->bof", model.output_map, x)
+    # blocks of vectors x lines whose Z stack stays within _DIRECT_BLOCK entries (a 122-dof beam: 116 vectors x 600
+    # lines would be 15 GiB at once)
+    per_line = model.n_dof**2
+    nb = max(1, min(tb.shape[0], _DIRECT_BLOCK // (per_line * min(w.size, _CHUNK))))
+    nl = max(1, min(_CHUNK, _DIRECT_BLOCK // (per_line * nb)))
+    for j0 in range(0, tb.shape[0], nb):
+        tj = tb[j0 : j0 + nb]
+        for i0 in range(0, w.size, nl):
+            sl = slice(i0, i0 + nl)
+            z = dynamic_stiffness(model, tj, w[sl])
+            rhs = np.broadcast_to(b[:, None], (*z.shape[:-1], 1))
+            x = np.linalg.solve(z, rhs)[..., 0]
+            if refine:
+                zl = z.astype(np.clongdouble)
+                r = b.astype(np.clongdouble) - np.einsum("...ij,...j->...i", zl, x.astype(np.clongdouble))
+                x = x + np.linalg.solve(z, r.astype(complex)[..., None])[..., 0]
+            out[j0 : j0 + nb, :, sl] = np.einsum("oj,bfj->bof", model.output_map, x)
     out = apply_output_laws(model, tb, w, out)
     return out if t.ndim == 2 else out[0]
 

@@ -228,11 +228,18 @@ class LineRule:
     band: tuple[float, float] | None = None
     max_lines: int = 1000
 
+    def __post_init__(self) -> None:
+        if self.updating:
+            return
+        if self.band is None or len(self.band) != 2 or not 0.0 <= self.band[0] < self.band[1] < np.inf:
+            raise ModelError(f"model.lines.band: must be [F_MIN, F_MAX] with 0 <= F_MIN < F_MAX, got {self.band!r}")
+        if isinstance(self.max_lines, bool) or not isinstance(self.max_lines, int) or self.max_lines < 10:
+            raise ModelError(f"model.lines.max_lines: expected an integer >= 10, got {self.max_lines!r}")
+
     def describe(self) -> str:
         """The rule in words, for outputs."""
-        if self.updating:
+        if self.updating or self.band is None:
             return "the updating grid's lines, 0-550 Hz every 10 Hz, as the --case runs use"
-        assert self.band is not None
         return f"the model file's lines: {self.band[0]:g}-{self.band[1]:g} Hz, at most {self.max_lines}"
 
 

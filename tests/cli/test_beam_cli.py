@@ -78,3 +78,17 @@ def test_sample_writes_the_run_of_a_beam_without_its_modal_posterior(beam_file, 
     bands = fine_grid_bands(build_model(load_model(BEAM)), run, ["p2.z"], n_draws=2)
     # the fine grid reaches the model's 1000 Hz (modes 5 and 6 of the beam lie above the pelvis's 550 Hz)
     assert bands.frequency_hz[-1] == 1000.0 and np.allclose(np.diff(bands.frequency_hz), 0.05)
+
+
+def test_diagnose_refuses_a_model_band_with_too_few_lines(beam_file):
+    """Review finding: the band of [model] lines was applied after diagnose's line count (it ran on 11 lines)."""
+    from bayespelvis.cli.diagnose import check_recording
+    from bayespelvis.errors import DataError
+    from bayespelvis.io.uff import read_uff
+    from bayespelvis.model.spec import parse_model
+
+    raw = load_model(BEAM).raw
+    raw["model"]["lines"] = {"band": [990.0, 1000.0]}
+    model = build_model(parse_model(raw))
+    with pytest.raises(DataError, match=r"11 of its lines lie in the model file's band 990-1000 Hz \(\[model\] lines"):
+        check_recording(model, read_uff(beam_file), "beam.uff")

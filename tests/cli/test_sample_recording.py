@@ -17,7 +17,7 @@ from numpy.testing import assert_allclose
 
 from bayespelvis.cli.main import main
 from bayespelvis.cli.recording import GRID_RULE, MIN_LINES, check_recording, choose_lines
-from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.errors import DataError, ModelError, ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.grids import UPDATING_GRID, FrequencyGrid
 from bayespelvis.io.uff import read_uff, write_uff
@@ -97,8 +97,12 @@ def test_a_band_rule_of_the_model_file_takes_every_kth_line_of_its_band(model, r
     assert choose_lines(data, band=(250.0, 300.0), rule=rule).n_lines == 1001  # --band overrides the rule
     with pytest.raises(DataError, match=r"r: holds no line in the model file's band 600-700 Hz .*--band F_MIN"):
         choose_lines(data, source="r", rule=LineRule(updating=False, band=(600.0, 700.0)))
-    with pytest.raises(DataError, match=r"every 11th of the model file's band 100-100.5 Hz.*are 1 lines"):
-        choose_lines(data, source="r", rule=LineRule(updating=False, band=(100.0, 100.5), max_lines=1))
+    with pytest.raises(DataError, match=r"every 2nd of the model file's band 100-100.5 Hz.*are 6 lines"):
+        choose_lines(data, source="r", rule=LineRule(updating=False, band=(100.0, 100.5), max_lines=10))
+    with pytest.raises(ModelError, match=r"model\.lines\.max_lines: expected an integer >= 10, got 0"):
+        LineRule(updating=False, band=(20.0, 1000.0), max_lines=0)
+    with pytest.raises(ModelError, match=r"model\.lines\.band: must be \[F_MIN, F_MAX\]"):
+        LineRule(updating=False)
 
 
 @pytest.mark.parametrize(

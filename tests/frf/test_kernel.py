@@ -238,3 +238,33 @@ def test_kernel_threads_follow_the_thread_policy(monkeypatch):
     for bad in ("0", "two"):
         with pytest.raises(ParameterError, match=KERNEL_THREADS_VARIABLE):
             kernel_threads({KERNEL_THREADS_VARIABLE: bad})
+
+
+def test_a_line_with_d_exactly_zero_is_solved_directly_not_raised():
+    """Review finding: numba's Python error model raised ZeroDivisionError where |c_K lambda + c_M| is exactly 0.
+
+    One-ulp steps about an undamped natural frequency of case 1 find the line where the kernel's D is 0.0; the
+    kernel must decline that vector (NumPy's direct solve), giving finite receptances."""
+    pytest.importorskip("numba")
+    from bayespelvis.frf import _kernel_numba as kn
+    from bayespelvis.frf.grids import UPDATING_GRID
+    from bayespelvis.frf.modal_route import ModalEvaluator
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.cases import CASES
+    from bayespelvis.model.spec import default_model_path, load_model
+
+    m = build_model(load_model(default_model_path()))
+    th = CASES[1].theta(m)
+    lam0 = ModalEvaluator(m, UPDATING_GRID.omega)._basis(th[None])[0][0]
+    for mode in range(3, 18):
+        om = np.unique(np.sqrt(lam0[mode]) * (1 + np.arange(-3000, 3001) * 2.2e-16))
+        plan = ModalEvaluator(m, om)._plan()
+        if plan is None:
+            pytest.skip("the kernel does not run here")
+        lam, _phi, _rq, _uu, _sw, c, _scale, _st = kn._vector(np.ascontiguousarray(th[plan.gather]), *plan.consts)
+        hit = np.flatnonzero(lam[mode] * c[0] + c[1] == 0.0)
+        if hit.size:
+            h = ModalEvaluator(m, np.r_[UPDATING_GRID.omega[1:5], om[hit[0]]])(th)
+            assert np.isfinite(h).all()
+            return
+    pytest.skip("no line with D exactly 0 found near the natural frequencies")

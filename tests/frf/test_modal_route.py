@@ -355,3 +355,40 @@ def test_a_beams_unsafe_lines_alone_are_solved_directly():
     err = np.abs(h - truth) / np.abs(truth).max()
     assert_array_equal(h[:, bad], ev._direct(theta, np.flatnonzero(bad)))  # solved directly
     assert err.max() <= BEAM_LOW_RTOL
+
+
+def test_a_line_on_an_undamped_beam_frequency_is_finite():
+    """Review finding: with the loss factor at 0 a line on a natural frequency has D = 0, whose complex reciprocal
+    is nan, not inf; it must be flagged (solved directly), not returned as nan."""
+    import scipy.linalg as sl
+
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+
+    beam = build_model(load_model("beam-freefree.toml"))
+    theta = beam.parameters.nominal.copy()
+    theta[beam.parameters.index("eta")] = 0.0
+    lam = sl.eigh(beam.matrix("K", theta), beam.matrix("M", theta), eigvals_only=True)
+    omega = np.sort(np.r_[2 * np.pi * np.arange(20.0, 200.0, 5.0), np.sqrt(lam[2:4])])
+    assert np.isfinite(modal_evaluator(beam, omega)(theta[None])).all()
+
+
+def test_the_direct_solve_of_a_batch_in_blocks_is_that_of_each_vector():
+    """frf_direct holds at most _DIRECT_BLOCK entries of Z (a 116-vector batch of a 122-dof beam on 600 lines was
+    15 GiB at once); blocks over vectors and lines give each vector's own result."""
+    from bayespelvis.frf import synthesis
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+    from bayespelvis.model.specimens import draw_specimen
+
+    beam = build_model(load_model("beam-freefree.toml"))
+    thetas = np.array([draw_specimen(beam, np.random.default_rng(s)) for s in range(3)])
+    omega = 2 * np.pi * np.linspace(20.0, 1000.0, 50)
+    old = synthesis._DIRECT_BLOCK
+    try:
+        synthesis._DIRECT_BLOCK = 7 * beam.n_dof**2  # 7 lines of one vector per block
+        blocked = frf_direct(beam, thetas, omega)
+    finally:
+        synthesis._DIRECT_BLOCK = old
+    for i, t in enumerate(thetas):
+        assert_array_equal(blocked[i], frf_direct(beam, t, omega))
