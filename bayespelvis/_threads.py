@@ -58,6 +58,8 @@ _KERNEL_BINDING = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")
 _EXPORTED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
 # Values this process's policy exported (not a user's choice), by variable.
 _POLICY_EXPORTS: dict[str, str] = {}
+# a forked child inherits the parent's exports as its environment: there they are the limits it was started with
+os.register_at_fork(after_in_child=_POLICY_EXPORTS.clear)
 
 
 def blas_policy(environ: Mapping[str, str] | None = None) -> int | None:
