@@ -7,7 +7,7 @@ per FRF exactly as measured, ``rsp_node`` the accelerometer's node and ``ref_nod
 pyuff's own example, ``docs/source/showcase.rst``); :func:`bayespelvis.io.uff.read_uff` reads such a file by
 reciprocity as responses at the hammer's nodes for a force at the accelerometer (what the beam family's
 ``roving_hammer`` layout computes). ``id1`` is the model's output label (``p2.z``: the hammer at ``p2``,
-direction z = UFF direction 3), ``id3`` the noise amplitude ``g=`` (m/N, receptance) estimated below, the
+direction z = UFF direction 3), ``id3`` the noise amplitude ``g=`` (m/s^2/N, accelerance) estimated below, the
 abscissa Hz, the ordinate acceleration (m/s^2, as the sources state "accelerance"; the ruler's units are not
 stated) over force (N).
 
@@ -18,10 +18,13 @@ stated) over force (N).
   file does not say). Lines above ``f_max_hz`` are dropped (the models stop at 1 kHz).
 
 Noise ``g``: the files carry none, and the beam models' few outputs do not over-determine their dofs, so the
-model-free estimate of ``diagnose`` is not available. ``g`` is estimated from the roughness of each FRF in
-receptance: the second difference along frequency of a lightly damped FRF on a fine grid is noise except at
-the peaks, so ``g = 1.4826 median|d2 H| / sqrt(6)`` (``d2 H = H[k-1] - 2 H[k] + H[k+1]`` has 6 times the
-variance of one line; the median ignores the peaks), over the band that is fitted.
+model-free estimate of ``diagnose`` is not available. ``g`` is estimated from the roughness of the FRFs as
+measured (accelerance): the second difference along frequency of a lightly damped FRF on a fine grid is noise
+except at the peaks, so ``g = 1.4826 median|d2 H| / sqrt(6)`` (``d2 H = H[k-1] - 2 H[k] + H[k+1]`` has 6 times
+the variance of one line; the median ignores the peaks), over the band that is fitted. The roughness is nearly
+flat in accelerance (free-free beam, per 250 Hz band from 20 to 1000 Hz: 4.2e-3, 4.7e-3, 5.7e-3, 7.1e-3 m/s^2/N,
+a factor 1.7; the same in receptance: 6.7e-9 ... 2.5e-10 m/N, a factor 27): the model files say
+``noise_kind = "accelerance"``, and ``g=`` is the amplitude in the file's own unit.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ _FRF, _FREQUENCY, _ACCELERATION, _FORCE = 4, 18, 12, 13
 
 
 def noise_from_roughness(frequency_hz: np.ndarray, accelerance: np.ndarray, band: tuple[float, float]) -> float:
-    """Noise amplitude ``g`` (m/N) of the receptances in ``band`` from the FRFs' second differences (module doc).
+    """Noise amplitude ``g`` (m/s^2/N) of the accelerances in ``band`` from their second differences (module doc).
 
     Parameters
     ----------
@@ -54,10 +57,10 @@ def noise_from_roughness(frequency_hz: np.ndarray, accelerance: np.ndarray, band
     Returns
     -------
     float
-        ``g`` of Eq. 8 (``|e| = g |n|``, real and imaginary parts of variance ``g^2 / 2``), m/N.
+        ``g`` of Eq. 8 (``|e| = g |n|``, real and imaginary parts of variance ``g^2 / 2``), m/s^2/N.
     """
     sel = (frequency_hz >= band[0]) & (frequency_hz <= band[1])
-    h = accelerance[:, sel] / (2j * np.pi * frequency_hz[sel]) ** 2
+    h = accelerance[:, sel]
     d2 = h[:, :-2] - 2 * h[:, 1:-1] + h[:, 2:]
     parts = np.concatenate([d2.real.ravel(), d2.imag.ravel()])
     sd_component = 1.4826 * np.median(np.abs(parts)) / np.sqrt(6.0)  # per real component of one line

@@ -6,13 +6,16 @@ core). Steps, each printed and written to ``beam_realdata.json``:
 1. import the ASCII FRFs to UFF 58 as measured (``analysis/beam_import.py``) and read the file back (by
    reciprocity: responses at the hammer's points);
 2. identify the modes (PolyMAX, accelerance, 5-1000 Hz, the defaults of ``analysis/identify_realdata.py``);
-3. layout: the positions of the accelerometer and the hammer's points from the identified residues (the
-   ratios ``r_1j / r_11`` are the mode-shape ratios ``phi_n(x_j) / phi_n(x_1)`` of a free-free beam), which
+3. layout: the hammer's points from the identified residues (the ratios ``r_1j / r_11`` are the mode-shape
+   ratios ``phi_n(x_j) / phi_n(x_1)`` of a free-free beam), and the accelerometer from their signs and sizes
+   across the modes (:func:`sensor_from_residues`: at the far end, not at the first hammer point), which
    ``models/beam-freefree.toml`` takes;
-4. fit ``models/beam-freefree.toml`` (version EB: ``EI``, ``rho_A``, ``eta``) to the receptances on 20-1000 Hz
-   and compare its first 6 natural frequencies with the identified ones (the issue's check: within 0.2 %);
-5. ``diagnose`` the recording against the model: what the plain Euler-Bernoulli beam leaves out, with the
-   Bayes factors of the candidates, and the frequencies after the accepted fix.
+4. fit ``models/beam-freefree.toml`` (version EB: ``EI``, ``rho_A``, ``eta``; noise of one amplitude in the
+   accelerances, the file's ``noise_kind``) to the receptances on 20-1000 Hz (all 981 lines), then the file with
+   the accelerometer's mass, with rotary inertia, and with both (:data:`ADDED`); for each: the first 6 natural
+   frequencies against the identified ones (the issue's check: within 0.2 %), chi^2/dof, and the Laplace
+   log-evidence with the file's ``g`` and with ``g`` unknown (Jeffreys): the Bayes factors of the added physics;
+5. ``diagnose`` the recording against the plain model: what it says the Euler-Bernoulli beam leaves out.
 """
 
 from __future__ import annotations
@@ -27,11 +30,14 @@ import numpy as np
 import scipy.linalg as sl
 from beam_import import txt_beam_to_uff
 
+from bayespelvis.bayes.evidence import laplace_log_evidence
+from bayespelvis.bayes.likelihood import FRFLikelihood
+from bayespelvis.bayes.posterior import Posterior, find_map
 from bayespelvis.frf.data import FRFData
 from bayespelvis.identify import polymax
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel, build_model
-from bayespelvis.model.spec import load_model
+from bayespelvis.model.spec import ModelSpec, extended, load_model, merge_raw
 from bayespelvis.update.search import fit
 from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose
 
@@ -80,6 +86,33 @@ def layout_from_residues(residues: np.ndarray, n_grid: int = 2001) -> dict[str, 
     return {"x1": best[1], **{f"x{j + 2}": x for j, x in enumerate(best[2])}}
 
 
+def sensor_from_residues(residues: np.ndarray, frequency_hz: np.ndarray, x: list[float], n_grid: int = 2001) -> dict:
+    """Where the accelerometer is (fraction of L), from the residues' signs and sizes across the modes.
+
+    The accelerance residue of mode ``n`` in the FRF hammer ``x_j`` -> accelerometer ``x_s`` of a free-free
+    beam (modal masses equal) is ``c omega_n phi_n(x_j) phi_n(x_s)``: a least-squares fit of ``c`` and ``x_s``
+    over ``[0, L]``. A drive-point FRF (``x_s = x_1``) has residues of one sign in every mode.
+
+    Returns
+    -------
+    dict
+        ``x_sensor``, the fit's relative residual, and that of the drive-point hypothesis ``x_s = x_1``.
+    """
+    r = residues.imag  # (n_frf, n_mode)
+    xs = np.linspace(0.0, 1.0, n_grid)
+    phi_j = np.array([free_free_shape(n, np.asarray(x)) for n in range(r.shape[1])]).T  # (n_frf, n_mode)
+    omega = 2 * np.pi * np.asarray(frequency_hz)
+
+    def misfit(x_s: float) -> float:
+        pred = omega * np.array([free_free_shape(n, np.array(x_s)) for n in range(r.shape[1])]) * phi_j
+        c = np.sum(pred * r) / np.sum(pred * pred)
+        return float(np.sum((r - c * pred) ** 2) / np.sum(r**2))
+
+    costs = np.array([misfit(v) for v in xs])
+    k = int(np.argmin(costs))
+    return {"x_sensor": float(xs[k]), "relative_misfit": float(costs[k]), "drive_point_misfit": misfit(x[0])}
+
+
 def natural_frequencies(model: PelvisModel, theta: np.ndarray) -> np.ndarray:
     """The first 6 bending frequencies (Hz): undamped, above the suspension's rigid-body modes."""
     lam = sl.eigh(model.matrix("K", theta), model.matrix("M", theta), eigvals_only=True)
@@ -97,6 +130,69 @@ def _table(label: str, model_hz: np.ndarray, ident_hz: np.ndarray) -> list[dict[
     return rows
 
 
+#: Physics the plain Euler-Bernoulli file leaves out, as model-file fragments (priors: an accelerometer of up to
+#: 1 % of the beam's 20 kg per metre; a rotary inertia per length up to rho_A (r / L)^2 with r / L = 0.012).
+ADDED = {
+    "sensor_mass": {
+        "parameters": {"m_acc": {"value": 0.02, "unit": "kg", "prior": {"distribution": "uniform", "lower": 0.0,
+                                                                         "upper": 0.2}}},
+        "terms": [{"law": "point_mass", "parameter": "m_acc", "points": "measurement"}],
+    },
+    "rotary_inertia": {
+        "geometry": {"rotary_inertia": "rho_I"},  # merged into the file's [geometry] (candidate_models)
+        "parameters": {"rho_I": {"value": 3e-4, "unit": "kg m", "prior": {"distribution": "uniform", "lower": 0.0,
+                                                                          "upper": 3e-3}}},
+    },
+}  # fmt: skip
+
+
+def candidate_models(spec: ModelSpec) -> dict[str, PelvisModel]:
+    """The file's model and the file with each added physics and with both (:data:`ADDED`)."""
+    added = {k: dict(v) for k, v in ADDED.items()}
+    for v in added.values():  # a fragment's [geometry] replaces the file's: give it the whole table
+        if "geometry" in v:
+            v["geometry"] = {**spec.raw["geometry"], **v["geometry"]}
+    both = merge_raw(added["sensor_mass"], added["rotary_inertia"])
+    fragments = {"Euler-Bernoulli": None, **{f"+ {k}": v for k, v in added.items()}, "+ both": both}
+    return {k: build_model(spec if f is None else extended(spec, f, name=k)) for k, f in fragments.items()}
+
+
+def evidence_table(models: dict[str, PelvisModel], rec: FRFData, f_id: np.ndarray) -> dict[str, Any]:
+    """Fit each model (4 starts), its Laplace log-evidence under the file's noise model, its frequencies."""
+    out: dict[str, Any] = {}
+    for label, model in models.items():
+        t0 = time.perf_counter()
+        res = fit(model, rec, n_starts=4, weights=(1.0, 1.0), rng=np.random.default_rng(0))
+        free = model.free_parameters(model.spec.default_version)
+        post = Posterior(FRFLikelihood(model, rec, free, fixed=res.theta))
+        m = find_map(post, res.theta[model.parameters.indices(free)])
+        ev = laplace_log_evidence(post, m)
+        w = post.likelihood.whitened_residuals(m.theta)
+        # g unknown (Jeffreys, marginalised): the noise absorbs the misfit, the conservative evidence
+        post_j = Posterior(FRFLikelihood(model, rec, free, fixed=res.theta, noise="jeffreys"))
+        ev_j = laplace_log_evidence(post_j, find_map(post_j, m.theta))
+        out[label] = {
+            "theta": dict(zip(free, m.theta.tolist(), strict=True)),
+            "log_evidence": ev.log_z,
+            "log_evidence_jeffreys": ev_j.log_z,
+            "at_bound": ev.diagnostic,
+            "chi2_per_dof": float(w @ w / (w.size - len(free))),
+            "seconds": time.perf_counter() - t0,
+            "frequencies": _table(label, natural_frequencies(model, post.likelihood.full(m.theta)), f_id),
+        }
+    base, base_j = (out["Euler-Bernoulli"][k] for k in ("log_evidence", "log_evidence_jeffreys"))
+    print(f"\n{'model':>20} {'log B vs EB':>14} {'(g unknown)':>12} {'chi2/dof':>10} {'max |err| %':>11}")
+    for label, row in out.items():
+        row["log_bayes_factor"] = row["log_evidence"] - base
+        row["log_bayes_factor_jeffreys"] = row["log_evidence_jeffreys"] - base_j
+        worst = max(abs(r["error_pct"]) for r in row["frequencies"])
+        print(
+            f"{label:>20} {row['log_bayes_factor']:14.4g} {row['log_bayes_factor_jeffreys']:12.1f} "
+            f"{row['chi2_per_dof']:10.1f} {worst:11.3f}"
+        )
+    return out
+
+
 def run(out: Path, n_boot: int) -> dict[str, Any]:
     """Steps 1-5 of the module docstring; returns the JSON report."""
     report: dict[str, Any] = {}
@@ -106,17 +202,14 @@ def run(out: Path, n_boot: int) -> dict[str, Any]:
     f_id, z_id, res = identified_bending_modes(data)
     report["identified"] = {"frequency_hz": f_id.tolist(), "damping_ratio": z_id.tolist()}
     report["layout"] = layout_from_residues(res)
-    print("identified (Hz):", np.round(f_id, 3).tolist(), "\nlayout (x / L):", report["layout"])
-    model = build_model(load_model(MODEL))
-    rec = data.as_kind("receptance").band(*BAND_HZ).thinned(600)
+    report["sensor"] = sensor_from_residues(res, f_id, list(report["layout"].values()))
+    print("identified (Hz):", np.round(f_id, 3).tolist(), "\nlayout (x / L):", report["layout"], report["sensor"])
+    spec = load_model(MODEL)
+    rec = data.as_kind("receptance").band(*BAND_HZ)
+    models = candidate_models(spec)
+    report["models"] = evidence_table(models, rec, f_id)
     t0 = time.perf_counter()
-    res_fit = fit(model, rec, n_starts=4, weights=(1.0, 1.0), rng=np.random.default_rng(0))
-    report["fit"] = {
-        "theta": dict(zip(model.parameters.names, res_fit.theta.tolist(), strict=True)),
-        "seconds": time.perf_counter() - t0,
-        "frequencies": _table("Euler-Bernoulli fit", natural_frequencies(model, res_fit.theta), f_id),
-    }
-    t0 = time.perf_counter()
+    model = models["Euler-Bernoulli"]
     d = diagnose(model, rec, DiagnoseSettings(n_boot=n_boot, identify=False), progress=print)
     report["diagnose"] = d.to_json()
     report["diagnose"]["seconds"] = time.perf_counter() - t0

@@ -24,7 +24,6 @@ from scipy import stats
 
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.noise import eq8_noise
 
 __all__ = ["Coverage", "PredictiveCheck", "coverage", "outside_count_null", "predictive_check"]
 
@@ -195,10 +194,10 @@ def predictive_check(
     x = np.atleast_2d(np.asarray(draws, dtype=float))
     pick = rng.choice(x.shape[0], size=min(n_draws, x.shape[0]), replace=False)
     h = likelihood.predict(x[pick])
-    var = likelihood.g**2 / 2
-    t_obs = np.sum(np.abs(likelihood.observed - h) ** 2, axis=(-2, -1)) / var
-    noise = eq8_noise(h.shape, likelihood.g, rng)
-    t_rep = np.sum(np.abs(noise) ** 2, axis=(-2, -1)) / var
+    var = likelihood.noise_amplitude**2 / 2  # type: ignore[operator]  # per line (g known above)
+    t_obs = np.sum(np.abs(likelihood.observed - h) ** 2 / var, axis=(-2, -1))
+    noise = likelihood.draw_noise(h.shape, rng)
+    t_rep = np.sum(np.abs(noise) ** 2 / var, axis=(-2, -1))
     n_complex = likelihood.observed.size
     p = float(np.mean(t_rep >= t_obs))
     med = float(np.median(t_obs))

@@ -20,6 +20,12 @@ parameter vector is ``r = H(theta) - D`` on the same lines and outputs. Noise mo
     half-normal, phase uniform, so ``p(r) = exp(-|r|^2 / 2 g^2) / (pi sqrt(2 pi) g |r|)``
     per complex residual (integrably singular at ``r = 0``); ``g`` known.
 
+Noise of one amplitude ``g`` at every line of another FRF kind (the model file's
+``[model] noise_kind``, e.g. accelerance for an impact test) is ``g s_k`` in the
+receptances at line ``k``, ``s_k = omega_k^-p`` (:func:`~bayespelvis.frf.data.noise_line_scale`):
+each model above is applied to ``r_k / s_k`` and the density of the receptances
+gains ``-2 n_out sum_k log s_k`` (``g`` is then in the units of that kind).
+
 Everything is vectorised over a batch of parameter vectors, so that emcee can
 call it with ``vectorize=True``.
 """
@@ -33,8 +39,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import gammaln
 
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.data import FRFData, noise_line_scale
 from bayespelvis.frf.modal_route import ModalEvaluator
+from bayespelvis.frf.noise import eq8_noise
 from bayespelvis.frf.synthesis import auto_method, frf
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.parameters import ParameterSpace
@@ -97,7 +104,7 @@ class FRFLikelihood:
         (default: the model's nominal values).
     noise : {"gaussian", "jeffreys", "eq6", "eq8"}
         See the module docstring.
-    g : float, optional, m/N
+    g : float, optional, m/N (or the units of the model's ``noise_kind``)
         Eq. 8 noise amplitude (``"gaussian"``, ``"eq8"``); default ``data.noise_g``.
     require_all_outputs : bool
         Passed to :func:`match_outputs`.
@@ -117,6 +124,8 @@ class FRFLikelihood:
     _free_index: NDArray[np.intp] = field(init=False, repr=False, compare=False)
     _evaluator: ModalEvaluator | None = field(init=False, repr=False, compare=False)
     _gauss_const: float = field(init=False, repr=False, compare=False)  # -(n/2) log(2 pi g^2/2)
+    _line_scale: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)  # s_k, None: all 1
+    _line_const: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # -2 n_out log s_k per line
 
     def __post_init__(self) -> None:
         if self.noise not in NOISE_MODELS:
@@ -152,11 +161,45 @@ class FRFLikelihood:
         object.__setattr__(self, "_evaluator", ev)
         var = 0.5 * self.g**2 if self.g is not None else np.nan
         object.__setattr__(self, "_gauss_const", float(-0.5 * self.n_real * np.log(2 * np.pi * var)))
+        scale = noise_line_scale(self.model.spec.noise_kind, self.omega)
+        object.__setattr__(self, "_line_scale", scale)
+        n_out = self.observed.shape[0]
+        const = np.zeros(self.omega.size) if scale is None else -2.0 * n_out * np.log(scale)
+        object.__setattr__(self, "_line_const", const)
 
     @property
     def n_real(self) -> int:
         """Number of real data components ``2 n_out n_freq``."""
         return int(2 * self.observed.size)
+
+    @property
+    def noise_amplitude(self) -> NDArray[np.float64] | None:
+        """Eq. 8 amplitude of the noise in the receptances at each line, ``g s_k`` (n_freq,), m/N; None without g."""
+        if self.g is None:
+            return None
+        return np.full(self.omega.size, self.g) if self._line_scale is None else self.g * self._line_scale
+
+    def draw_noise(self, shape: tuple[int, ...], rng: np.random.Generator) -> NDArray[np.complex128]:
+        """Eq. 8 noise on the receptances, ``shape[-1] = n_freq``, at :attr:`noise_amplitude` line by line.
+
+        Raises
+        ------
+        DataError
+            If the noise amplitude is not known.
+        """
+        amp = self.noise_amplitude
+        if amp is None:
+            raise DataError("drawing noise needs the noise amplitude g (the data carry none)")
+        return eq8_noise(shape, 1.0, rng) * amp
+
+    @property
+    def line_scale(self) -> NDArray[np.float64] | None:
+        """``s_k`` of the model's noise kind (n_freq,), s^p; None for receptance noise (all 1)."""
+        return None if self._line_scale is None else self._line_scale.copy()
+
+    def _per_line(self, r: NDArray[np.complex128]) -> NDArray[np.complex128]:
+        """``r_k / s_k``: residuals in the units of the noise kind (``r`` itself for receptance noise)."""
+        return r if self._line_scale is None else r / self._line_scale
 
     @property
     def n_lines(self) -> int:
@@ -227,12 +270,13 @@ class FRFLikelihood:
         The Gaussian noise models go through the compiled kernel's sum of squares when it runs
         (:meth:`~bayespelvis.frf.modal_route.ModalEvaluator.sum_of_squares`: no residual array).
         """
-        if self._evaluator is not None and self.noise != "eq8":
+        if self._evaluator is not None and self.noise != "eq8" and self._line_scale is None:
             weights = (1.0, EQ6_IMAG_WEIGHT if self.noise == "eq6" else 1.0)
             s = self._evaluator.sum_of_squares(self.full(theta), self.observed, weights)
             if s is not None:
                 return np.asarray(self._from_sums(s))
-        return np.asarray(self._from_residuals(self.residuals(theta)))
+        ll = self._from_residuals(self._per_line(self.residuals(theta)))
+        return np.asarray(ll if self._line_scale is None else ll + self._line_const.sum())
 
     def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Log-likelihood per frequency line (all outputs of a line together), (..., n_freq).
@@ -241,19 +285,19 @@ class FRFLikelihood:
         variance ``S / n`` of each draw is used, so that the lines add up to the
         profile likelihood.
         """
-        r = self.residuals(theta)
+        r = self._per_line(self.residuals(theta))
         n_out = r.shape[-2]
         if self.noise == "eq8":
             rho = np.abs(r)
             with np.errstate(divide="ignore"):
                 terms = -np.log(np.pi * np.sqrt(2 * np.pi) * self.g * rho) - rho**2 / (2 * self.g**2)  # type: ignore[operator]
-            return np.asarray(np.sum(terms, axis=-2))
+            return np.asarray(np.sum(terms, axis=-2) + self._line_const)
         line = self._line_terms(r)
         if self.noise == "gaussian":
             var = 0.5 * self.g**2  # type: ignore[operator]
-            return np.asarray(-0.5 * line / var - n_out * np.log(2 * np.pi * var))
+            return np.asarray(-0.5 * line / var - n_out * np.log(2 * np.pi * var) + self._line_const)
         var_hat = np.sum(line, axis=-1, keepdims=True) / self.n_real
-        out = -0.5 * line / var_hat - n_out * np.log(2 * np.pi * var_hat)
+        out = -0.5 * line / var_hat - n_out * np.log(2 * np.pi * var_hat) + self._line_const
         if self.noise == "eq6":
             out += 0.5 * n_out * np.log(EQ6_IMAG_WEIGHT)
         return np.asarray(out)
@@ -263,9 +307,10 @@ class FRFLikelihood:
 
         For ``"gaussian"`` the components are divided by ``g / sqrt(2)``; for
         ``"eq6"`` the imaginary parts are weighted by ``sqrt(10)``; for
-        ``"jeffreys"`` they are left in m/N. Used by the MAP search (least squares).
+        ``"jeffreys"`` they are left in m/N (the units of the noise kind: ``r_k / s_k``).
+        Used by the MAP search (least squares).
         """
-        r = self.residuals(theta)
+        r = self._per_line(self.residuals(theta))
         if self.noise == "eq6":
             parts = [r.real, np.sqrt(EQ6_IMAG_WEIGHT) * r.imag]
         else:

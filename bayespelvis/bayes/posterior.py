@@ -139,7 +139,11 @@ def _whitened_jacobian(post: Posterior, theta: NDArray[np.float64]) -> NDArray[n
         im = im * np.sqrt(10.0)
     jac = np.concatenate([re.reshape(len(lik.free), -1), im.reshape(len(lik.free), -1)], axis=1).T
     if lik.noise in ("gaussian", "eq8"):
-        jac = jac / (lik.g / np.sqrt(2.0))
+        per_line = lik.noise_amplitude / np.sqrt(2.0)  # g is known for these
+    else:
+        per_line = lik.line_scale  # the units of the noise kind, as whitened_residuals
+    if per_line is not None:  # rows: (re, im) x outputs x lines, lines fastest
+        jac = jac / np.tile(per_line, 2 * lik.rows.size)[:, None]
     return jac * post.scale[None, :]
 
 

@@ -17,7 +17,6 @@ from numpy.typing import ArrayLike, NDArray
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.priors import model_prior
 from bayespelvis.errors import ParameterError
-from bayespelvis.frf.noise import eq8_noise
 
 __all__ = ["PriorPredictive", "prior_predictive"]
 
@@ -84,7 +83,7 @@ def prior_predictive(
     prior = model_prior(likelihood.model, likelihood.free)
     h = likelihood.predict(prior.sample(rng, n_draws))
     if likelihood.g is not None:
-        h = h + eq8_noise(h.shape, likelihood.g, rng)
+        h = h + likelihood.draw_noise(h.shape, rng)
     bands = np.quantile(np.abs(h), lv, axis=0)
     inside = float("nan")
     observed = None

@@ -31,7 +31,6 @@ from arviz_base import from_dict
 from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.posterior import Posterior
 from bayespelvis.bayes.sampler import SamplingResult
-from bayespelvis.frf.noise import eq8_noise
 from bayespelvis.modal.fixed_point import ModalResult
 
 __all__ = ["add_modal_posterior", "modal_posterior_from_dataset", "pointwise_log_likelihood", "to_datatree"]
@@ -106,7 +105,7 @@ def to_datatree(
     pick = rng.choice(flat.shape[0], size=n_pred, replace=False)
     pred = lik.predict(flat[pick])
     if lik.g is not None:
-        pred = pred + eq8_noise(pred.shape, lik.g, rng)
+        pred = pred + lik.draw_noise(pred.shape, rng)
     groups: dict[str, Any] = {
         "posterior": posterior_vars,
         "sample_stats": {
@@ -130,6 +129,7 @@ def to_datatree(
         "units": _json(list(lik.space.units())),
         "noise_model": lik.noise,
         "noise_g": float(lik.g) if lik.g is not None else float("nan"),
+        "noise_kind": lik.model.spec.noise_kind,  # g is the amplitude in FRFs of this kind
         "fixed_theta": _json(lik.fixed),
         "settings": _json(asdict(result.settings)),
         "n_steps": int(result.n_steps),

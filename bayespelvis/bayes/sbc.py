@@ -35,6 +35,7 @@ from bayespelvis.frf.grids import MODAL_GRID
 from bayespelvis.frf.noise import eq8_noise, noise_scale
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import default_model
+from bayespelvis.model.spec import load_model
 
 __all__ = ["SBCResult", "rank_uniformity", "sbc"]
 
@@ -131,6 +132,8 @@ def sbc(
         raise ParameterError(f"noise {noise!r} must be 'gaussian' or 'eq8'")
     if n_replications < 1:
         raise ParameterError(f"n_replications must be >= 1, got {n_replications}")
+    if model_path is not None and (kind := load_model(model_path).noise_kind) != "receptance":
+        raise ParameterError(f"SBC simulates Eq. 8 noise in the receptances; {model_path} declares noise_kind {kind!r}")
     seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n_replications)]
     jobs = [(s, n_ranks, grid, noise, steps, model_path) for s in seeds]
     if n_workers > 1:

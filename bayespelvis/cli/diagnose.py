@@ -235,7 +235,8 @@ def _print_summary(record: dict[str, Any], out: str | None) -> None:
     )
     imp = record["improvement"]
     print(f"chi2/dof {imp['chi2_per_dof_before']:.4g} -> {imp['chi2_per_dof_after']:.4g}; noise g = "
-          f"{record['noise_g']:.3e} m/N ({record['noise_g_source']}); {record['lines']} lines")  # fmt: skip
+          f"{record['noise_g']:.3e} {record['noise_g_unit']} ({record['noise_g_source']}); "
+          f"{record['lines']} lines")  # fmt: skip
     print(f"{'candidate':>24} {'score p':>9} {'log B':>8}  where")
     for c in record["candidates"]:
         lb = "-" if c["log_bayes_factor"] is None else f"{c['log_bayes_factor']:.2f}"

@@ -150,7 +150,7 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> Recording
             f"{kind} converted to receptance (divided by {_DIVISOR[p]}"
             + ("; its 0 Hz line cannot be divided and was dropped" if dropped else "")
             + ")"
-            + ("; its g= taken as the noise amplitude of the receptances" if data.noise_g is not None else "")
+            + (f"; its g= taken as the noise amplitude of the {model.spec.noise_kind}s" if data.noise_g else "")
         )
     return RecordingCheck(data=data, kind=kind, n_lines_file=n_file, notes=notes)
 

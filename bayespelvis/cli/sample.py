@@ -45,7 +45,7 @@ from bayespelvis.cli.common import (
 )
 from bayespelvis.cli.recording import add_line_options, check_recording, lines_from_args
 from bayespelvis.errors import ParameterError
-from bayespelvis.frf.data import FRFData, simulate
+from bayespelvis.frf.data import KIND_UNITS, FRFData, simulate
 from bayespelvis.frf.grids import GRIDS
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel
@@ -142,12 +142,18 @@ def _check_noise_model(args: argparse.Namespace, data: FRFData) -> None:
         )
 
 
-def _noise_model(args: argparse.Namespace, data: FRFData) -> str:
+def _noise_model(args: argparse.Namespace, data: FRFData, model: PelvisModel) -> str:
     """The noise model of the likelihood, stated for a user's file."""
     _check_noise_model(args, data)
     noise = args.noise_model or ("gaussian" if data.noise_g is not None else "jeffreys")
     if args.data is not None:
-        g = f" with the file's g = {data.noise_g:.4g} m/N" if noise in ("gaussian", "eq8") else ""
+        kind = model.spec.noise_kind
+        g = f" with the file's g = {data.noise_g:.4g} {KIND_UNITS[kind]}" if noise in ("gaussian", "eq8") else ""
+        g += (
+            f" (noise of one amplitude in the {kind}s: the model file's noise_kind)"
+            if g and kind != "receptance"
+            else ""
+        )
         why = " (the file declares no noise amplitude g=)" if args.noise_model is None and noise == "jeffreys" else ""
         _log.info(f"noise model: {noise}{g}{why}")
     return noise
@@ -195,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
         meta.update({**truth_meta, "grid": args.grid})
     else:
         data = _recording(args, model, meta)
-    noise = _noise_model(args, data)
+    noise = _noise_model(args, data, model)
     start = _start(args.start, model)
     if start is not None:
         meta["start"] = str(args.start)

@@ -26,7 +26,7 @@ from bayespelvis.cli.common import (
     truth_from_args,
 )
 from bayespelvis.errors import ParameterError
-from bayespelvis.frf.data import simulate
+from bayespelvis.frf.data import KIND_UNITS, simulate
 from bayespelvis.frf.grids import GRIDS
 from bayespelvis.frf.noise import PAPER_NOISE_FACTOR
 from bayespelvis.io.files import write_text
@@ -95,7 +95,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     else:
-        noise = f", Eq. 8 noise g = {data.noise_g:.3e} m/N (seed {args.seed})" if args.noise else ", noise-free"
+        unit = KIND_UNITS[model.spec.noise_kind] + (
+            "" if model.spec.noise_kind == "receptance" else " of the model's noise_kind"
+        )
+        noise = f", Eq. 8 noise g = {data.noise_g:.3e} {unit} (seed {args.seed})" if args.noise else ", noise-free"
         what = f"{data.n_out} receptances x {data.frequency_hz.size} lines"
         print(f"wrote {what} (case {case.number}, grid {args.grid}{noise}) to {out}")
     return 0

@@ -6,11 +6,13 @@ Under Eq. 8 noise the real and imaginary parts of each residual have variance
     r = [Re(H(theta_hat) - D), Im(H(theta_hat) - D)] / sigma        (2 n_out n_freq,)
 
 and the whitened Jacobian ``J`` of the free parameters linearise the fit about
-its optimum: a perturbation of the data ``e`` moves the residual by
-``-(I - P) e``, ``P = Q Q^T`` the projection onto the columns of ``J`` (``Q``
-from a thin QR). Every test of :mod:`bayespelvis.diagnose` works in these
-coordinates: the omnibus statistic is ``||r||^2``, a candidate's score is the
-projection of ``r`` on its signature with the baseline parameters re-fitted
+its optimum (with the model file's ``noise_kind`` other than receptance,
+``sigma`` is per line, ``g s_k / sqrt(2)``: :func:`~bayespelvis.frf.data.noise_line_scale`):
+a perturbation of the data ``e`` moves the residual by ``-(I - P) e``,
+``P = Q Q^T`` the projection onto the columns of ``J`` (``Q`` from a thin QR).
+Every test of :mod:`bayespelvis.diagnose` works in these coordinates: the
+omnibus statistic is ``||r||^2``, a candidate's score is the projection of
+``r`` on its signature with the baseline parameters re-fitted
 (``(I - P) s``: the projected, or efficient, information).
 """
 
@@ -24,17 +26,21 @@ from numpy.typing import NDArray
 
 from bayespelvis.bayes.likelihood import match_outputs
 from bayespelvis.errors import DataError
-from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.data import FRFData, noise_line_scale
 from bayespelvis.frf.derivatives import frf_jacobian
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["Baseline", "baseline_state", "whiten"]
 
 
-def whiten(h: NDArray[np.complex128], sigma: float) -> NDArray[np.float64]:
-    """``[Re h, Im h] / sigma`` flattened, for complex arrays (..., n_out, n_freq) -> (..., 2 n_out n_freq)."""
+def whiten(h: NDArray[np.complex128], sigma: float | NDArray[np.float64]) -> NDArray[np.float64]:
+    """``[Re h, Im h] / sigma`` flattened, for complex arrays (..., n_out, n_freq) -> (..., 2 n_out n_freq).
+
+    ``sigma`` is one number or one per line (n_freq,).
+    """
     lead = h.shape[:-2]
-    return np.concatenate([h.real.reshape(*lead, -1), h.imag.reshape(*lead, -1)], axis=-1) / sigma
+    w = h / sigma
+    return np.concatenate([w.real.reshape(*lead, -1), w.imag.reshape(*lead, -1)], axis=-1)
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,8 @@ class Baseline:
         The fit, full vector (SI).
     names : tuple of str
         Free parameters of the fit.
-    g : float, m/N
-        Eq. 8 noise amplitude (``sigma = g / sqrt(2)`` per component).
+    g : float, m/N (the units of the model file's ``noise_kind``)
+        Eq. 8 noise amplitude (``sigma = g s_k / sqrt(2)`` per component).
     h_model : (n_out, n_freq) complex ndarray, m/N
         ``H(theta_hat)`` at the data's outputs and lines.
     residual : (2 n_out n_freq,) ndarray
@@ -63,6 +69,8 @@ class Baseline:
     covariance : (n_free, n_free) ndarray or None
         Gauss-Newton covariance of the free parameters at the fit, ``(J^T J)^-1`` (SI units; the
         likelihood's curvature alone, the prior left out); None when ``J`` is rank-deficient.
+    line_scale : (n_freq,) ndarray or None
+        ``s_k`` of the model's noise kind (None: receptance noise, all 1).
     """
 
     model: PelvisModel
@@ -75,11 +83,17 @@ class Baseline:
     residual: NDArray[np.float64]
     q: NDArray[np.float64]
     covariance: NDArray[np.float64] | None = None
+    line_scale: NDArray[np.float64] | None = None
 
     @property
-    def sigma(self) -> float:
-        """Standard deviation of each real component of the noise, ``g / sqrt(2)``, m/N."""
-        return self.g / np.sqrt(2.0)
+    def amplitude(self) -> float | NDArray[np.float64]:
+        """Eq. 8 amplitude of the noise in the receptances, ``g s_k``: one number, or one per line (n_freq,), m/N."""
+        return self.g if self.line_scale is None else self.g * self.line_scale
+
+    @property
+    def sigma(self) -> float | NDArray[np.float64]:
+        """Standard deviation of each real component of the noise, ``g s_k / sqrt(2)``, m/N (see :attr:`amplitude`)."""
+        return self.amplitude / np.sqrt(2.0)
 
     @property
     def n_residuals(self) -> int:
@@ -117,15 +131,15 @@ def baseline_state(
     rows = match_outputs(model, data, require_all=False)
     h, dh = frf_jacobian(model, theta, data.omega, parameters=tuple(names))
     h, dh = h[rows], dh[:, rows]
-    sigma = g / np.sqrt(2.0)
+    scale = noise_line_scale(model.spec.noise_kind, data.omega)
+    sigma = g / np.sqrt(2.0) if scale is None else g * scale / np.sqrt(2.0)
     r = whiten(h - data.H, sigma)
     jac = whiten(dh, sigma).T  # (2 n_out F, n_free)
     norms = np.linalg.norm(jac, axis=0)
     n = np.where(norms > 0, norms, 1.0)
     q, rr = np.linalg.qr(jac / n)
-    return Baseline(
-        model, data, rows, np.asarray(theta, dtype=float), tuple(names), float(g), h, r, q, _covariance(rr, n)
-    )
+    theta = np.asarray(theta, dtype=float)
+    return Baseline(model, data, rows, theta, tuple(names), float(g), h, r, q, _covariance(rr, n), scale)
 
 
 def _covariance(rr: NDArray[np.float64], norms: NDArray[np.float64]) -> NDArray[np.float64] | None:

@@ -12,8 +12,12 @@ sub-candidates and its null distribution is simulated as such
 =========================  ==============================================  ===============================
 family                     fragment (law; tested parameter)                prior of the tested parameter
 =========================  ==============================================  ===============================
-``sensor_mass``            ``point_mass`` at every measurement point       uniform 0-20 g (accelerometers
-                           (moves with it in x, y, z); mass                weigh 1-15 g)
+``sensor_mass``            ``point_mass`` at every measurement point       uniform from 0 to 20 g
+                           (moves with it in x, y, z); mass                (accelerometers weigh 1-15 g) or
+                                                                           to 1 % of the structure's mass
+                                                                           where that is more (a heavy
+                                                                           structure carries a heavy
+                                                                           sensor; :func:`sensor_mass_upper`)
 ``support_stiffness``      ``grounded_spring`` x, y, z at the points of    uniform 0-2e5 N/m (up to the
                            one body; stiffness                             stiffest ligament of Table 1)
 ``stiffness_frequency_law`` ``power_law_stiffness`` ``g (w/w_max)^a K``,   uniform 0-0.5; ``a`` on
@@ -43,7 +47,7 @@ from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.outputs import ChannelGain, TimeDelay
 from bayespelvis.model.terms import LossFactor, PowerLawStiffness, Resonator
 
-__all__ = ["FAMILIES", "FAMILY_OFFERED", "SubCandidate", "library"]
+__all__ = ["FAMILIES", "FAMILY_OFFERED", "SubCandidate", "library", "sensor_mass_upper"]
 
 #: The candidate families, in the order of the report.
 FAMILIES: tuple[str, ...] = (
@@ -60,6 +64,10 @@ FAMILIES: tuple[str, ...] = (
 FAMILY_OFFERED: tuple[str, ...] = ("rotary_inertia",)
 _RESONATOR_GRID_HZ = tuple(float(f) for f in np.geomspace(5.0, 500.0, 14))
 _POWER_LAW_EXPONENTS = (0.5, 2.0)
+#: The sensor-mass prior's upper bound, kg (accelerometers weigh 1-15 g) ...
+_SENSOR_MASS_MAX_KG = 0.02
+#: ... or this fraction of the structure's mass where that is more (:func:`sensor_mass_upper`).
+_SENSOR_MASS_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
@@ -109,15 +117,39 @@ def _has(model: PelvisModel, kind: type) -> bool:
     return any(isinstance(t, kind) for t in (*model.terms, *model.output_laws))
 
 
+def sensor_mass_upper(model: PelvisModel) -> float:
+    """Upper bound (kg) of the ``sensor_mass`` prior: 20 g, or 1 % of the structure's mass where that is more.
+
+    Accelerometers weigh 1-15 g; a heavy structure (a steel beam of 20 kg) is tested with a heavier one, up to
+    the rule of thumb of modal testing that keeps a sensor's mass a small fraction of the structure's. The
+    structure's mass at the nominal parameters is the family's ``structure_mass(model)``
+    (:mod:`bayespelvis.model.families`); a family without one keeps 20 g.
+
+    Parameters
+    ----------
+    model : PelvisModel
+
+    Returns
+    -------
+    float
+    """
+    from bayespelvis.model.families import get_family
+
+    mass_of = getattr(get_family(model.spec.family), "structure_mass", None)
+    total = float(mass_of(model)) if mass_of is not None else 0.0
+    return max(_SENSOR_MASS_MAX_KG, _SENSOR_MASS_FRACTION * total)
+
+
 def _structural(model: PelvisModel, points: tuple[str, ...], bodies: dict[str, list[str]]) -> list[SubCandidate]:
     out = []
     if not any(t.law == "point_mass" for t in model.spec.terms):
+        upper = sensor_mass_upper(model)
         out.append(
             SubCandidate(
                 "sensor_mass",
                 "every measurement point",
                 {
-                    "parameters": {"m_sensor": _uniform(0.005, "kg", 0.0, 0.02)},
+                    "parameters": {"m_sensor": _uniform(0.25 * upper, "kg", 0.0, upper)},
                     "terms": [
                         {"law": "point_mass", "name": "sensors", "parameter": "m_sensor", "points": list(points)}
                     ],

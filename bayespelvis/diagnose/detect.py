@@ -72,7 +72,7 @@ class NullDraws:
 
 def residual_draws(base: Baseline, k: int, rng: np.random.Generator) -> NDArray[np.float64]:
     """``k`` whitened Eq. 8 noise draws with the fit's span projected out, ``(I - P) e`` (k, 2 n_out n_freq)."""
-    e = whiten(eq8_noise((k, *base.data.H.shape), base.g, rng), base.sigma)
+    e = whiten(eq8_noise((k, *base.data.H.shape), 1.0, rng) * base.amplitude, base.sigma)
     e -= (e @ base.q) @ base.q.T  # the residual a noise draw leaves after the refit
     return e
 

@@ -15,11 +15,20 @@ from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.grids import MODAL_GRID, FrequencyGrid, get_grid
-from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise, noise_scale
+from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise, eq8_noise, noise_scale
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["FRF_KINDS", "KIND_POWER", "NOISE_REFERENCES", "FRFData", "check_frequency_axis", "simulate"]
+__all__ = [
+    "FRF_KINDS",
+    "KIND_POWER",
+    "KIND_UNITS",
+    "NOISE_REFERENCES",
+    "FRFData",
+    "check_frequency_axis",
+    "noise_line_scale",
+    "simulate",
+]
 
 #: Where :func:`simulate` takes ``max|alpha|`` of the Eq. 8 noise amplitude.
 NOISE_REFERENCES = ("recording", "grid")
@@ -28,6 +37,42 @@ NOISE_REFERENCES = ("recording", "grid")
 FRF_KINDS = ("receptance", "mobility", "accelerance", "unknown")
 #: Power of ``s`` relating each FRF type to receptance (``H = (j omega)^p alpha``).
 KIND_POWER = {"receptance": 0, "mobility": 1, "accelerance": 2}
+#: SI unit of each FRF type (and of a noise amplitude ``g`` in it).
+KIND_UNITS = {"receptance": "m/N", "mobility": "m/s/N", "accelerance": "m/s^2/N"}
+
+
+def noise_line_scale(kind: str, omega: ArrayLike) -> NDArray[np.float64] | None:
+    """Amplitude in receptance, per line, of Eq. 8 noise whose amplitude is 1 in FRFs of ``kind``.
+
+    Noise ``g e`` added to FRFs of ``kind`` (``H = (j omega)^p alpha``) is ``g e / (j omega)^p`` in the
+    receptance ``alpha``: its amplitude at line ``omega`` is ``g s(omega)`` with ``s = omega^-p``, its phase
+    stays uniform, so Eq. 8's statistics hold line by line with ``g s``.
+
+    Parameters
+    ----------
+    kind : str
+        A key of :data:`KIND_POWER` (the model file's ``noise_kind``).
+    omega : (n_freq,) array_like, rad/s
+        Lines of the receptances; > 0 unless ``kind`` is receptance.
+
+    Returns
+    -------
+    (n_freq,) ndarray, s^p, or None
+        None for ``"receptance"`` (one amplitude at every line: callers keep their scalar path).
+
+    Raises
+    ------
+    DataError
+        If ``kind`` is unknown or a line is at 0 Hz for another kind (its receptance noise is infinite).
+    """
+    if kind not in KIND_POWER:
+        raise DataError(f"noise kind {kind!r} must be one of {tuple(KIND_POWER)}")
+    if KIND_POWER[kind] == 0:
+        return None
+    w = np.asarray(omega, dtype=float)
+    if w.size and not np.min(w) > 0:
+        raise DataError(f"noise constant in {kind} has no receptance amplitude at 0 Hz: drop the 0 Hz line")
+    return np.asarray(w ** -float(KIND_POWER[kind]), dtype=float)
 
 
 def check_frequency_axis(frequency_hz: ArrayLike) -> NDArray[np.float64]:
@@ -227,8 +272,9 @@ def simulate(
         Required when ``noise`` is True.
     noise_factor : float
         ``g = noise_factor * max|alpha|`` over all FRFs of the reference (paper: 5e-6).
-    noise_g : float, optional, m/N
-        Use this ``g`` instead.
+    noise_g : float, optional, m/N (the units of the model file's ``noise_kind``)
+        Use this ``g`` instead. With a ``noise_kind`` other than receptance the noise has this amplitude in FRFs
+        of that kind (in the receptances ``g omega^-p``; :func:`noise_line_scale`).
     meta : dict, optional
         Provenance stored with the data.
     noise_reference : {"recording", "grid"}
@@ -242,10 +288,7 @@ def simulate(
     if noise:
         if rng is None:
             raise DataError("noise=True needs an explicit rng (numpy.random.Generator)")
-        if noise_g is None and noise_reference == "recording" and g.name != MODAL_GRID.name:
-            noise_g = noise_scale(frf(model, theta, MODAL_GRID.omega), noise_factor)
-        noisy = add_eq8_noise(h, rng, factor=noise_factor, g=noise_g)
-        h, g_used = noisy.H, noisy.g
+        h, g_used = _noisy(model, theta, g, h, rng, noise_factor, noise_g, noise_reference)
     nodes = {c.node: c.point for c in model.outputs}
     directions = {c.node: np.eye(3) for c in model.outputs if c.label != "drive"}
     directions[model.drive.node] = _frame(model.drive.direction)
@@ -268,6 +311,34 @@ def simulate(
         noise_g=g_used,
         meta=info,
     )
+
+
+def _noisy(
+    model: PelvisModel,
+    theta: ArrayLike,
+    grid: FrequencyGrid,
+    h: NDArray[np.complex128],
+    rng: np.random.Generator,
+    factor: float,
+    g: float | None,
+    reference: str,
+) -> tuple[NDArray[np.complex128], float]:
+    """Receptances ``h`` with Eq. 8 noise of one amplitude in FRFs of the model's ``noise_kind``, and that ``g``.
+
+    ``g = factor * max|H|`` of the FRFs of that kind on the reference lines (:func:`simulate`), 0 Hz left out.
+    """
+    kind = model.spec.noise_kind
+    scale = noise_line_scale(kind, grid.omega)
+    if scale is None:  # receptance: the paper's Eq. 8
+        if g is None and reference == "recording" and grid.name != MODAL_GRID.name:
+            g = noise_scale(frf(model, theta, MODAL_GRID.omega), factor)
+        noisy = add_eq8_noise(h, rng, factor=factor, g=g)
+        return noisy.H, noisy.g
+    if g is None:
+        ref = MODAL_GRID.omega if reference == "recording" and grid.name != MODAL_GRID.name else grid.omega
+        ref = ref[ref > 0]
+        g = noise_scale(frf(model, theta, ref) / noise_line_scale(kind, ref), factor)  # type: ignore[operator]
+    return h + eq8_noise(h.shape, g, rng) * scale, float(g)
 
 
 def _frame(x_axis: NDArray[np.float64]) -> NDArray[np.float64]:

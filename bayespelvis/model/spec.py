@@ -9,7 +9,11 @@ beyond what the file says:
     :mod:`bayespelvis.model.families`), ``f_max_hz`` (``omega_max`` of the
     frequency laws), family constants (``grounding_factor`` of the pelvis),
     ``default_version``, ``lines`` (the lines of a recording that ``update`` and
-    ``sample`` fit by default, :class:`LineRule`), and optionally
+    ``sample`` fit by default, :class:`LineRule`), ``noise_kind`` (the FRF kind
+    in which the measurement noise has one amplitude ``g`` over the lines,
+    :data:`NOISE_KINDS`; default ``"receptance"``, the paper's Eq. 8), ``cost_weights``
+    (``[a, b]`` of the updating cost's real and imaginary parts, Eq. 6; default
+    ``[1, 1]``, the Gaussian likelihood's; the paper's files say ``[1, 10]``), and optionally
     ``extends = "base.toml"``: the file adds to (and overrides) a base file, see
     :func:`load_model`.
 ``[parameters.NAME]``
@@ -52,6 +56,7 @@ from bayespelvis.errors import ModelError
 
 __all__ = [
     "KIND_LOWER",
+    "NOISE_KINDS",
     "POSITIVE_KINDS",
     "PRIOR_DISTRIBUTIONS",
     "UNIT_KINDS",
@@ -130,8 +135,13 @@ _MODEL_KEYS = (
     "grounding_factor",
     "default_version",
     "lines",
+    "noise_kind",
+    "cost_weights",
     "extends",
 )
+#: FRF kinds in which Eq. 8 noise may have a constant amplitude (``[model] noise_kind``; the keys of
+#: :data:`bayespelvis.frf.data.KIND_POWER`, which the model layer cannot import).
+NOISE_KINDS = ("receptance", "mobility", "accelerance")
 #: ``[model] lines`` keys of a band rule.
 _LINE_KEYS = ("band", "max_lines")
 #: Most lines a band rule may ask for by default (a 28 x 20000-line Jacobian of 40 parameters is ~360 MB).
@@ -243,6 +253,23 @@ class LineRule:
         return f"the model file's lines: {self.band[0]:g}-{self.band[1]:g} Hz, at most {self.max_lines}"
 
 
+def _parse_noise_kind(value: Any) -> str:
+    """``[model] noise_kind``: one of :data:`NOISE_KINDS`."""
+    if not isinstance(value, str) or value not in NOISE_KINDS:
+        raise ModelError(f"model.noise_kind: expected one of {list(NOISE_KINDS)}, got {value!r}")
+    return value
+
+
+def _parse_cost_weights(value: Any) -> tuple[float, float]:
+    """``[model] cost_weights``: ``[a, b]``, finite, >= 0, not both 0."""
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
+        raise ModelError(f"model.cost_weights: expected [A, B] (the real and imaginary parts' weights), got {value!r}")
+    a, b = (_number(v, f"model.cost_weights[{i}]") for i, v in enumerate(value))
+    if not (a >= 0 and b >= 0 and a + b > 0):
+        raise ModelError(f"model.cost_weights: must be finite, >= 0 and not both 0, got {list(value)!r}")
+    return (a, b)
+
+
 def default_line_rule(family: str, f_max_hz: float) -> LineRule:
     """The default rule of a family: the paper's updating grid for the pelvis, else 0 to ``f_max_hz``, 1000 lines."""
     if family == "pelvis":
@@ -300,6 +327,13 @@ class ModelSpec:
         The version commands use when none is given.
     lines : LineRule
         The lines of a recording that fits take by default.
+    cost_weights : (float, float)
+        ``(a, b)`` of Eq. 6, the updating cost's weights of the residuals' real and imaginary parts (default
+        ``(1, 1)``: least squares that are the Gaussian likelihood's; the paper: ``(1, 10)``).
+    noise_kind : str
+        The FRF kind in which Eq. 8 noise has one amplitude ``g`` at every line (:data:`NOISE_KINDS`; the
+        paper: ``"receptance"``). An impact test's noise is nearer constant in the kind the sensor measures
+        (accelerance for an accelerometer): in receptance its amplitude is then ``g / omega^p``.
     path : str
         File the spec was read from ("" if parsed from a mapping).
     reproduction : dict of str to tuple of float
@@ -321,6 +355,8 @@ class ModelSpec:
     versions: tuple[VersionSpec, ...]
     default_version: str
     lines: LineRule = field(default_factory=lambda: LineRule(updating=True))
+    noise_kind: str = "receptance"
+    cost_weights: tuple[float, float] = (1.0, 1.0)
     path: str = ""
     reproduction: dict[str, tuple[float, ...]] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
@@ -507,6 +543,8 @@ def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
         versions=versions,
         default_version=default_version,
         lines=_parse_lines(model.get("lines"), family_name, f_max),
+        noise_kind=_parse_noise_kind(model.get("noise_kind", "receptance")),
+        cost_weights=_parse_cost_weights(model.get("cost_weights", [1.0, 1.0])),
         path=path,
         reproduction=_parse_reproduction(raw.get("reproduction", {})),
         raw=copy.deepcopy(dict(raw)),

@@ -25,6 +25,7 @@ from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.bayes.runs import RunData
 from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.frf.data import noise_line_scale
 
 __all__ = [
     "deviations",
@@ -160,6 +161,15 @@ def plot_rank(run: RunData, bins: int = 20) -> Figure:
     return fig
 
 
+def _residual_scale(run: RunData, g: float | None, pred: NDArray[np.complex128]) -> float | NDArray[np.float64]:
+    """``g s_k / sqrt 2`` per line (the run's noise kind; one number for receptance noise), else the spread."""
+    if g is None or not np.isfinite(g):
+        return float(np.std(pred.real - np.median(pred.real, 0)))
+    kind = str(run.attrs.get("noise_kind", "receptance"))
+    s = noise_line_scale(kind, 2 * np.pi * run.frequency_hz)
+    return float(g) / np.sqrt(2) if s is None else float(g) * s / np.sqrt(2)
+
+
 def plot_ppc(run: RunData, outputs: Sequence[str] = ("drive",), noise_g: float | None = None) -> Figure:
     """Posterior-predictive check per output: |H| with the 5-95 % band of replicated data, and standardised residuals.
 
@@ -185,18 +195,18 @@ def plot_ppc(run: RunData, outputs: Sequence[str] = ("drive",), noise_g: float |
         ax.set_ylabel(f"|{name}| (m/N)")
         ax.legend(fontsize=7)
         ax = axes[2 * j + 1]
-        scale = (
-            float(g) / np.sqrt(2)
-            if g is not None and np.isfinite(g)
-            else float(np.std(pred.real - np.median(pred.real, 0)))
-        )
+        scale = _residual_scale(run, g, pred)
         center = np.median(pred, axis=0)
         for part, c, lab in ((np.real, "C1", "real"), (np.imag, "C2", "imag")):
             band = np.quantile(part(pred - center), [0.05, 0.95], axis=0) / scale
             ax.fill_between(f, band[0], band[1], color=c, alpha=0.2)
             ax.plot(f, part(run.observed[o] - center) / scale, ".", color=c, ms=3, label=f"{lab} residual")
         ax.axhline(0, color="k", lw=0.5)
-        ax.set_ylabel("residual / (g/sqrt2)")
+        ax.set_ylabel(
+            "residual / (g/sqrt2)"
+            if run.attrs.get("noise_kind", "receptance") == "receptance"
+            else "residual / (g s_k/sqrt2)"
+        )
         ax.legend(fontsize=7, ncol=2)
     axes[-1].set_xlabel("frequency (Hz)")
     return fig

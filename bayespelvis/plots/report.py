@@ -22,6 +22,7 @@ from bayespelvis.bayes.fine_grid import FineGridBands
 from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.bayes.runs import RunData
+from bayespelvis.frf.data import KIND_UNITS
 from bayespelvis.io.files import save_figure, write_text
 from bayespelvis.plots.bayes import (
     plot_corner,
@@ -184,7 +185,7 @@ def summary_paragraph(run: RunData, modal: ModalPosterior | None) -> str:
         f"min bulk ESS {min(_col(rows, 'ess_bulk')):.0f}, min tail ESS {min(_col(rows, 'ess_tail')):.0f}).",
         f"Noise model '{run.attrs.get('noise_model')}'"
         + (
-            f", g = {float(run.attrs['noise_g']):.3e} m/N"
+            f", g = {float(run.attrs['noise_g']):.3e} {KIND_UNITS[str(run.attrs.get('noise_kind', 'receptance'))]}"
             if np.isfinite(float(run.attrs.get("noise_g", np.nan)))
             else ""
         )

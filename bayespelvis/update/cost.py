@@ -19,6 +19,11 @@ all 20 (Section 3.3.1). Bounds keep the model physical: masses, stiffnesses
 and damping coefficients within ``[1e-2, 1e2]`` times nominal, ``f_k, f_c`` in
 ``[0, 10]``.
 
+When the model file's ``noise_kind`` is not receptance (noise of one amplitude in, e.g., accelerances),
+every line's residual is weighted by ``w_k = s_min / s_k = (omega_k / omega_max)^p``
+(:func:`~bayespelvis.frf.data.noise_line_scale`): Eq. 6 taken on the FRFs of that kind, divided by
+``omega_max^p`` so that ``J`` stays in (m/N)^2 and equals the receptance cost at the highest line.
+
 The analytic Jacobian comes from :class:`~bayespelvis.update.kernel.FRFKernel`
 (the forward model's FRF derivatives on the data's grid); the FRF is cached so
 that ``least_squares``' separate calls of ``fun`` and ``jac`` at one point
@@ -33,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import DataError, ParameterError
-from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.data import FRFData, noise_line_scale
 from bayespelvis.frf.grids import FrequencyGrid
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.model.scales import RELATIVE_KINDS, parameter_scale
@@ -146,10 +151,10 @@ class UpdateCost:
     fixed : (n_param,) array_like, optional
         Full vector (SI) giving the parameters that are not free (default: the
         model's nominal values).
-    weights : (float, float)
-        ``(a, b)`` of Eq. 6 (default ``(1, 10)``).
+    weights : (float, float), optional
+        ``(a, b)`` of Eq. 6 (default: the model file's ``cost_weights``; the paper's files ``(1, 10)``).
     residual_scale : float, optional, m/N
-        ``s_r`` (default ``max |alpha_meas|``).
+        ``s_r`` (default ``max_k w_k |alpha_meas|``, the line weights of the model's noise kind).
     relative_bounds : (float, float)
         Bounds of masses, stiffnesses, damping and frequencies as multiples of nominal.
     factor_bounds : (float, float)
@@ -170,7 +175,7 @@ class UpdateCost:
         data: FRFData,
         version: str | Sequence[str] | None = None,
         fixed: ArrayLike | None = None,
-        weights: tuple[float, float] = PAPER_WEIGHTS,
+        weights: tuple[float, float] | None = None,
         residual_scale: float | None = None,
         relative_bounds: tuple[float, float] = DEFAULT_RELATIVE_BOUNDS,
         factor_bounds: tuple[float, float] = DEFAULT_FACTOR_BOUNDS,
@@ -185,7 +190,7 @@ class UpdateCost:
             raise DataError(
                 f"FRF {bad} is labelled {data.labels[bad]!r}, the model's output {bad} is {model_labels[bad]!r}"
             )
-        a, b = (float(v) for v in weights)
+        a, b = (float(v) for v in (model.spec.cost_weights if weights is None else weights))
         if not (np.isfinite(a) and np.isfinite(b) and a >= 0 and b >= 0 and a + b > 0):
             raise ParameterError(f"weights (a, b) must be finite, >= 0 and not both 0, got {weights}")
         space = model.parameters
@@ -212,13 +217,22 @@ class UpdateCost:
         self.lower = np.array([b[2] for b in boxes])
         self.upper = np.array([b[3] for b in boxes])
         self.kernel: FRFKernel | GeneralKernel = frf_kernel(model, data.omega, self.names)
+        scale = noise_line_scale(model.spec.noise_kind, data.omega)
+        #: line weight w_k of each residual component (n_residuals,), None when all are 1 (receptance noise)
+        self._rows: NDArray[np.float64] | None = None
+        #: receptance amplitude, in this cost, of unit noise of the model's noise kind (1 for receptance noise)
+        self.noise_unit = 1.0
+        if scale is not None:
+            self.noise_unit = float(scale.min())
+            self._rows = np.tile(self.noise_unit / scale, 2 * data.n_out)
         h = data.H
-        self.residual_scale = float(np.abs(h).max()) if residual_scale is None else float(residual_scale)
+        weighted = np.abs(h) if self._rows is None else np.abs(h) * self._rows[: h.size].reshape(h.shape)
+        self.residual_scale = float(weighted.max()) if residual_scale is None else float(residual_scale)
         if not (np.isfinite(self.residual_scale) and self.residual_scale > 0):
             raise ParameterError(f"residual_scale must be a positive number, got {residual_scale}")
         sw = np.sqrt(np.array([a, b])) / self.residual_scale
         self._sw = sw
-        self._target = np.concatenate([sw[0] * h.real.ravel(), sw[1] * h.imag.ravel()])
+        self._target = self._weighted(h)
         self._jscale = np.empty((2, 1, self.names.__len__()))
         self._jscale[0, 0] = sw[0] * self.scale
         self._jscale[1, 0] = sw[1] * self.scale
@@ -283,7 +297,7 @@ class UpdateCost:
             return self._cache_r.copy()
         h = self.kernel.frf(self.theta(xv))
         self.n_evaluations += 1
-        r = np.concatenate([self._sw[0] * h.real.ravel(), self._sw[1] * h.imag.ravel()])
+        r = self._weighted(h)
         r -= self._target
         self._cache_x, self._cache_r = xv.copy(), r
         return r.copy()
@@ -316,13 +330,23 @@ class UpdateCost:
             self._dh = np.empty((self.data.n_out, self.data.frequency_hz.size, n), dtype=complex)
         h, dh = self.kernel.frf_jacobian_ofp(self.theta(xv), out=self._dh)
         self.n_jacobians += 1
-        r = np.concatenate([self._sw[0] * h.real.ravel(), self._sw[1] * h.imag.ravel()])
+        r = self._weighted(h)
         r -= self._target
         self._cache_x, self._cache_r = xv.copy(), r
-        jac = (np.empty((self.n_residuals, n)) if out is None else out).reshape(2, -1, n)
-        np.multiply(dh.real.reshape(-1, n), self._jscale[0], out=jac[0])
-        np.multiply(dh.imag.reshape(-1, n), self._jscale[1], out=jac[1])
-        return r.copy(), jac.reshape(-1, n)
+        jac = np.empty((self.n_residuals, n)) if out is None else out
+        parts = jac.reshape(2, -1, n)
+        np.multiply(dh.real.reshape(-1, n), self._jscale[0], out=parts[0])
+        np.multiply(dh.imag.reshape(-1, n), self._jscale[1], out=parts[1])
+        if self._rows is not None:
+            jac *= self._rows[:, None]
+        return r.copy(), jac
+
+    def _weighted(self, h: NDArray[np.complex128]) -> NDArray[np.float64]:
+        """``[sqrt(a) Re, sqrt(b) Im] / s_r`` of FRFs (n_out, n_freq), times the line weights, flattened."""
+        r = np.concatenate([self._sw[0] * h.real.ravel(), self._sw[1] * h.imag.ravel()])
+        if self._rows is not None:
+            r *= self._rows
+        return r
 
     def cost(self, x: ArrayLike) -> float:
         """Eq. 6, ``J`` in (m/N)^2, at dimensionless ``x``."""

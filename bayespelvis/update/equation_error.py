@@ -569,10 +569,10 @@ def _refine(
 # --------------------------------------------------------------------------- the two passes
 
 
-def _noise_amplitude(data: FRFData, noise_g: float | str | None) -> float:
+def _noise_amplitude(model: PelvisModel, data: FRFData, noise_g: float | str | None) -> float:
     """The Eq. 8 ``g`` of the bias compensation (0: none), m/N."""
     if noise_g == "data":
-        g = data.noise_g
+        g = data.noise_g if model.spec.noise_kind == "receptance" else None
     elif noise_g is None or isinstance(noise_g, (int, float)):
         g = None if noise_g is None else float(noise_g)
     else:
@@ -696,7 +696,8 @@ def equation_error_estimate(
         linear least squares is solved when the unbounded solution leaves them.
     noise_g : float, "data" or None, m/N
         Eq. 8 noise amplitude for the bias compensation of the normal equations
-        (``"data"``: the data's ``noise_g``; None: no compensation).
+        (``"data"``: the data's ``noise_g``, none when the model file's ``noise_kind`` is not receptance:
+        the compensation assumes one amplitude in the receptances; None: no compensation).
     reference : (n_param,) array_like, optional
         Whiten with this model instead of the pass-1 estimate (pass 1 is skipped):
         repeated with the latest optimum, this is the iterative equation error.
@@ -713,7 +714,7 @@ def equation_error_estimate(
         If an option is invalid.
     """
     _check_options(model, data, passes, reference, grid_points)
-    g = _noise_amplitude(data, noise_g)
+    g = _noise_amplitude(model, data, noise_g)
     space = model.parameters
     names = version_parameters(model, version)
     split = _split_parameters(model, names, relative_bounds, profile_bounds or {})

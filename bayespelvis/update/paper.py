@@ -37,7 +37,7 @@ from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.frf.grids import SCREENING_GRID, FrequencyGrid
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.update.cost import PAPER_WEIGHTS, UpdateCost, on_grid, version_label, version_parameters
+from bayespelvis.update.cost import UpdateCost, on_grid, version_label, version_parameters
 from bayespelvis.update.local import PAPER_COST_TOL, local_fit
 from bayespelvis.update.result import Optimum, Trial, UpdateResult
 from bayespelvis.update.search import finish, noise_floor
@@ -103,7 +103,7 @@ def paper_procedure(
     max_nfev: int = 400,
     step: float = 0.01,
     rng: np.random.Generator | None = None,
-    weights: tuple[float, float] = PAPER_WEIGHTS,
+    weights: tuple[float, float] | None = None,
 ) -> UpdateResult:
     """Random multistart with a screening fit and an acceptance test (Section 3.3.2).
 
@@ -137,7 +137,8 @@ def paper_procedure(
     step : float
         First trust-region radius of every fit (dimensionless, :func:`~bayespelvis.update.local.local_fit`).
     rng : numpy.random.Generator, optional
-    weights : (float, float)
+    weights : (float, float), optional
+        ``(a, b)`` of Eq. 6 (default: the model file's ``cost_weights``, the paper's ``(1, 10)``).
 
     Returns
     -------

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import FRFData
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.update.cost import PAPER_WEIGHTS, UpdateCost, version_label
+from bayespelvis.update.cost import UpdateCost, version_label
 from bayespelvis.update.equation_error import equation_error_applicable, equation_error_estimate, search_range
 from bayespelvis.update.local import LocalFit, local_fit
 from bayespelvis.update.result import Optimum, Trial, UpdateResult
@@ -76,8 +76,10 @@ def latin_hypercube(n: int, lower: ArrayLike, upper: ArrayLike, rng: np.random.G
 
 
 def noise_floor(cost: UpdateCost) -> float | None:
-    """Expected Eq. 6 of the true parameters under Eq. 8 noise, ``n_out n_freq (a + b) g^2 / 2`` ((m/N)^2).
+    """Expected Eq. 6 of the true parameters under Eq. 8 noise, ``n_out n_freq (a + b) (g u)^2 / 2`` ((m/N)^2).
 
+    ``u`` is :attr:`UpdateCost.noise_unit` (1 for noise of one amplitude in the receptances; for another noise
+    kind, the receptance amplitude of unit noise at the highest line, where the cost's line weights are 1).
     ``None`` if the data do not carry their noise amplitude ``noise_g``.
 
     Parameters
@@ -88,7 +90,8 @@ def noise_floor(cost: UpdateCost) -> float | None:
     if g is None:
         return None
     a, b = cost.weights
-    return float(cost.data.H.size * (a + b) * g * g / 2.0)
+    gu = g * cost.noise_unit
+    return float(cost.data.H.size * (a + b) * gu * gu / 2.0)
 
 
 def cluster_optima(fits: Sequence[tuple[int, LocalFit]], tol: float) -> tuple[Optimum, ...]:
@@ -236,7 +239,7 @@ def global_search(
     rng: np.random.Generator | None = None,
     max_nfev: int = 400,
     cluster_tol: float = 1e-3,
-    weights: tuple[float, float] = PAPER_WEIGHTS,
+    weights: tuple[float, float] | None = None,
     refine: int = 4,
 ) -> UpdateResult:
     """Global minimum of Eq. 6 and the distinct local optima around it.
@@ -267,8 +270,8 @@ def global_search(
         Budget of each local fit.
     cluster_tol : float
         End points closer than this (dimensionless, infinity norm) are one optimum.
-    weights : (float, float)
-        ``(a, b)`` of Eq. 6.
+    weights : (float, float), optional
+        ``(a, b)`` of Eq. 6 (default: the model file's ``cost_weights``).
     refine : int
         At most this many iterations of the equation error whitened with the latest
         optimum (one full fit each), made while the previous one lowered the cost by

@@ -41,7 +41,7 @@ from bayespelvis.diagnose.select import (
     with_importance,
 )
 from bayespelvis.errors import BayespelvisError, DataError
-from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.data import KIND_UNITS, FRFData, noise_line_scale
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
@@ -180,6 +180,7 @@ class Diagnosis:
             },
             "noise_g": self.g,
             "noise_g_source": self.g_source,
+            "noise_g_unit": KIND_UNITS[self.final.model.spec.noise_kind],  # g is constant in FRFs of this kind
             "lines": self.lines,
             "alpha": first.detection.alpha,
             "modes": self.modes,
@@ -214,18 +215,21 @@ def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tup
     used = np.isin(data.frequency_hz, select_lines(data, settings.max_lines, model.spec.lines.band).frequency_hz)
     rest = ~used if np.count_nonzero(~used) >= _MIN_NOISE_LINES else np.ones_like(used)
     rng = np.random.default_rng(settings.seed)
-    cons = consistency_test(model.output_map[rows], data.H, data.noise_g, rng, n_boot=300)
+    scale = noise_line_scale(model.spec.noise_kind, data.omega)
+    h = data.H if scale is None else data.H / scale  # per line: noise of one amplitude g (the model's noise kind)
+    cons = consistency_test(model.output_map[rows], h, data.noise_g, rng, n_boot=300)
     if data.noise_g is not None:
         return cons, float(data.noise_g), "file", 0.0
-    est = consistency_test(model.output_map[rows], data.H[:, rest], None, rng) if not rest.all() else cons
+    est = consistency_test(model.output_map[rows], h[:, rest], None, rng) if not rest.all() else cons
     if not est.available:
         raise DataError(
             "the recording carries no noise amplitude (UFF ID line 'g=') and its outputs do not over-determine the"
             " model's dofs, so the noise cannot be estimated without the misfit; give the file's g"
         )
-    if not est.g_estimate > _NOISE_FREE * float(np.abs(data.H).max()):
+    if not est.g_estimate > _NOISE_FREE * float(np.abs(h).max()):
         raise DataError(
-            f"the recording is noise-free to the file's precision (noise estimated {est.g_estimate:.3g} m/N from the"
+            f"the recording is noise-free to the file's precision (noise estimated {est.g_estimate:.3g}"
+            f" {KIND_UNITS[model.spec.noise_kind]} from the"
             " combinations no structure can excite): a misfit cannot be told from noise; give the file's g="
         )
     g2_sd = est.g2_relative_sd if not rest.all() else 0.0

@@ -17,6 +17,7 @@ import numpy as np
 
 from bayespelvis._format import format_sd, format_with_sd
 from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit
+from bayespelvis.frf.data import KIND_UNITS
 from bayespelvis.io.files import save_figure, write_text
 from bayespelvis.workflows.diagnose import Diagnosis
 
@@ -163,8 +164,13 @@ def _consistency_section(result: Diagnosis) -> str:
         f"<p>Per line, {c.n_null} combinations of the outputs lie in the left null space of the output map: "
         "no mass, stiffness or damping can excite them, so they hold noise only when the measurement chain is "
         "what the model says (structural physics left out stays invisible here). "
-        f"{_e(test)}. Noise amplitude from them: g = {_g(c.g_estimate, '.4e')} m/N{share}.</p>"
+        f"{_e(test)}. Noise amplitude from them: g = {_g(c.g_estimate, '.4e')} {_e(_g_unit(result))}{share}.</p>"
     )
+
+
+def _g_unit(result: Diagnosis) -> str:
+    """Unit of the noise amplitude g: that of the model file's ``noise_kind`` (m/N for receptance noise)."""
+    return KIND_UNITS[result.final.model.spec.noise_kind]
 
 
 def _candidate_table(result: Diagnosis) -> str:
@@ -355,7 +361,8 @@ def write_diagnosis_report(result: Diagnosis, out: str | Path) -> Path:
         body.append("<img src='modes.png' alt='modes'>")
     body += [
         "<h2>Noise and data</h2>",
-        f"<p>Eq. 8 noise amplitude g = {result.g:.4e} m/N, from {_e(_G_SOURCES.get(result.g_source, result.g_source))} "
+        f"<p>Eq. 8 noise amplitude g = {result.g:.4e} {_e(_g_unit(result))}, from "
+        f"{_e(_G_SOURCES.get(result.g_source, result.g_source))} "
         "(never from the misfit, which would hide the misfit). Lines used: "
         f"{_e(_lines_text(result))}.</p>",
     ]

@@ -7,7 +7,10 @@ tested with a roving hammer; noise of Eq. 8 at 2e-4 of the largest receptance. F
   beam family offers as an effective rotary inertia (``rotary_inertia``);
 - the Timoshenko model without the sensor: the concealed effect is the accelerometer's mass (``sensor_mass``).
 
-After the accepted fix the first 6 natural frequencies are within 0.1 % of the truth's.
+Before the fix the misfit is well above the noise; with the Euler-Bernoulli model the frequencies are off too,
+while the concealed sensor mass leaves them within 0.03 %: at the free end it lowers every mode by about
+``2 m / (rho_A L)`` (0.3 %), which a 0.6 % heavier ``rho_A`` reproduces. After the accepted fix the first 6
+natural frequencies are within 0.1 % of the truth's.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from test_beam import _param, beam_raw, build
 
 FIXED_FREQUENCY_RTOL = 1e-3  # the issue's check: frequencies after the fix within 0.1 % of the truth
 NOISE_FACTOR = 2e-4
+MISFIT_BEFORE = 1.5  # chi^2/dof of the baseline fit at least (measured: 2.02 without the sensor mass)
 
 
 def _raw(timoshenko: bool, sensor: bool) -> dict[str, Any]:
@@ -56,16 +60,7 @@ def _frequencies(model: PelvisModel, theta: np.ndarray) -> np.ndarray:
     ("timoshenko_fit", "sensor_fit", "expected"),
     [
         (False, True, "rotary_inertia"),
-        pytest.param(
-            True,
-            False,
-            "sensor_mass",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="measured 2026-12-16 (first complete run, 281 s): verdict 'unexplained', not 'sensor_mass' "
-                "(issue 14 open; before, the run was killed by a 15 GiB direct-solve batch in the evidence check)",
-            ),
-        ),
+        (True, False, "sensor_mass"),
     ],
 )
 def test_diagnose_names_the_concealed_beam_physics(timoshenko_fit: bool, sensor_fit: bool, expected: str) -> None:
@@ -80,5 +75,7 @@ def test_diagnose_names_the_concealed_beam_physics(timoshenko_fit: bool, sensor_
     first = _frequencies(d.rounds[0].baseline.model, d.rounds[0].baseline.theta)
     fixed = _frequencies(d.final.model, d.final.theta)
     f_true = _frequencies(truth, theta)
-    assert np.abs(first / f_true - 1).max() > 2 * FIXED_FREQUENCY_RTOL  # the concealed effect shows before
+    assert d.rounds[0].baseline.chi2_per_dof() > MISFIT_BEFORE  # the concealed effect shows before, in the misfit
+    if sensor_fit:  # and in the frequencies; a mass at the free end lowers every mode alike, as a heavier rho_A does
+        assert np.abs(first / f_true - 1).max() > 2 * FIXED_FREQUENCY_RTOL
     np.testing.assert_allclose(fixed, f_true, rtol=FIXED_FREQUENCY_RTOL)

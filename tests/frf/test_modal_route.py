@@ -291,10 +291,11 @@ def test_general_path_is_guarded_too(model):
 
 
 # tolerances of the beam's modal route against a refined direct solve, fraction of the peak receptance (measured
-# 3.6e-7 on 20-1000 Hz and 5.5e-6 at 1 Hz, beside the 0.5 Hz suspension modes: the eigenvalues' absolute error
-# eps * lambda_max, lambda_max 2e11 times the first rigid-body lambda)
+# 3.6e-7 on 20-1000 Hz; at 1 Hz, beside the 0.5 Hz suspension modes, 5.5e-6 with the accelerometer at p1 and
+# 4.8e-5 with it at the far end, where the rigid-body translation and rotation nearly cancel in the transfer FRFs:
+# the eigenvalues' absolute error eps * lambda_max, lambda_max 2e11 times the first rigid-body lambda)
 BEAM_BAND_RTOL = 2e-6
-BEAM_LOW_RTOL = 3e-5
+BEAM_LOW_RTOL = 1e-4
 
 
 def _refined_direct(model, theta, omega):

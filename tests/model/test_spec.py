@@ -90,6 +90,30 @@ def test_the_line_rule_of_each_family_and_of_a_file():
     assert parse_model(_set(_raw(), "model.lines", "updating")).lines.updating
 
 
+def test_the_noise_kind_of_a_file_and_its_default():
+    """``[model] noise_kind``: Eq. 8's receptance unless the file says otherwise; the model layer's list is the
+    FRF layer's kinds."""
+    from bayespelvis.frf.data import KIND_POWER
+    from bayespelvis.model.spec import NOISE_KINDS
+
+    assert load_model(default_model_path()).noise_kind == "receptance"
+    assert load_model("beam-freefree.toml").noise_kind == "accelerance"
+    assert parse_model(_set(_raw(), "model.noise_kind", "mobility")).noise_kind == "mobility"
+    assert set(NOISE_KINDS) == set(KIND_POWER)
+
+
+def test_the_cost_weights_of_a_file_and_their_default():
+    """``[model] cost_weights``: the paper's files say Eq. 6's (1, 10); without the key least squares (1, 1)."""
+    from bayespelvis.update.cost import PAPER_WEIGHTS
+
+    assert load_model(default_model_path()).cost_weights == PAPER_WEIGHTS
+    assert load_model("pelvis-sensors.toml").cost_weights == PAPER_WEIGHTS  # extends pelvis.toml
+    assert load_model("beam-freefree.toml").cost_weights == (1.0, 1.0)
+    raw = _raw()
+    raw["model"].pop("cost_weights")
+    assert parse_model(raw).cost_weights == (1.0, 1.0)
+
+
 def test_mirror_flips_x_only():
     assert_allclose(mirror([1.0, 2.0, 3.0]), [-1.0, 2.0, 3.0])
 
@@ -230,6 +254,20 @@ BROKEN = [
         {"band": [0.0, 9.0], "stride": 2},
         r"model\.lines\.stride: unknown key, expected one of \['band', 'max_lines'\]",
     ),
+    (
+        "model.noise_kind",
+        "displacement",
+        r"model\.noise_kind: expected one of \['receptance', 'mobility', 'accelerance'\], got 'displacement'",
+    ),
+    ("model.noise_kind", 2, r"model\.noise_kind: expected one of .*, got 2"),
+    ("model.cost_weights", [1.0], r"model\.cost_weights: expected \[A, B\] \(the real and imaginary parts' weights\)"),
+    ("model.cost_weights", [1.0, "x"], r"model\.cost_weights\[1\]: expected a number, got 'x'"),
+    (
+        "model.cost_weights",
+        [-1.0, 1.0],
+        r"model\.cost_weights: must be finite, >= 0 and not both 0, got \[-1\.0, 1\.0\]",
+    ),
+    ("model.cost_weights", [0.0, 0.0], r"model\.cost_weights: must be finite, >= 0 and not both 0"),
 ]
 
 

@@ -13,7 +13,9 @@ A family is a module with four functions:
 
 and optionally ``candidates(model) -> list of dict``: the family's own candidate physics for
 ``diagnose`` (model-file fragments, e.g. the beam's rotary inertia), see
-:func:`bayespelvis.diagnose.candidates.library`.
+:func:`bayespelvis.diagnose.candidates.library`, and ``structure_mass(model) -> float``: the
+structure's mass at the nominal parameters (kg), which scales the prior of the ``sensor_mass``
+candidate (:func:`bayespelvis.diagnose.candidates.sensor_mass_upper`).
 
 The terms and output laws of the file (:mod:`bayespelvis.model.terms`,
 :mod:`bayespelvis.model.outputs`) are the same for every family.

@@ -93,6 +93,7 @@ __all__ = [
     "check_parameters",
     "parameters",
     "parse_geometry",
+    "structure_mass",
 ]
 
 #: Section property -> the kind its parameter must have (:data:`bayespelvis.model.spec.UNIT_KINDS`).
@@ -642,6 +643,26 @@ def nodes(spec: ModelSpec) -> NDArray[np.float64]:
 
 
 # --------------------------------------------------------------------------- candidate physics for diagnose
+
+
+def structure_mass(model: Any) -> float:
+    """The beam's mass (kg) at the nominal parameters: ``sum rho_A (section length)`` (terms not included).
+
+    Scales the prior of diagnose's ``sensor_mass`` candidate
+    (:func:`bayespelvis.diagnose.candidates.sensor_mass_upper`).
+
+    Parameters
+    ----------
+    model : PelvisModel
+        A model of the beam family.
+
+    Returns
+    -------
+    float
+    """
+    g: BeamGeometry = model.spec.geometry
+    space = model.parameters
+    return float(sum(space.nominal[space.index(s.names["mass_per_length"])] * (s.end - s.start) for s in g.sections))
 
 
 def candidates(model: Any) -> list[dict[str, Any]]:

@@ -44,6 +44,7 @@ __all__ = [
     "check_parameters",
     "parameters",
     "parse_geometry",
+    "structure_mass",
 ]
 
 #: Springs 1-5 of Fig. 3 (left ilium to sacrum, mirrored on the right), with the
@@ -390,3 +391,10 @@ def assemble(spec: ModelSpec) -> Structure:
         point_names=named,
         measurement_points=tuple(n for n in named if n != "drive"),
     )
+
+
+def structure_mass(model: Any) -> float:
+    """The three bones' mass (kg) at the nominal parameters: the family's ``structure_mass``
+    (:mod:`bayespelvis.model.families`; the pelvis's sensor-mass prior stays 0-20 g, 1 % of it is 16 g)."""
+    space = model.parameters
+    return float(sum(space.nominal[space.index(n)] for n in _MASSES))
