@@ -53,6 +53,13 @@ class Evidence:
     n_evaluations: int
 
 
+def _at(theta: NDArray[np.float64], bound: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Where ``theta`` sits on a finite ``bound`` (to 1e-9 of its size); an infinite bound is never reached."""
+    finite = np.isfinite(bound)
+    b = np.where(finite, bound, 0.0)
+    return np.asarray(finite & (np.abs(theta - b) <= 1e-9 * np.maximum(1.0, np.abs(b))))
+
+
 def laplace_log_evidence(posterior: Posterior, map_result: MapResult) -> Evidence:
     """Laplace approximation at the MAP (module docstring), in physical units."""
     assert posterior.prior is not None
@@ -62,9 +69,7 @@ def laplace_log_evidence(posterior: Posterior, map_result: MapResult) -> Evidenc
         raise ParameterError("Laplace covariance is not positive definite")
     logdet += 2 * np.sum(np.log(posterior.scale))  # x = theta / scale
     lo, hi = posterior.prior.lower, posterior.prior.upper
-    at_bound = np.isclose(map_result.theta, lo, rtol=0, atol=1e-9 * np.maximum(1.0, np.abs(lo))) | np.isclose(
-        map_result.theta, hi, rtol=0, atol=1e-9 * np.maximum(1.0, np.abs(hi))
-    )
+    at_bound = _at(map_result.theta, lo) | _at(map_result.theta, hi)
     log_z = map_result.log_prob + 0.5 * d * np.log(2 * np.pi) + 0.5 * logdet - np.log(2.0) * np.sum(at_bound)
     return Evidence(float(log_z), 0.0, "laplace", float(np.sum(at_bound)), 0)
 

@@ -444,7 +444,8 @@ def _data_fingerprint(posterior: Posterior) -> str:
         h.update(np.ascontiguousarray(part).tobytes())
     assert posterior.prior is not None
     h.update(np.ascontiguousarray([posterior.prior.lower, posterior.prior.upper]).tobytes())
-    h.update(f"{lik.noise} {lik.g!r} {lik.model.spec.name} {lik.model.spec.noise_kind}".encode())
+    kind = lik.model.spec.noise_kind
+    h.update(f"{lik.noise} {lik.g!r} {lik.model.spec.name}{'' if kind == 'receptance' else ' ' + kind}".encode())
     return h.hexdigest()
 
 

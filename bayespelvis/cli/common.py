@@ -266,6 +266,8 @@ def add_specimen_options(parser: argparse.ArgumentParser) -> None:
 def truth_from_args(args: argparse.Namespace, model: PelvisModel, case: Any) -> tuple[Any, dict[str, Any]]:
     """The true parameter vector of synthetic data: the case on a specimen (or the nominal), with ``--set``.
 
+    ``case`` None: no case of Table 2 (a model without the paper's factors): the specimen or the nominal values.
+
     Returns
     -------
     theta : (n_param,) ndarray
@@ -274,7 +276,7 @@ def truth_from_args(args: argparse.Namespace, model: PelvisModel, case: Any) -> 
     """
     from bayespelvis.model.specimens import DEFAULT_SPREAD, draw_specimen
 
-    meta: dict[str, Any] = {"case": case.number, **case.settings}
+    meta: dict[str, Any] = {} if case is None else {"case": case.number, **case.settings}
     if args.spread is not None and args.specimen is None:
         raise ParameterError("--spread needs --specimen SEED")
     if args.specimen is not None and args.specimen < 0:
@@ -284,7 +286,10 @@ def truth_from_args(args: argparse.Namespace, model: PelvisModel, case: Any) -> 
         spread = DEFAULT_SPREAD if args.spread is None else args.spread
         base = draw_specimen(model, np.random.default_rng(args.specimen), spread)
         meta.update({"specimen": args.specimen, "spread": spread})
-    theta = case.theta(model, base)
+    if case is None:
+        theta = model.parameters.nominal.copy() if base is None else base
+    else:
+        theta = case.theta(model, base)
     values = parse_assignments(args.set_values, model, "--set")
     for name, value in values.items():
         theta[model.parameters.index(name)] = value

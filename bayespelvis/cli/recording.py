@@ -152,6 +152,11 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> Recording
             + ")"
             + (f"; its g= taken as the noise amplitude of the {model.spec.noise_kind}s" if data.noise_g else "")
         )
+    elif data.noise_g and model.spec.noise_kind != "receptance":
+        notes.append(f"its g= taken as the noise amplitude of the {model.spec.noise_kind}s (the model's noise_kind)")
+    if model.spec.noise_kind != "receptance" and data.frequency_hz[0] == 0:
+        data = data.band(float(data.frequency_hz[1]), float(data.frequency_hz[-1]))
+        notes.append(f"its 0 Hz line dropped: noise of one amplitude in the {model.spec.noise_kind}s has none there")
     return RecordingCheck(data=data, kind=kind, n_lines_file=n_file, notes=notes)
 
 

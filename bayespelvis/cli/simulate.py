@@ -31,14 +31,19 @@ from bayespelvis.frf.grids import GRIDS
 from bayespelvis.frf.noise import PAPER_NOISE_FACTOR
 from bayespelvis.io.files import write_text
 from bayespelvis.io.uff import write_uff
-from bayespelvis.model.cases import get_case
+from bayespelvis.model.cases import Case, get_case
 
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
     p = sub.add_parser("simulate", help="synthesize the 28 receptances of a case (UFF 58)", description=__doc__)
-    p.add_argument("--case", type=parse_case, default=7, help="case of Table 2, 1-7 (default 7)")
+    p.add_argument(
+        "--case",
+        type=parse_case,
+        default=None,
+        help="case of Table 2, 1-7 (default 7; none for a model without the paper's factors f_k, f_c)",
+    )
     p.add_argument(
         "--grid", choices=list(GRIDS), default="modal", help="frequency grid (default modal: 0-550 Hz, 0.05 Hz)"
     )
@@ -65,7 +70,14 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.noise_factor < 1:
         raise ParameterError(f"--noise-factor {args.noise_factor}: must lie in (0, 1) (g / max|alpha|)")
     model = model_from_args(args)
-    case = get_case(args.case)
+    case: Case | None = get_case(7 if args.case is None else args.case)
+    if case is not None and not set(case.settings) <= set(model.parameters.names):
+        if args.case is not None:
+            raise ParameterError(
+                f"--case {args.case} sets {sorted(case.settings)}, which model {model.spec.name!r} does not have "
+                "(leave --case out: the model's own values, or --specimen/--set)"
+            )
+        case = None  # the paper's cases set f_k, f_c: a model without them simulates its own values
     theta, meta = truth_from_args(args, model, case)
     truth_record = {**meta, "model": model.spec.name, "truth": model.parameters.as_dict(theta)}
     meta = {k: v for k, v in meta.items() if k not in ("specimen", "spread", "set")}
@@ -79,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         noise_factor=args.noise_factor,
         meta={**meta, "seed": args.seed if args.noise else None},
     )
-    write_uff(out, data, binary=not args.ascii)
+    kind = model.spec.noise_kind  # written in the kind whose noise has the amplitude g= (the file's unit)
+    write_uff(out, data if kind == "receptance" else data.as_kind(kind), binary=not args.ascii)
     if args.record_truth:
         write_text(Path(f"{out}.truth.json"), json.dumps(truth_record, indent=1) + "\n", "truth file")
     summary = {
@@ -99,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             "" if model.spec.noise_kind == "receptance" else " of the model's noise_kind"
         )
         noise = f", Eq. 8 noise g = {data.noise_g:.3e} {unit} (seed {args.seed})" if args.noise else ", noise-free"
-        what = f"{data.n_out} receptances x {data.frequency_hz.size} lines"
-        print(f"wrote {what} (case {case.number}, grid {args.grid}{noise}) to {out}")
+        what = f"{data.n_out} {model.spec.noise_kind}s x {data.frequency_hz.size} lines"
+        which = f"case {case.number}, " if case is not None else ""
+        print(f"wrote {what} ({which}grid {args.grid}{noise}) to {out}")
     return 0

@@ -283,6 +283,10 @@ def simulate(
     if noise_reference not in NOISE_REFERENCES:
         raise ParameterError(f"noise_reference {noise_reference!r} must be one of {NOISE_REFERENCES}")
     g = get_grid(grid)
+    if noise and model.spec.noise_kind != "receptance" and g.frequency_hz[0] == 0:
+        # noise of one amplitude in another kind has no receptance amplitude at 0 Hz: that line is left out
+        g = FrequencyGrid(g.name, g.frequency_hz[1:])
+        meta = {**(meta or {}), "dropped_0_hz": True}
     h = frf(model, theta, g.omega)
     g_used = None
     if noise:
@@ -325,20 +329,29 @@ def _noisy(
 ) -> tuple[NDArray[np.complex128], float]:
     """Receptances ``h`` with Eq. 8 noise of one amplitude in FRFs of the model's ``noise_kind``, and that ``g``.
 
-    ``g = factor * max|H|`` of the FRFs of that kind on the reference lines (:func:`simulate`), 0 Hz left out.
+    ``g = factor * max|H|`` of the FRFs of that kind on the reference lines (:func:`simulate`): the recording,
+    0.05 Hz lines from 0 to the model's ``f_max_hz`` (the pelvis: the modal grid), 0 Hz left out for another kind.
     """
     kind = model.spec.noise_kind
     scale = noise_line_scale(kind, grid.omega)
-    if scale is None:  # receptance: the paper's Eq. 8
-        if g is None and reference == "recording" and grid.name != MODAL_GRID.name:
-            g = noise_scale(frf(model, theta, MODAL_GRID.omega), factor)
-        noisy = add_eq8_noise(h, rng, factor=factor, g=g)
-        return noisy.H, noisy.g
     if g is None:
-        ref = MODAL_GRID.omega if reference == "recording" and grid.name != MODAL_GRID.name else grid.omega
-        ref = ref[ref > 0]
-        g = noise_scale(frf(model, theta, ref) / noise_line_scale(kind, ref), factor)  # type: ignore[operator]
+        own = not (reference == "recording" and grid.name != MODAL_GRID.name)  # g from the grid's own lines
+        ref = grid.omega if own else _recording_omega(model)
+        ref = ref if scale is None else ref[ref > 0]
+        h_ref = h if own else frf(model, theta, ref)
+        g = noise_scale(h_ref if scale is None else h_ref / noise_line_scale(kind, ref), factor)  # type: ignore[operator]
+    if scale is None:
+        noisy = add_eq8_noise(h, rng, g=g)
+        return noisy.H, noisy.g
     return h + eq8_noise(h.shape, g, rng) * scale, float(g)
+
+
+def _recording_omega(model: PelvisModel) -> NDArray[np.float64]:
+    """Lines of the recording Eq. 8's ``max|alpha|`` refers to: 0.05 Hz apart up to ``f_max_hz`` (rad/s)."""
+    f_max = model.spec.f_max_hz
+    if f_max == MODAL_GRID.frequency_hz[-1]:
+        return MODAL_GRID.omega
+    return 2 * np.pi * np.round(np.arange(round(f_max / 0.05) + 1) * 0.05, 10)
 
 
 def _frame(x_axis: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -13,7 +13,8 @@ beyond what the file says:
     in which the measurement noise has one amplitude ``g`` over the lines,
     :data:`NOISE_KINDS`; default ``"receptance"``, the paper's Eq. 8), ``cost_weights``
     (``[a, b]`` of the updating cost's real and imaginary parts, Eq. 6; default
-    ``[1, 1]``, the Gaussian likelihood's; the paper's files say ``[1, 10]``), and optionally
+    :func:`default_cost_weights`: the paper's ``[1, 10]`` for the pelvis family, else ``[1, 1]``,
+    the Gaussian likelihood's), and optionally
     ``extends = "base.toml"``: the file adds to (and overrides) a base file, see
     :func:`load_model`.
 ``[parameters.NAME]``
@@ -67,6 +68,7 @@ __all__ = [
     "Prior",
     "VersionSpec",
     "builtin_model_path",
+    "default_cost_weights",
     "default_line_rule",
     "default_model_path",
     "extended",
@@ -260,6 +262,11 @@ def _parse_noise_kind(value: Any) -> str:
     return value
 
 
+def default_cost_weights(family: str) -> tuple[float, float]:
+    """The default ``cost_weights`` of a family: the paper's Eq. 6 ``(1, 10)`` for the pelvis, else ``(1, 1)``."""
+    return (1.0, 10.0) if family == "pelvis" else (1.0, 1.0)
+
+
 def _parse_cost_weights(value: Any) -> tuple[float, float]:
     """``[model] cost_weights``: ``[a, b]``, finite, >= 0, not both 0."""
     if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
@@ -329,7 +336,8 @@ class ModelSpec:
         The lines of a recording that fits take by default.
     cost_weights : (float, float)
         ``(a, b)`` of Eq. 6, the updating cost's weights of the residuals' real and imaginary parts (default
-        ``(1, 1)``: least squares that are the Gaussian likelihood's; the paper: ``(1, 10)``).
+        :func:`default_cost_weights`: ``(1, 10)`` for the pelvis, the paper's; else ``(1, 1)``, least squares
+        that are the Gaussian likelihood's).
     noise_kind : str
         The FRF kind in which Eq. 8 noise has one amplitude ``g`` at every line (:data:`NOISE_KINDS`; the
         paper: ``"receptance"``). An impact test's noise is nearer constant in the kind the sensor measures
@@ -544,7 +552,7 @@ def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
         default_version=default_version,
         lines=_parse_lines(model.get("lines"), family_name, f_max),
         noise_kind=_parse_noise_kind(model.get("noise_kind", "receptance")),
-        cost_weights=_parse_cost_weights(model.get("cost_weights", [1.0, 1.0])),
+        cost_weights=_parse_cost_weights(model.get("cost_weights", default_cost_weights(family_name))),
         path=path,
         reproduction=_parse_reproduction(raw.get("reproduction", {})),
         raw=copy.deepcopy(dict(raw)),

@@ -212,6 +212,8 @@ def _noise(model: PelvisModel, data: FRFData, settings: DiagnoseSettings) -> tup
     test is then slightly conservative).
     """
     rows = match_outputs(model, data, require_all=True)
+    if model.spec.noise_kind != "receptance":  # a 0 Hz line has no receptance noise amplitude of another kind
+        data = data.band(*_positive(data))
     used = np.isin(data.frequency_hz, select_lines(data, settings.max_lines, model.spec.lines.band).frequency_hz)
     rest = ~used if np.count_nonzero(~used) >= _MIN_NOISE_LINES else np.ones_like(used)
     rng = np.random.default_rng(settings.seed)
@@ -524,13 +526,21 @@ def _support(base: Baseline) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     return prior.lower, prior.upper
 
 
+def _positive(data: FRFData) -> tuple[float, float]:
+    """The band of ``data``'s lines above 0 Hz."""
+    f = data.frequency_hz
+    return float(f[f > 0][0]), float(f[-1])
+
+
 def _modes(model: PelvisModel, before: Baseline, after: Baseline, rec: FRFData, seed: int = 0) -> dict[str, Any]:
     """Per mode: the model's frequency and damping (with their SDs, :func:`_mode_sd`) before and after against
     the identified ones, with MAC."""
     from bayespelvis.identify import polymax
     from bayespelvis.identify.evaluation import Truth, compare
 
-    ident = polymax(rec)
+    # identified where the noise has one amplitude, the file's g (MAC and poles do not depend on the kind)
+    kind = model.spec.noise_kind
+    ident = polymax(rec if kind == "receptance" else rec.band(*_positive(rec)).as_kind(kind))
     out: dict[str, Any] = {"identified": int(ident.frequency_hz.size), "before": [], "after": []}
     for key, base in (("before", before), ("after", after)):
         poles, shapes = _model_modes(base)

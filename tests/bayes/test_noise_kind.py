@@ -147,12 +147,20 @@ def test_the_updating_cost_weighs_each_line_as_the_noise_kind_says(accel_model, 
 
 
 def test_the_pelvis_keeps_one_amplitude_in_the_receptances(model, truth):
-    """Without the key nothing changes: no line scale, the kernel's fused path, Eq. 6 unweighted."""
+    """Without the key nothing changes: no line scale; Eq. 6 with the paper's weights (1, 10), unweighted by line."""
     data = simulate(model, truth, GRID, noise=True, rng=np.random.default_rng(8))
     lik = FRFLikelihood(model, data, model.parameters.names)
     assert lik.line_scale is None
     assert_allclose(lik.noise_amplitude, data.noise_g)
-    cost = UpdateCost(model, data, "B", fixed=truth, weights=(1.0, 1.0))
-    assert cost.noise_unit == 1.0
+    cost = UpdateCost(model, data, "B", fixed=truth)
+    assert cost.weights == (1.0, 10.0) and cost.noise_unit == 1.0
     r = frf(model, truth, GRID.omega) - data.H
-    assert_allclose(cost.cost(cost.x_of(truth)), np.sum(np.abs(r) ** 2), rtol=1e-10)
+    assert_allclose(cost.cost(cost.x_of(truth)), np.sum(r.real**2 + 10 * r.imag**2), rtol=1e-10)
+
+
+def test_a_grid_with_0_hz_loses_that_line_under_another_noise_kind(accel_model, truth):
+    """Noise constant in accelerance has no receptance amplitude at 0 Hz: simulate leaves the line out, says so."""
+    grid = FrequencyGrid("with-dc", np.linspace(0.0, 500.0, 51))
+    data = simulate(accel_model, truth, grid, noise=True, rng=np.random.default_rng(2))
+    assert data.frequency_hz[0] == 10.0 and data.meta["dropped_0_hz"]
+    assert simulate(accel_model, truth, grid).frequency_hz[0] == 0.0  # noise-free: every line

@@ -103,7 +103,9 @@ def test_the_noise_kind_of_a_file_and_its_default():
 
 
 def test_the_cost_weights_of_a_file_and_their_default():
-    """``[model] cost_weights``: the paper's files say Eq. 6's (1, 10); without the key least squares (1, 1)."""
+    """``[model] cost_weights``: the paper's Eq. 6 (1, 10) for the pelvis, with or without the key; another
+    family's default is least squares (1, 1)."""
+    from bayespelvis.model.spec import default_cost_weights
     from bayespelvis.update.cost import PAPER_WEIGHTS
 
     assert load_model(default_model_path()).cost_weights == PAPER_WEIGHTS
@@ -111,7 +113,9 @@ def test_the_cost_weights_of_a_file_and_their_default():
     assert load_model("beam-freefree.toml").cost_weights == (1.0, 1.0)
     raw = _raw()
     raw["model"].pop("cost_weights")
-    assert parse_model(raw).cost_weights == (1.0, 1.0)
+    assert parse_model(raw).cost_weights == PAPER_WEIGHTS == default_cost_weights("pelvis")  # an old pelvis file
+    assert parse_model(_set(_raw(), "model.cost_weights", [1.0, 1.0])).cost_weights == (1.0, 1.0)
+    assert default_cost_weights("beam") == (1.0, 1.0)
 
 
 def test_mirror_flips_x_only():
