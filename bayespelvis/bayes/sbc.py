@@ -35,7 +35,7 @@ from bayespelvis.frf.grids import MODAL_GRID
 from bayespelvis.frf.noise import eq8_noise, noise_scale
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import default_model
-from bayespelvis.model.spec import load_model
+from bayespelvis.model.spec import ModelSpec, load_model
 
 __all__ = ["SBCResult", "rank_uniformity", "sbc"]
 
@@ -86,13 +86,12 @@ def rank_uniformity(ranks: NDArray[np.int_], n_ranks: int, bins: int) -> NDArray
 
 
 def _replication(
-    args: tuple[int, int, str, str, int, str | None],
+    args: tuple[int, int, str, str, int, ModelSpec],
 ) -> tuple[NDArray[np.int_], NDArray[np.float64], float, float, bool]:
-    seed, n_ranks, grid, noise, steps, model_path = args
+    seed, n_ranks, grid, noise, steps, spec = args
     from bayespelvis.model.assembly import build_model
-    from bayespelvis.model.spec import load_model
 
-    model = default_model() if model_path is None else build_model(load_model(model_path))
+    model = build_model(spec)  # the spec read once by sbc(): a file edited during the run changes nothing
     rng = np.random.default_rng(seed)
     prior = model_prior(model)
     truth = prior.sample(rng, 1)[0]
@@ -132,19 +131,19 @@ def sbc(
         raise ParameterError(f"noise {noise!r} must be 'gaussian' or 'eq8'")
     if n_replications < 1:
         raise ParameterError(f"n_replications must be >= 1, got {n_replications}")
-    if model_path is not None and (kind := load_model(model_path).noise_kind) != "receptance":
-        raise ParameterError(f"SBC simulates Eq. 8 noise in the receptances; {model_path} declares noise_kind {kind!r}")
+    spec = default_model().spec if model_path is None else load_model(model_path)
+    if spec.noise_kind != "receptance":
+        raise ParameterError(f"SBC simulates Eq. 8 noise in the receptances; {model_path} declares {spec.noise_kind!r}")
     seeds = [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n_replications)]
-    jobs = [(s, n_ranks, grid, noise, steps, model_path) for s in seeds]
+    jobs = [(s, n_ranks, grid, noise, steps, spec) for s in seeds]
     if n_workers > 1:
         with ProcessPoolExecutor(max_workers=n_workers) as pool:
             out = list(pool.map(_replication, jobs))
     else:
         out = [_replication(j) for j in jobs]
     ranks = np.array([o[0] for o in out])
-    names = default_model().parameters.names if model_path is None else None
     return SBCResult(
-        names=tuple(names) if names is not None else tuple(f"p{i}" for i in range(ranks.shape[1])),
+        names=tuple(p.name for p in spec.parameters),
         ranks=ranks,
         truths=np.array([o[1] for o in out]),
         max_rhat=np.array([o[2] for o in out]),
