@@ -362,6 +362,11 @@ class UpdateCost:
             raise ParameterError(f"parameter {bad!r} is not free in this cost and differs from its fixed value")
         return self.cost(self.x_of(t))
 
+    @property
+    def data_cost(self) -> float:
+        """Eq. 6 of a model that predicts 0, ``J(H = 0)``: the data's own weighted energy, (m/N)^2."""
+        return self.cost_of_residuals(self._target)
+
     def cost_of_residuals(self, r: ArrayLike) -> float:
         """Eq. 6 from a residual vector of this cost."""
         rv = np.asarray(r, dtype=float)

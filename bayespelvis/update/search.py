@@ -309,7 +309,7 @@ def global_search(
         f = local_fit(cost, x0, max_nfev=max_nfev)
         trials.append(Trial(0, "equation-error", x0, None, None, f))
         fits.append((0, f))
-        zero = _NUMERICAL_ZERO * float(np.sum(cost.weights[0] * data.H.real**2 + cost.weights[1] * data.H.imag**2))
+        zero = _NUMERICAL_ZERO * cost.data_cost
         best_ee = f
         for _ in range(refine):
             if best_ee.cost <= zero:

@@ -125,6 +125,7 @@ def test_the_updating_cost_weighs_each_line_as_the_noise_kind_says(accel_model, 
     w4 = (GRID.omega / GRID.omega.max()) ** 4
     r = frf(accel_model, cost.theta(x), GRID.omega) - noisy.H
     assert_allclose(cost.cost(x), np.sum(w4 * np.abs(r) ** 2), rtol=1e-10)
+    assert_allclose(cost.data_cost, np.sum(w4 * np.abs(noisy.H) ** 2), rtol=1e-12)  # a model predicting 0
     _, jac = cost.residuals_jacobian(x)
     fd = np.empty_like(jac)
     for i in range(x.size):
