@@ -39,11 +39,13 @@ from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.spec import ModelSpec, extended, load_model, merge_raw
 from bayespelvis.update.search import fit
-from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose
+from bayespelvis.workflows.diagnose import DiagnoseSettings, Diagnosis, diagnose
 
 MODEL = Path(__file__).parents[1] / "models" / "beam-freefree.toml"
 PEER_HZ = [51.52, 142.18, 278.66, 460.40, 687.17, 958.53]  # sdypy-EMA LSCF (tests/data/realdata/README.md)
-FREE_FREE_BL = np.array([4.730040745, 7.853204624, 10.99560784, 14.13716549, 17.27875966, 20.42035225])
+#: Roots of ``cosh b cos b = 1``: free-free modes 1-8 (``beta_n L``).
+FREE_FREE_BL = np.array([4.730040745, 7.853204624, 10.99560784, 14.13716549, 17.27875966, 20.42035225, 23.56194490,
+                         26.70353756])  # fmt: skip
 BAND_HZ = (20.0, 1000.0)
 
 
@@ -193,6 +195,22 @@ def evidence_table(models: dict[str, PelvisModel], rec: FRFData, f_id: np.ndarra
     return out
 
 
+def diagnose_step(model: PelvisModel, rec: FRFData, n_boot: int, report: dict[str, Any]) -> Diagnosis:
+    """``diagnose`` of the plain model (``identify`` off), printed and put in ``report["diagnose"]``."""
+    t0 = time.perf_counter()
+    d = diagnose(model, rec, DiagnoseSettings(n_boot=n_boot, identify=False), progress=print)
+    report["diagnose"] = d.to_json()
+    report["diagnose"]["seconds"] = time.perf_counter() - t0
+    report["diagnose"]["final_parameters"] = dict(
+        zip(d.final.model.parameters.names, d.final.theta.tolist(), strict=True)
+    )
+    print("\nverdict:", d.verdict, "found:", d.found, f"({report['diagnose']['seconds']:.0f} s)")
+    for c in report["diagnose"]["candidates"]:
+        print(f"  {c['name']:>24}: score p = {c['score_p_value']:.3g}, log B = {c['log_bayes_factor']}, {c['where']}")
+    print("chi2/dof:", report["diagnose"]["improvement"])
+    return d
+
+
 def run(out: Path, n_boot: int) -> dict[str, Any]:
     """Steps 1-5 of the module docstring; returns the JSON report."""
     report: dict[str, Any] = {}
@@ -208,19 +226,9 @@ def run(out: Path, n_boot: int) -> dict[str, Any]:
     rec = data.as_kind("receptance").band(*BAND_HZ)
     models = candidate_models(spec)
     report["models"] = evidence_table(models, rec, f_id)
-    t0 = time.perf_counter()
     model = models["Euler-Bernoulli"]
-    d = diagnose(model, rec, DiagnoseSettings(n_boot=n_boot, identify=False), progress=print)
-    report["diagnose"] = d.to_json()
-    report["diagnose"]["seconds"] = time.perf_counter() - t0
-    report["diagnose"]["final_parameters"] = dict(
-        zip(d.final.model.parameters.names, d.final.theta.tolist(), strict=True)
-    )
+    d = diagnose_step(model, rec, n_boot, report)
     report["after"] = _table(f"after diagnose ({d.verdict})", natural_frequencies(d.final.model, d.final.theta), f_id)
-    print("\nverdict:", d.verdict, "found:", d.found)
-    for c in report["diagnose"]["candidates"]:
-        print(f"  {c['name']:>24}: score p = {c['score_p_value']:.3g}, log B = {c['log_bayes_factor']}, {c['where']}")
-    print("chi2/dof:", report["diagnose"]["improvement"])
     return report
 
 

@@ -23,7 +23,6 @@ import argparse
 import copy
 import json
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -33,14 +32,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from beam_import import noise_from_roughness, ruler_to_uff
 from beam_realdata import ADDED as FREE_FREE_ADDED
-from beam_realdata import evidence_table
+from beam_realdata import FREE_FREE_BL, diagnose_step, evidence_table, free_free_shape
 
 from bayespelvis.frf.data import FRFData
 from bayespelvis.identify import polymax
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.spec import ModelSpec, extended, load_model
-from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose
 
 MODEL = Path(__file__).parents[1] / "models" / "beam-ruler.toml"
 #: The peer's peaks that are bending modes in z (tests/data/realdata/README.md; 551 Hz, torsion, and 825 Hz left out).
@@ -48,20 +46,8 @@ PEER_BENDING_HZ = [39.67, 108.64, 211.79, 352.78, 517.58, 729.37, 968.6]
 BAND_HZ = (20.0, 1000.0)
 CANTILEVER_BL = np.array([1.875104069, 4.694091133, 7.854757438, 10.99554073, 14.13716839, 17.27875953, 20.42035225,
                           23.56194490])  # fmt: skip
-FREE_FREE_BL = np.array([4.730040745, 7.853204624, 10.99560784, 14.13716549, 17.27875966, 20.42035225, 23.56194490,
-                         26.70353756])  # fmt: skip
 #: PolyMAX poles within this fraction of a chosen bending pole are one mode split in two: their residues add.
 SPLIT_RTOL = 0.02
-
-
-def free_free_shape(n: int, x: np.ndarray) -> np.ndarray:
-    """Euler-Bernoulli free-free mode ``n`` (0-based, up to 7) at ``x / L``, ``int phi^2 = L`` (phi(0) = 2).
-
-    ``beam_realdata.free_free_shape`` with 8 modes instead of 6.
-    """
-    b = FREE_FREE_BL[n]
-    s = (np.cosh(b) - np.cos(b)) / (np.sinh(b) - np.sin(b))
-    return np.cosh(b * x) + np.cos(b * x) - s * (np.sinh(b * x) + np.sin(b * x))
 
 
 def cantilever_shape(n: int, x: np.ndarray) -> np.ndarray:
@@ -318,19 +304,7 @@ def run(out: Path, n_boot: int, do_diagnose: bool) -> dict[str, Any]:
         print(f"{label}: {row['theta']}  ({row['seconds']:.0f} s)")
 
     if do_diagnose:
-        t0 = time.perf_counter()
-        d = diagnose(models["Euler-Bernoulli"], rec, DiagnoseSettings(n_boot=n_boot, identify=False), progress=print)
-        report["diagnose"] = d.to_json()
-        report["diagnose"]["seconds"] = time.perf_counter() - t0
-        report["diagnose"]["final_parameters"] = dict(
-            zip(d.final.model.parameters.names, d.final.theta.tolist(), strict=True)
-        )
-        print("\nverdict:", d.verdict, "found:", d.found, f"({report['diagnose']['seconds']:.0f} s)")
-        for c in report["diagnose"]["candidates"]:
-            print(
-                f"  {c['name']:>24}: score p = {c['score_p_value']:.3g}, log B = {c['log_bayes_factor']}, {c['where']}"
-            )
-        print("chi2/dof:", report["diagnose"]["improvement"])
+        diagnose_step(models["Euler-Bernoulli"], rec, n_boot, report)
     return report
 
 

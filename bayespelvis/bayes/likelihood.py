@@ -126,6 +126,7 @@ class FRFLikelihood:
     _gauss_const: float = field(init=False, repr=False, compare=False)  # -(n/2) log(2 pi g^2/2)
     _line_scale: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)  # s_k, None: all 1
     _line_const: NDArray[np.float64] = field(init=False, repr=False, compare=False)  # -2 n_out log s_k per line
+    _line_const_sum: float = field(init=False, repr=False, compare=False)  # its sum over the lines
 
     def __post_init__(self) -> None:
         if self.noise not in NOISE_MODELS:
@@ -166,6 +167,7 @@ class FRFLikelihood:
         n_out = self.observed.shape[0]
         const = np.zeros(self.omega.size) if scale is None else -2.0 * n_out * np.log(scale)
         object.__setattr__(self, "_line_const", const)
+        object.__setattr__(self, "_line_const_sum", float(const.sum()))
 
     @property
     def n_real(self) -> int:
@@ -276,7 +278,7 @@ class FRFLikelihood:
             if s is not None:
                 return np.asarray(self._from_sums(s))
         ll = self._from_residuals(self._per_line(self.residuals(theta)))
-        return np.asarray(ll if self._line_scale is None else ll + self._line_const.sum())
+        return np.asarray(ll if self._line_scale is None else ll + self._line_const_sum)
 
     def pointwise(self, theta: ArrayLike) -> NDArray[np.float64]:
         """Log-likelihood per frequency line (all outputs of a line together), (..., n_freq).
