@@ -15,7 +15,11 @@ core). Steps, each printed and written to ``beam_realdata.json``:
    the accelerometer's mass, with rotary inertia, and with both (:data:`ADDED`); for each: the first 6 natural
    frequencies against the identified ones (the issue's check: within 0.2 %), chi^2/dof, and the Laplace
    log-evidence with the file's ``g`` and with ``g`` unknown (Jeffreys): the Bayes factors of the added physics;
-5. ``diagnose`` the recording against the plain model: what it says the Euler-Bernoulli beam leaves out.
+5. modal damping (``models/beam-freefree-modal.toml``: the supported physics of step 4 with a damping ratio per
+   bending mode instead of one loss factor), started from the loss-factor optimum of step 4 with every ratio at
+   ``eta / 2`` (the nested model's point: a loss factor gives each mode ``zeta = eta / 2``) and fitted locally
+   (:func:`modal_damping_step`); its ratios against the identified ones, and its Bayes factor over step 4's;
+6. ``diagnose`` the recording against the plain model: what it says the Euler-Bernoulli beam leaves out.
 """
 
 from __future__ import annotations
@@ -38,10 +42,13 @@ from bayespelvis.identify import polymax
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.spec import ModelSpec, extended, load_model, merge_raw
+from bayespelvis.update.cost import UpdateCost
+from bayespelvis.update.local import local_fit
 from bayespelvis.update.search import fit
 from bayespelvis.workflows.diagnose import DiagnoseSettings, Diagnosis, diagnose
 
 MODEL = Path(__file__).parents[1] / "models" / "beam-freefree.toml"
+MODAL_MODEL = Path(__file__).parents[1] / "models" / "beam-freefree-modal.toml"
 PEER_HZ = [51.52, 142.18, 278.66, 460.40, 687.17, 958.53]  # sdypy-EMA LSCF (tests/data/realdata/README.md)
 #: Roots of ``cosh b cos b = 1``: free-free modes 1-8 (``beta_n L``).
 FREE_FREE_BL = np.array([4.730040745, 7.853204624, 10.99560784, 14.13716549, 17.27875966, 20.42035225, 23.56194490,
@@ -159,29 +166,34 @@ def candidate_models(spec: ModelSpec) -> dict[str, PelvisModel]:
     return {k: build_model(spec if f is None else extended(spec, f, name=k)) for k, f in fragments.items()}
 
 
+def evidence_row(model: PelvisModel, rec: FRFData, theta: np.ndarray, f_id: np.ndarray, label: str) -> dict[str, Any]:
+    """MAP from a fitted vector, its Laplace log-evidence (g known and g unknown), chi^2/dof, the frequencies."""
+    free = model.free_parameters(model.spec.default_version)
+    post = Posterior(FRFLikelihood(model, rec, free, fixed=theta))
+    m = find_map(post, theta[model.parameters.indices(free)])
+    ev = laplace_log_evidence(post, m)
+    w = post.likelihood.whitened_residuals(m.theta)
+    # g unknown (Jeffreys, marginalised): the noise absorbs the misfit, the conservative evidence
+    post_j = Posterior(FRFLikelihood(model, rec, free, fixed=theta, noise="jeffreys"))
+    ev_j = laplace_log_evidence(post_j, find_map(post_j, m.theta))
+    return {
+        "theta": dict(zip(free, m.theta.tolist(), strict=True)),
+        "sd": dict(zip(free, (np.sqrt(np.diag(m.covariance)) * post.scale).tolist(), strict=True)),
+        "log_evidence": ev.log_z,
+        "log_evidence_jeffreys": ev_j.log_z,
+        "at_bound": ev.diagnostic,
+        "chi2_per_dof": float(w @ w / (w.size - len(free))),
+        "frequencies": _table(label, natural_frequencies(model, post.likelihood.full(m.theta)), f_id),
+    }
+
+
 def evidence_table(models: dict[str, PelvisModel], rec: FRFData, f_id: np.ndarray) -> dict[str, Any]:
     """Fit each model (4 starts), its Laplace log-evidence under the file's noise model, its frequencies."""
     out: dict[str, Any] = {}
     for label, model in models.items():
         t0 = time.perf_counter()
         res = fit(model, rec, n_starts=4, weights=(1.0, 1.0), rng=np.random.default_rng(0))
-        free = model.free_parameters(model.spec.default_version)
-        post = Posterior(FRFLikelihood(model, rec, free, fixed=res.theta))
-        m = find_map(post, res.theta[model.parameters.indices(free)])
-        ev = laplace_log_evidence(post, m)
-        w = post.likelihood.whitened_residuals(m.theta)
-        # g unknown (Jeffreys, marginalised): the noise absorbs the misfit, the conservative evidence
-        post_j = Posterior(FRFLikelihood(model, rec, free, fixed=res.theta, noise="jeffreys"))
-        ev_j = laplace_log_evidence(post_j, find_map(post_j, m.theta))
-        out[label] = {
-            "theta": dict(zip(free, m.theta.tolist(), strict=True)),
-            "log_evidence": ev.log_z,
-            "log_evidence_jeffreys": ev_j.log_z,
-            "at_bound": ev.diagnostic,
-            "chi2_per_dof": float(w @ w / (w.size - len(free))),
-            "seconds": time.perf_counter() - t0,
-            "frequencies": _table(label, natural_frequencies(model, post.likelihood.full(m.theta)), f_id),
-        }
+        out[label] = evidence_row(model, rec, res.theta, f_id, label) | {"seconds": time.perf_counter() - t0}
     base, base_j = (out["Euler-Bernoulli"][k] for k in ("log_evidence", "log_evidence_jeffreys"))
     print(f"\n{'model':>20} {'log B vs EB':>14} {'(g unknown)':>12} {'chi2/dof':>10} {'max |err| %':>11}")
     for label, row in out.items():
@@ -193,6 +205,36 @@ def evidence_table(models: dict[str, PelvisModel], rec: FRFData, f_id: np.ndarra
             f"{row['chi2_per_dof']:10.1f} {worst:11.3f}"
         )
     return out
+
+
+def modal_damping_step(rec: FRFData, supported: dict[str, Any], f_id: np.ndarray) -> dict[str, Any]:
+    """Step 5: the modal-damping file from the loss-factor optimum ``supported`` (a row of :func:`evidence_table`).
+
+    The start is the nested model's point: the loss-factor model's parameters, every ratio ``eta / 2``; a local fit
+    frees everything. (A global search from the file's nominal values lands in other basins: the 1 Hz lines sit
+    20-200 half-power bandwidths from the peaks, docs/beam.md.)
+    """
+    t0 = time.perf_counter()
+    model = build_model(load_model(MODAL_MODEL))
+    start = model.parameters.nominal.copy()
+    for name, value in supported["theta"].items():
+        if name in model.parameters.names and name != "eta":
+            start[model.parameters.index(name)] = value
+    assert model.modal_damping is not None
+    start[model.parameters.indices(model.modal_damping.parameters)] = supported["theta"]["eta"] / 2
+    cost = UpdateCost(model, rec, model.free_parameters(), weights=(1.0, 1.0), fixed=start)
+    theta = cost.theta(local_fit(cost, cost.x_of(start), max_nfev=1000).x)
+    row = evidence_row(model, rec, theta, f_id, "modal damping")
+    row["seconds"] = time.perf_counter() - t0
+    row["log_bayes_factor_over_loss_factor"] = row["log_evidence"] - supported["log_evidence"]
+    row["log_bayes_factor_over_loss_factor_jeffreys"] = (
+        row["log_evidence_jeffreys"] - supported["log_evidence_jeffreys"]
+    )
+    print(
+        f"modal damping: log B over the loss factor {row['log_bayes_factor_over_loss_factor']:.4g} "
+        f"(g unknown {row['log_bayes_factor_over_loss_factor_jeffreys']:.1f}), chi2/dof {row['chi2_per_dof']:.1f}"
+    )
+    return row
 
 
 def diagnose_step(model: PelvisModel, rec: FRFData, n_boot: int, report: dict[str, Any]) -> Diagnosis:
@@ -226,6 +268,8 @@ def run(out: Path, n_boot: int) -> dict[str, Any]:
     rec = data.as_kind("receptance").band(*BAND_HZ)
     models = candidate_models(spec)
     report["models"] = evidence_table(models, rec, f_id)
+    report["modal_damping"] = modal_damping_step(rec, report["models"]["+ both"], f_id)
+    report["modal_damping"]["identified_damping_ratio"] = z_id.tolist()
     model = models["Euler-Bernoulli"]
     d = diagnose_step(model, rec, n_boot, report)
     report["after"] = _table(f"after diagnose ({d.verdict})", natural_frequencies(d.final.model, d.final.theta), f_id)

@@ -45,7 +45,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="case of Table 2, 1-7 (default 7; none for a model without the paper's factors f_k, f_c)",
     )
     p.add_argument(
-        "--grid", choices=list(GRIDS), default="modal", help="frequency grid (default modal: 0-550 Hz, 0.05 Hz)"
+        "--grid",
+        choices=list(GRIDS),
+        default="modal",
+        help="frequency grid (default modal: 0.05 Hz lines from 0 to the model's f_max_hz; pelvis 0-550 Hz)",
     )
     add_specimen_options(p)
     p.add_argument("--record-truth", action="store_true", help="write the true parameter values to OUT.truth.json")

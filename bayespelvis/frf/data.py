@@ -265,7 +265,8 @@ def simulate(
     theta : (n_param,) array_like
         Full parameter vector, SI units.
     grid : str or FrequencyGrid
-        ``"modal"`` (0.05 Hz), ``"screening"`` (12 points), ``"updating"`` (56 points) or a grid.
+        ``"modal"`` (the recording: 0.05 Hz lines from 0 to the model's ``f_max_hz``; the pelvis: 0-550 Hz),
+        ``"screening"`` (12 points), ``"updating"`` (56 points) or a grid.
     noise : bool
         Add Eq. 8 noise.
     rng : numpy.random.Generator, optional
@@ -283,6 +284,8 @@ def simulate(
     if noise_reference not in NOISE_REFERENCES:
         raise ParameterError(f"noise_reference {noise_reference!r} must be one of {NOISE_REFERENCES}")
     g = get_grid(grid)
+    if g.name == MODAL_GRID.name:  # the recording: 0.05 Hz lines to the model's f_max (a beam's 1000 Hz)
+        g = FrequencyGrid(g.name, _recording_omega(model) / (2 * np.pi))
     if noise and model.spec.noise_kind != "receptance" and g.frequency_hz[0] == 0:
         # noise of one amplitude in another kind has no receptance amplitude at 0 Hz: that line is left out
         g = FrequencyGrid(g.name, g.frequency_hz[1:])

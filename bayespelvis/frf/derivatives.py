@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ModelError, ParameterError
+from bayespelvis.frf.modal_damping import damping_ratios, damping_sensitivity, ratio_derivatives, undamped_modes
 from bayespelvis.frf.modal_route import ModalEvaluator, ModalFactors, _cv, _rv, modal_applicable, modal_evaluator
 from bayespelvis.frf.outputs import apply_output_laws, output_law_jacobian
 from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
@@ -229,6 +230,10 @@ class ModalJacobian:
         v *= self._coefficients(theta, f)  # -c_c G_c x'
         if self._sum is not None:
             v = v @ self._sum  # the columns of one parameter summed, (n, F, p)
+        if self.model.modal_damping is not None:  # -j omega (Phi^T dC_m/dp Phi) x'
+            gc = _modal_damping_sensitivity(self.model, theta, self.names, f.lam, phi)
+            gx = _cv(gc.reshape(-1, n) @ _rv(np.ascontiguousarray(f.xq))).reshape(npar, n, nf)  # real BLAS
+            v -= (1j * self.omega)[None, :, None] * gx.transpose(1, 2, 0)
         v *= f.e[:, :, None]  # D^-1 V
         uev = _cv(f.u @ _rv(v.reshape(n, nf * npar))).reshape(-1, nf, npar)
         q = self._buffer("q", uev.shape)
@@ -324,5 +329,32 @@ def _direct_jacobian(
             if name in names:
                 dc = term.coefficient_derivative(w, law, name)
                 v[list(names).index(name)] += dc[:, None] * (x @ model.matrix(term.matrix, t).T)
+    if model.modal_damping is not None:  # dC_m/dp = M Phi (Phi^T dC_m/dp Phi) Phi^T M, symmetric
+        lam, phi = (a[0] for a in undamped_modes(model, t[None]))
+        mp = model.matrix("M", t) @ phi
+        dc = mp @ _modal_damping_sensitivity(model, t, names, lam, phi) @ mp.T
+        v += 1j * w[None, :, None] * (x @ dc)
     dh: NDArray[np.complex128] = -np.transpose(np.swapaxes(v, 0, 1) @ yt, (1, 2, 0))  # (n_p, n_out, F)
     return output_law_jacobian(model, t, w, h, dh, names)
+
+
+def _modal_damping_sensitivity(
+    model: PelvisModel,
+    t: NDArray[np.float64],
+    names: Sequence[str],
+    lam: NDArray[np.float64],
+    phi: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``Phi^T (dC_m/dp) Phi`` (n_p, n, n) of modal damping at one vector with its modes ``(lam, phi)``.
+
+    :func:`bayespelvis.frf.modal_damping.damping_sensitivity` from ``Phi^T (dK/dp) Phi`` and
+    ``Phi^T (dM/dp) Phi`` (~``4 n^3`` flops per parameter that enters ``K`` or ``M``).
+    """
+    n, k = model.n_dof, len(names)
+    gk, gm = np.zeros((k, n, n)), np.zeros((k, n, n))
+    for g, matrix in ((gk, "K"), (gm, "M")):
+        for i, name in enumerate(names):
+            if name in model.matrix_spec(matrix).parameters:
+                g[i] = phi.T @ model.matrix_derivative(matrix, name) @ phi
+    zeta = damping_ratios(model, t[None])[0]
+    return damping_sensitivity(lam, zeta, gk, gm, ratio_derivatives(model, names))

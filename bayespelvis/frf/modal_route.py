@@ -54,11 +54,12 @@ from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import lapack
 
 from bayespelvis.errors import ModelError, ParameterError
+from bayespelvis.frf._eig import _cholesky_basis, _eigh
 from bayespelvis.frf._kernel import FastPlan
 from bayespelvis.frf._kernel import backend as kernel_backend
+from bayespelvis.frf.modal_damping import damping_diagonal, damping_ratios
 from bayespelvis.frf.outputs import apply_output_laws, output_factor
 from bayespelvis.frf.stiffness import check_omega, dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
@@ -160,6 +161,8 @@ class ModalBasis:
         Input in modal coordinates ``Phi^T b``.
     w : (n_batch, n_rank) ndarray, N s/m
         Dashpot coefficients, ``C = F^T diag(w) F``.
+    s : (n_batch, n_dof) ndarray or None, rad/s
+        Modal damping ``2 zeta_i omega_i`` (:mod:`bayespelvis.frf.modal_damping`); None without.
     """
 
     lam: NDArray[np.float64]
@@ -168,6 +171,24 @@ class ModalBasis:
     tq: NDArray[np.float64]
     bq: NDArray[np.float64]
     w: NDArray[np.float64]
+    s: NDArray[np.float64] | None = None
+
+
+def modal_diagonal(
+    lam: NDArray[np.float64],
+    ck: NDArray[Any],
+    cm: NDArray[Any],
+    s: NDArray[np.float64] | None,
+    omega: NDArray[np.float64],
+) -> NDArray[Any]:
+    """``D = c_K Lambda + c_M I (+ j omega S)`` on every line, (n_batch, n_freq, n_dof).
+
+    ``lam`` and ``s`` (modal damping, or None) are (n_batch, n_dof), ``ck`` and ``cm`` (n_batch, n_freq).
+    """
+    d = ck[:, :, None] * lam[:, None, :] + cm[:, :, None]
+    if s is not None:
+        d = d + 1j * omega[None, :, None] * s[:, None, :]
+    return d
 
 
 @functools.cache
@@ -175,54 +196,6 @@ def _eye(r: int) -> NDArray[np.float64]:
     e = np.eye(r)
     e.setflags(write=False)
     return e
-
-
-@functools.cache
-def _dsyev_lwork(n: int) -> int:
-    return int(lapack.dsyev_lwork(n)[0])
-
-
-def _eigh(k: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``numpy.linalg.eigh`` of a stack of symmetric matrices; one matrix straight through LAPACK.
-
-    For a single 18 x 18 matrix the direct call to ``dsyev`` (implicit QL/QR,
-    measured 23 us against 29 us for ``numpy.linalg.eigh``) saves the array
-    handling of the gufunc; the transpose of the symmetric C-ordered matrix is
-    the Fortran-ordered matrix, so nothing is copied.
-    """
-    if k.shape[0] != 1:
-        return np.linalg.eigh(k)
-    lam, q, info = lapack.dsyev(k[0].T, compute_v=1, lower=1, lwork=_dsyev_lwork(k.shape[1]), overwrite_a=1)
-    if info != 0:  # pragma: no cover - dsyev fails only on NaN/inf, which numpy reports the same way
-        return np.linalg.eigh(k)
-    return lam[None], q[None]
-
-
-def _cholesky_basis(k: NDArray[np.float64], m: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Eigenpairs of ``K phi = lambda M phi`` for a general symmetric positive definite ``M`` (stacks).
-
-    With ``M = L L^T`` (Cholesky), ``L^-1 K L^-T q = lambda q`` is a standard symmetric
-    problem and ``Phi = L^-T Q`` is mass-normalised. One vector goes straight through
-    LAPACK (``dpotrf``, ``dtrtri``: ~3.5 us for 18 x 18, then :func:`_eigh`); a batch
-    through NumPy's stacked ``cholesky`` and ``inv``. Cost beyond the diagonal case:
-    ``n^3 / 3`` (Cholesky) + ``n^3 / 3`` (triangular inverse) + ``3 n^3`` (two products
-    and the back-transform) flops, ~20 kflop for ``n = 18``.
-    """
-    if k.shape[0] == 1:
-        low, info = lapack.dpotrf(m[0], lower=1, clean=1)
-        if info == 0:
-            low, info = lapack.dtrtri(low, lower=1, overwrite_c=1)
-        if info != 0:
-            raise ModelError(f"the mass matrix is not positive definite (LAPACK info {info})")
-        li = low[None]
-    else:
-        try:
-            li = np.linalg.inv(np.linalg.cholesky(m))
-        except np.linalg.LinAlgError:
-            raise ModelError("the mass matrix is not positive definite") from None
-    lit = np.swapaxes(li, -1, -2)
-    lam, q = _eigh(li @ k @ lit)
-    return lam, lit @ q
 
 
 def _eigenbasis(
@@ -273,11 +246,12 @@ def modal_basis(model: PelvisModel, theta: NDArray[np.float64]) -> ModalBasis:
     lam, p = _eigenbasis(kern, theta[:, kern.k_index], theta[:, kern.m_index])
     r = kern.rank
     rq = np.vstack([kern.factors, model.output_map, model.input_vector[None, :]]) @ p
-    return ModalBasis(lam, p, rq[:, :r], rq[:, r:-1], rq[:, -1], theta[:, kern.c_index] @ kern.c_weights)
+    s = damping_diagonal(damping_ratios(model, theta), lam) if model.modal_damping is not None else None
+    return ModalBasis(lam, p, rq[:, :r], rq[:, r:-1], rq[:, -1], theta[:, kern.c_index] @ kern.c_weights, s)
 
 
 def modal_resolvent(
-    basis: ModalBasis, coef: dict[str, NDArray[np.complex128]], rhs: NDArray[np.float64]
+    basis: ModalBasis, coef: dict[str, NDArray[np.complex128]], rhs: NDArray[np.float64], omega: NDArray[np.float64]
 ) -> NDArray[np.complex128]:
     """``Z'(omega)^-1 rhs`` in modal coordinates by Woodbury's identity (general complex path).
 
@@ -288,12 +262,14 @@ def modal_resolvent(
         Summed coefficients ``c_M, c_K, c_C`` (n_batch, n_freq) (:func:`~bayespelvis.frf.stiffness.term_coefficients`).
     rhs : (n_batch, n_dof, k) ndarray
         Right-hand sides in modal coordinates.
+    omega : (n_freq,) ndarray, rad/s
+        The lines (modal damping's ``j omega S`` joins ``D``).
 
     Returns
     -------
     (n_batch, n_freq, n_dof, k) complex ndarray
     """
-    dd = 1.0 / (coef["K"][:, :, None] * basis.lam[:, None, :] + coef["M"][:, :, None])  # (B, F, n)
+    dd = 1.0 / modal_diagonal(basis.lam, coef["K"], coef["M"], basis.s, omega)  # (B, F, n)
     wt = coef["C"][:, :, None] * basis.w[:, None, :]  # (B, F, r)
     u = basis.u
     a = _capacitance(u, np.swapaxes(dd, 1, 2), np.swapaxes(wt, 1, 2))
@@ -521,6 +497,7 @@ class ModalEvaluator:
         plan = _affine_coefficients(model, w)
         fast = (
             plan is not None
+            and model.modal_damping is None  # modal damping: D is complex, the general path
             and set(plan) == {"M", "K", "C"}
             and all(not np.any(plan[x].base.imag) and not np.any(plan[x].slope.imag) for x in ("K", "M"))
             and not np.any(plan["C"].base.real)
@@ -687,7 +664,10 @@ class ModalEvaluator:
             coef = term_coefficients(self.model, theta, self.omega)
             zero = np.zeros(self.omega.size, dtype=complex)
             ck, cm, cc = (np.broadcast_to(coef.get(x, zero), self.omega.shape) for x in ("K", "M", "C"))
-        e = np.reciprocal(lam[:, None] * ck[None, :] + cm[None, :])  # D^-1, (n, F)
+        s_md = None
+        if self.model.modal_damping is not None:
+            s_md = damping_diagonal(damping_ratios(self.model, theta[None]), lam[None])
+        e = np.reciprocal(modal_diagonal(lam[None], ck[None], cm[None], s_md, self.omega)[0].T)  # D^-1, (n, F)
         if _unsafe(lam[None], ck[None], cm[None], e[None], self._guard_rank)[0]:
             return None
         wt = wv[:, None] * cc[None, :]  # (r, F)
@@ -766,12 +746,12 @@ class ModalEvaluator:
         basis = modal_basis(self.model, t)
         coef = term_coefficients(self.model, t, self.omega)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            dd = np.reciprocal(basis.lam[:, :, None] * coef["K"][:, None, :] + coef["M"][:, None, :])
+            dd = np.swapaxes(np.reciprocal(modal_diagonal(basis.lam, coef["K"], coef["M"], basis.s, self.omega)), 1, 2)
             bad = _unsafe_lines(basis.lam, coef["K"], coef["M"], dd, self._guard_rank)
             if self._guard_rank > 0 and bad.any():
                 bad[bad.any(axis=1)] = True
             try:
-                x = modal_resolvent(basis, coef, basis.bq[:, :, None])[..., 0]  # (B, F, n)
+                x = modal_resolvent(basis, coef, basis.bq[:, :, None], self.omega)[..., 0]  # (B, F, n)
             except np.linalg.LinAlgError:  # a singular capacitance on some line: every line of every vector
                 x, bad = np.zeros((t.shape[0], self.omega.size, self.model.n_dof), dtype=complex), np.ones_like(bad)
         h = np.asarray(basis.tq[:, self.outputs] @ np.swapaxes(x, -1, -2))  # (B, n_sel, F)

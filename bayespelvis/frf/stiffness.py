@@ -61,7 +61,10 @@ def term_coefficients(
 
 
 def dynamic_stiffness(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) -> NDArray[np.complex128]:
-    """``Z(omega)`` of Eq. 1, (n_freq, 18, 18) or (n_batch, n_freq, 18, 18), N/m."""
+    """``Z(omega)`` of Eq. 1, (n_freq, 18, 18) or (n_batch, n_freq, 18, 18), N/m.
+
+    With modal damping, ``j omega C_m`` is added (:mod:`bayespelvis.frf.modal_damping`).
+    """
     t = model.parameters.check(theta)
     w = check_omega(omega)
     coef = term_coefficients(model, t, w)
@@ -72,4 +75,8 @@ def dynamic_stiffness(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) ->
         z = part if z is None else z + part
     if z is None:  # pragma: no cover - PelvisModel always has the inertia term
         raise DataError("the model has no terms")
+    if model.modal_damping is not None:
+        from bayespelvis.frf.modal_damping import damping_matrix
+
+        z = z + (1j * w)[:, None, None] * damping_matrix(model, t)[..., None, :, :]
     return z

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ModelError
+from bayespelvis.frf.modal_damping import damping_matrix
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["ExactPoles", "exact_poles", "quadratic_coefficients"]
@@ -82,6 +83,8 @@ def quadratic_coefficients(
     ------
     ModelError
         If a term is not polynomial in ``s`` (then Eq. 1 has no exact poles).
+
+    Modal damping (:mod:`bayespelvis.frf.modal_damping`) adds its ``C_m`` to ``Q1``.
     """
     t = model.parameters.check(theta)
     law = model.law_scalars(t)
@@ -97,6 +100,8 @@ def quadratic_coefficients(
         for k in range(3):
             if poly[k] != 0:
                 q[k] += poly[k] * cache[term.matrix]
+    if model.modal_damping is not None:  # j omega C_m = s C_m
+        q[1] += damping_matrix(model, t)
     return q[0], q[1], q[2]
 
 

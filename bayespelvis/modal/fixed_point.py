@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import ConvergenceWarning, ModelError, ParameterError
+from bayespelvis.frf.modal_damping import damping_matrix
 from bayespelvis.modal.tracking import normalize_shapes
 from bayespelvis.model.assembly import PelvisModel
 
@@ -127,6 +128,8 @@ def _frozen_matrices(
         for j in range(3):
             if np.any(coefs[:, j] != 0):
                 q[j] += coefs[:, j, None, None] * a[None]
+    if model.modal_damping is not None:  # viscous, constant in omega: frozen as itself, in the constant model too
+        q[1] += damping_matrix(model, theta)[None]
     return q[0], q[1], q[2]
 
 

@@ -24,7 +24,7 @@ from bayespelvis.model.outputs import OutputLaw, build_output_laws
 from bayespelvis.model.parameters import ParameterSpace
 from bayespelvis.model.spec import ModelSpec, load_model
 from bayespelvis.model.structure import Channel, LinearMatrix
-from bayespelvis.model.terms import Term, build_terms
+from bayespelvis.model.terms import ModalDamping, Term, build_terms
 
 __all__ = [
     "Channel",
@@ -78,6 +78,8 @@ class PelvisModel:
     omega_max : float, rad/s
     output_laws : tuple of OutputLaw
         Effects after ``T Z^-1 b`` (delay, channel gains); empty for the paper's model.
+    modal_damping : ModalDamping or None
+        Damping ratios of the undamped modes (``law = "modal_damping"``); None without.
     versions : dict of str to tuple of str
         Named free-parameter sets of the file (``A``, ``B`` for the paper).
     default_version : str
@@ -96,6 +98,7 @@ class PelvisModel:
     drive: Channel
     omega_max: float
     output_laws: tuple[OutputLaw, ...] = ()
+    modal_damping: ModalDamping | None = None
     versions: dict[str, tuple[str, ...]] = field(default_factory=dict)
     default_version: str = ""
     dof_labels: tuple[str, ...] = ()
@@ -121,6 +124,8 @@ class PelvisModel:
             self.parameters.indices(t.parameters)
         for law in self.output_laws:
             self.parameters.indices(law.parameters)
+        if self.modal_damping is not None:
+            self.parameters.indices(self.modal_damping.parameters)
         if "M" not in self._matrix_index:
             raise ModelError("the model needs a mass matrix 'M'")
         if not self.versions:
@@ -266,7 +271,7 @@ def build_model(spec: ModelSpec | None = None) -> PelvisModel:
     spec = load_model() if spec is None else spec
     structure = get_family(spec.family).assemble(spec)
     omega_max = 2.0 * np.pi * spec.f_max_hz
-    terms, matrices = build_terms(spec.terms, structure, omega_max)
+    terms, matrices, modal = build_terms(spec.terms, structure, omega_max)
     space = ParameterSpace(
         names=tuple(p.name for p in spec.parameters),
         kinds=tuple(p.kind for p in spec.parameters),
@@ -278,6 +283,7 @@ def build_model(spec: ModelSpec | None = None) -> PelvisModel:
         parameters=space,
         matrices=matrices,
         terms=terms,
+        modal_damping=modal,
         output_map=structure.output_map,
         input_vector=structure.input_vector,
         outputs=structure.outputs,

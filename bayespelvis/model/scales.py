@@ -5,7 +5,11 @@ Fits and samplers work in dimensionless coordinates ``x = theta / scale``:
 * masses, stiffnesses, damping coefficients and frequencies (the kinds a
   specimen scales, :data:`~bayespelvis.model.specimens.SCALED_KINDS`): their
   nominal value (> 0 by the loader);
-* dimensionless factors (``unit = "1"``): 1;
+* dimensionless factors (``unit = "1"``): 1, except the damping ratios of modal
+  damping (:class:`~bayespelvis.model.terms.ModalDamping`) with a nominal > 0,
+  which are relative to it: a ratio spans decades (a resonance peak goes as
+  ``1 / zeta``), and a unit scale would let an optimiser's first step of 0.01
+  move a ratio of 3e-4 thirty-fold;
 * other absolute parameters, which may be 0 (a delay): the width of their
   prior's support when it is finite, else ``|nominal|``, else 1.
 """
@@ -37,6 +41,9 @@ def parameter_scale(model: PelvisModel, name: str) -> tuple[float, bool]:
     if kind in RELATIVE_KINDS and nominal > 0:
         return nominal, True
     if kind == "factor":
+        md = model.modal_damping
+        if md is not None and name in md.parameters and nominal > 0:
+            return nominal, True
         return 1.0, False
     prior = model.spec.parameter(name).prior
     lo, hi = prior.support() if prior is not None else (0.0, np.inf)

@@ -31,6 +31,7 @@ not change.
 
 from __future__ import annotations
 
+import itertools
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -51,6 +52,7 @@ __all__ = [
     "Hysteretic",
     "Inertia",
     "LossFactor",
+    "ModalDamping",
     "PowerLawStiffness",
     "Resonator",
     "Term",
@@ -435,9 +437,50 @@ class Contribution:
 
 
 @dataclass(frozen=True)
+class ModalDamping:
+    """Damping ratios of the undamped modes (modal damping): ``C_m = M Phi diag(2 zeta_i omega_i) Phi^T M``.
+
+    Not a term ``c(omega) A`` of a fixed matrix: ``C_m`` follows the modes of the
+    current ``K`` and ``M`` (``K phi_i = omega_i^2 M phi_i``, ``Phi^T M Phi = I``), so
+    that ``Phi^T C_m Phi = diag(2 zeta_i omega_i)``: mode ``i`` alone has damping ratio
+    ``zeta_i`` when no other damping acts. It enters ``Z`` as ``j omega C_m`` (a
+    viscous matrix; exact poles and the fixed-point solver see it as one). The
+    mathematics is in :mod:`bayespelvis.frf.modal_damping`.
+
+    Attributes
+    ----------
+    parameters : tuple of str
+        One damping-ratio parameter per entry.
+    modes : tuple of (int, int)
+        Per entry, the modes it damps: ``start <= i < stop`` counted from 0 in
+        ascending order of ``omega_i`` (rigid-body and suspension modes included);
+        ``stop`` beyond the number of dofs means "up to the last mode".
+    names : tuple of str
+        The entries' names in the file.
+    """
+
+    parameters: tuple[str, ...]
+    modes: tuple[tuple[int, int], ...]
+    names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.modes) != len(self.parameters):
+            raise ModelError(f"modal damping: {len(self.modes)} mode ranges for {len(self.parameters)} parameters")
+        spans = sorted(self.modes)
+        for (a0, b0), (a1, _) in itertools.pairwise(spans):
+            if a1 < b0:
+                raise ModelError(f"modal damping: mode ranges {a0 + 1}-{b0} and {a1 + 1}-... overlap")
+
+    def merged(self, other: ModalDamping) -> ModalDamping:
+        """Both sets of entries (ranges must not overlap)."""
+        return ModalDamping(self.parameters + other.parameters, self.modes + other.modes, self.names + other.names)
+
+
+@dataclass(frozen=True)
 class _Built:
     term: Term | None
     contributions: tuple[Contribution, ...] = ()
+    modal: ModalDamping | None = None
 
 
 class _Law:
@@ -598,6 +641,39 @@ class _ResonatorLaw(_Law):
         return _Built(term, (Contribution(matrix, None, np.outer(g, g)),))
 
 
+def _mode_range(spec: LawSpec) -> tuple[int, int]:
+    """``modes = [first, last]`` (1-based, inclusive) -> ``(start, stop)``; default all modes."""
+    value = spec.table.get("modes")
+    if value is None:
+        return 0, 1 << 30
+    path = f"{spec.path}.modes"
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
+        raise ModelError(f"{path}: expected [first, last] mode numbers (from 1, ascending frequency), got {value!r}")
+    first, last = value
+    for v in (first, last):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ModelError(f"{path}: mode numbers are integers >= 1, got {v!r}")
+    if last < first:
+        raise ModelError(f"{path}: last mode {last} is below the first {first}")
+    return first - 1, last
+
+
+class _ModalDampingLaw(_Law):
+    """A damping ratio for a range of undamped modes (:class:`ModalDamping`)."""
+
+    parameter_keys = ("parameter",)
+    parameter_kinds: ClassVar[dict[str, tuple[str, ...]]] = {"parameter": ("factor",)}
+    other_keys = ("modes",)
+
+    @staticmethod
+    def build(spec: LawSpec, structure: Structure, omega_max: float) -> _Built:
+        start, stop = _mode_range(spec)
+        n = structure.input_vector.size
+        if start >= n:
+            raise ModelError(f"{spec.path}.modes: mode {start + 1} does not exist; the structure has {n} dofs")
+        return _Built(None, modal=ModalDamping((spec.table["parameter"],), ((start, stop),), (_name(spec),)))
+
+
 #: ``law = NAME`` of a ``[[terms]]`` table -> its registry entry.
 LAWS: dict[str, type[_Law]] = {
     "inertia": _InertiaLaw,
@@ -610,12 +686,13 @@ LAWS: dict[str, type[_Law]] = {
     "point_mass": _PointMassLaw,
     "grounded_spring": _GroundedSpringLaw,
     "resonator": _ResonatorLaw,
+    "modal_damping": _ModalDampingLaw,
 }
 
 
 def build_terms(
     specs: Sequence[LawSpec], structure: Structure, omega_max: float
-) -> tuple[tuple[Term, ...], tuple[LinearMatrix, ...]]:
+) -> tuple[tuple[Term, ...], tuple[LinearMatrix, ...], ModalDamping | None]:
     """The terms of a file's ``[[terms]]`` and the structure's matrices with their contributions added.
 
     Parameters
@@ -631,6 +708,8 @@ def build_terms(
     terms : tuple of Term
     matrices : tuple of LinearMatrix
         ``M, K, C`` (with point masses and supports added) and any new matrix.
+    modal_damping : ModalDamping or None
+        The ``modal_damping`` entries together.
 
     Raises
     ------
@@ -639,10 +718,16 @@ def build_terms(
     """
     matrices = {m.name: m for m in structure.matrices}
     terms: list[Term] = []
+    modal: ModalDamping | None = None
     for spec in specs:
         built = LAWS[spec.law].build(spec, structure, omega_max)
         if built.term is not None:
             terms.append(built.term)
+        if built.modal is not None:
+            try:
+                modal = built.modal if modal is None else modal.merged(built.modal)
+            except ModelError as err:
+                raise ModelError(f"{spec.path}.modes: {err}") from None
         for c in built.contributions:
             if c.parameter is None:
                 n = c.part.shape[0]
@@ -651,4 +736,4 @@ def build_terms(
                 matrices[c.matrix] = matrices[c.matrix].with_part(c.parameter, c.part)
     if not any(isinstance(t, Inertia) for t in terms):
         raise ModelError('terms: the model has no inertia term ([[terms]] law = "inertia")')
-    return tuple(terms), tuple(matrices.values())
+    return tuple(terms), tuple(matrices.values()), modal

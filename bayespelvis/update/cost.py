@@ -114,7 +114,8 @@ def _parameter_box(
 ) -> tuple[bool, float, float, float]:
     """``(absolute, scale, lower, upper)`` of one free parameter, bounds in units of ``scale``.
 
-    Masses, stiffnesses, damping coefficients and frequencies are scaled by
+    Masses, stiffnesses, damping coefficients and frequencies (and modal damping
+    ratios, :func:`~bayespelvis.model.scales.parameter_scale`) are scaled by
     their nominal and bounded by ``relative`` multiples of it; dimensionless
     factors (``scale = 1``) by ``factor``; other absolute parameters (a delay)
     by their prior's support, in units of its width (``[0, 10]`` x the nominal

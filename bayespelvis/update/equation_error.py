@@ -68,6 +68,7 @@ from scipy.optimize import lsq_linear, minimize
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
+from bayespelvis.frf.modal_damping import damping_matrix
 from bayespelvis.frf.outputs import output_factor
 from bayespelvis.frf.stiffness import dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
@@ -86,6 +87,9 @@ _GRID_DIMENSIONS = 2
 _CACHE_SIZE = 32
 #: Squared residuals below this fraction of the weighted drive's energy ``sum ||W_k b||^2`` are round-off.
 _ROUND_OFF = 1e-20
+
+#: Name of the atom of modal damping (no matrix of the model carries it).
+MODAL_DAMPING_ATOM = "<modal damping>"
 
 
 @dataclass(frozen=True)
@@ -300,7 +304,9 @@ def _atom_matrices(
 ) -> tuple[tuple[str | None, ...], NDArray[np.float64], NDArray[np.float64]]:
     """The atoms' matrices ``G_a`` (n_atoms, n_dof, n_dof), their matrix names and incidence, drive last.
 
-    Matrices that no term multiplies do not enter ``Z`` and give no atom.
+    Matrices that no term multiplies do not enter ``Z`` and give no atom. Modal damping
+    (:mod:`bayespelvis.frf.modal_damping`) is one known atom, ``C_m`` at ``theta`` with the coefficient
+    ``j omega``: its matrix follows the modes, so the linear solve holds it at the start's.
     """
     in_z = {t.matrix for t in model.terms}
     known = theta.copy()
@@ -321,6 +327,10 @@ def _atom_matrices(
             names.append(spec.name)
             mats.append(fixed_part)
             cols.append(len(linear))
+    if model.modal_damping is not None:  # j omega C_m at theta: known, its modes those of the start
+        names.append(MODAL_DAMPING_ATOM)
+        mats.append(damping_matrix(model, theta))
+        cols.append(len(linear))
     names.append(None)
     mats.append(np.zeros((model.n_dof, model.n_dof)))
     cols.append(len(linear))
@@ -420,6 +430,7 @@ def _node(weighting: _Weighting, theta: NDArray[np.float64]) -> _Node:
     """Normal equations (augmented with the known column, Gram (n_lin + 1, n_lin + 1)) at ``theta``."""
     atoms = weighting.atoms(theta)
     coef = term_coefficients(weighting.model, theta, weighting.data.omega)
+    coef[MODAL_DAMPING_ATOM] = (1j * weighting.data.omega).astype(np.complex128)
     kappa = np.stack(
         [-np.ones_like(weighting.data.omega, dtype=complex) if m is None else coef[m] for m in atoms.matrix]
     )
