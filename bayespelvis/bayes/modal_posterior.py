@@ -17,10 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import ParameterError
+from bayespelvis.errors import ModelError, ParameterError
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import ModalResult, fixed_point_modes
-from bayespelvis.modal.tracking import pair_modes
+from bayespelvis.modal.tracking import normalize_shapes, pair_modes
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["ModalPosterior", "modal_posterior"]
@@ -44,6 +44,9 @@ class ModalPosterior:
         Draws whose frequency order differs from the reference labels.
     reference : ModalResult
         The mode set that defines the labels.
+    method : {"fixed point", "exact poles"}
+        What ``frequency_hz`` and ``damping_ratio`` come from: the fixed point, or, for a model the fixed point
+        has no solution for (a finite-element beam with a loss factor) but which has exact poles, those.
     """
 
     theta: NDArray[np.float64]
@@ -54,6 +57,7 @@ class ModalPosterior:
     mac: NDArray[np.float64]
     swaps: NDArray[np.bool_]
     reference: ModalResult
+    method: str = "fixed point"
 
     @property
     def n_draws(self) -> int:
@@ -110,7 +114,15 @@ def modal_posterior(
         if rng is None:
             raise ParameterError("choosing a subset of the draws needs an explicit rng")
         t = t[np.sort(rng.choice(t.shape[0], size=n_draws, replace=False))]
-    ref = fixed_point_modes(model, reference)
+    try:
+        ref = fixed_point_modes(model, reference)
+        solve = _fixed_point
+    except ModelError:
+        if not model.polynomial:
+            raise
+        # Eqs. 9-10 frozen at a beam's low mode overdamp its high modes (a loss factor's eta K / omega_r): the
+        # exact poles are the modal parameters then (and the fixed point's draws would take minutes each)
+        ref, solve, exact = _exact_modes(model, model.parameters.check(reference)), _exact_modes, False
     n = ref.n_modes
     f = np.empty((t.shape[0], n))
     z = np.empty_like(f)
@@ -121,7 +133,7 @@ def modal_posterior(
     for i, th in enumerate(t):
         # warm start from the reference modes: same fixed point (within the 1e-6 tolerance, 1000 times below
         # the posterior spread of the frequencies) in 2-3 instead of 4-6 iterations
-        r = fixed_point_modes(model, th, start=ref)
+        r = solve(model, th, ref)
         p = pair_modes(ref.poles, ref.shapes, r.poles, r.shapes)
         f[i] = r.frequency_hz[p.index_b]
         z[i] = r.damping_ratio[p.index_b]
@@ -132,4 +144,31 @@ def modal_posterior(
             q = pair_modes(ref.poles, ref.shapes, ep.upper, ep.shapes[:, :n])
             fe[i] = ep.frequency_hz[q.index_b]
             ze[i] = ep.damping_ratio[q.index_b]
+    if solve is _exact_modes:
+        fe, ze = f.copy(), z.copy()
+        return ModalPosterior(t, f, z, fe, ze, macs, swaps, ref, method="exact poles")
     return ModalPosterior(t, f, z, fe, ze, macs, swaps, ref)
+
+
+def _fixed_point(model: PelvisModel, theta: NDArray[np.float64], ref: ModalResult) -> ModalResult:
+    return fixed_point_modes(model, theta, start=ref)
+
+
+def _exact_modes(model: PelvisModel, theta: NDArray[np.float64], ref: ModalResult | None = None) -> ModalResult:
+    """The exact poles as a :class:`ModalResult` (no iterations; refined: unrefined, a beam's 0.5 Hz suspension
+    mode has its damping ratio 5e-4 off, its pole's error being ~1e-14 of the largest pole)."""
+    ep = exact_poles(model, theta)
+    n = ep.n_modes
+    shapes = normalize_shapes(ep.shapes[:, :n])
+    zeros = np.zeros(n, dtype=int)
+    return ModalResult(
+        poles=ep.upper,
+        frequency_hz=ep.frequency_hz,
+        damping_ratio=ep.damping_ratio,
+        iterations=zeros,
+        converged=np.ones(n, dtype=bool),
+        shapes=shapes,
+        shapes_out=model.output_map @ shapes,
+        fallbacks=zeros,
+        tolerance=0.0,
+    )

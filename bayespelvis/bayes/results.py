@@ -177,7 +177,7 @@ def add_modal_posterior(dt: xr.DataTree, modal: ModalPosterior) -> xr.DataTree:
             "reference_converged": (("mode",), ref.converged.astype(np.int8)),
         },
         coords={"mode": np.arange(1, ref.n_modes + 1)},
-        attrs={"tolerance": ref.tolerance},
+        attrs={"tolerance": ref.tolerance, "method": modal.method},
     )
     dt["modal_posterior"] = xr.DataTree(ds)
     return dt
@@ -206,4 +206,5 @@ def modal_posterior_from_dataset(ds: xr.Dataset) -> ModalPosterior:
         mac=ds["mac"].values,
         swaps=ds["swaps"].values.astype(bool),
         reference=ref,
+        method=str(ds.attrs.get("method", "fixed point")),
     )

@@ -30,8 +30,7 @@ from bayespelvis.bayes.priors import model_prior
 from bayespelvis.bayes.sampler import SamplerSettings, sample_posterior
 from bayespelvis.bayes.workflow import posterior_start
 from bayespelvis.errors import ParameterError
-from bayespelvis.frf.data import simulate
-from bayespelvis.frf.grids import MODAL_GRID
+from bayespelvis.frf.data import recording_grid, simulate
 from bayespelvis.frf.noise import eq8_noise, noise_scale
 from bayespelvis.frf.synthesis import frf
 from bayespelvis.model.assembly import default_model
@@ -40,7 +39,7 @@ from bayespelvis.model.spec import ModelSpec, load_model
 __all__ = ["SBCResult", "rank_uniformity", "sbc"]
 
 #: Sampler settings of one replication: the default convergence rule, at most ``max_steps``.
-SBC_SETTINGS = SamplerSettings(n_walkers=48, n_ensembles=2, chunk=400, min_steps=800, max_steps=6000)
+SBC_SETTINGS = SamplerSettings(n_walkers=48, n_ensembles=2, chunk=400, min_steps=800, max_steps=12000)
 
 
 @dataclass(frozen=True)
@@ -96,7 +95,7 @@ def _replication(
     prior = model_prior(model)
     truth = prior.sample(rng, 1)[0]
     clean = simulate(model, truth, grid)
-    g = noise_scale(frf(model, truth, MODAL_GRID.omega))  # the recording's g (Eq. 8 refers to 0.05 Hz lines)
+    g = noise_scale(frf(model, truth, recording_grid(model).omega))  # the recording's g (0.05 Hz lines to f_max)
     if noise == "gaussian":
         e = (rng.standard_normal(clean.H.shape) + 1j * rng.standard_normal(clean.H.shape)) * (g / np.sqrt(2))
     else:
@@ -122,7 +121,7 @@ def sbc(
     bins: int = 10,
     grid: str = "updating",
     noise: str = "gaussian",
-    steps: int = 6000,
+    steps: int = 12000,
     n_workers: int = 1,
     model_path: str | None = None,
 ) -> SBCResult:

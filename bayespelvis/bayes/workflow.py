@@ -64,6 +64,8 @@ class StudyResult:
 
 
 _START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
+_START_SEARCHES = 8  # Latin-hypercube starts of the updating search before sampling (the updating default: 4)
+_START_OPTIMA = 4  # distinct updating optima a MAP search starts from; the highest log posterior wins
 #: Most lines whose pointwise log-likelihood a run stores unless asked (600 lines x 8000 draws: 38 MB).
 POINTWISE_LINES = 600
 
@@ -132,21 +134,53 @@ def posterior_start(
     if start is None:
         from bayespelvis.update.search import fit
 
-        upd = fit(model, data.thinned(_START_LINES), names, rng=np.random.default_rng(seed), fixed=held)
+        upd = fit(
+            model,
+            data.thinned(_START_LINES),
+            names,
+            n_starts=_START_SEARCHES,
+            rng=np.random.default_rng(seed),
+            fixed=held,
+            weights=(1.0, 10.0) if noise == "eq6" else (1.0, 1.0),
+        )
         base = upd.theta.copy()
         info.setdefault(
             "start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)"
         )
+        candidates = [o.theta for o in upd.optima[:_START_OPTIMA]] or [base]
     else:
         base = model.parameters.check(start).copy()
         info.setdefault("start", "given")
+        candidates = [base]
     other = np.setdiff1d(np.arange(base.size), model.parameters.indices(names))
     base[other] = held[other]  # parameters that are not free keep their nominal (or given) values
     post = Posterior(FRFLikelihood(model, data, names, fixed=base, noise=noise))
-    theta0 = base[model.parameters.indices(names)]
-    if start is None:
-        theta0 = _into_prior(post, theta0, info)
-    return post, find_map(post, theta0)
+    free = model.parameters.indices(names)
+    if start is not None:
+        return post, find_map(post, base[free])
+    return post, _best_map(post, [c[free] for c in candidates], info)
+
+
+def _best_map(post: Posterior, starts: Sequence[NDArray[np.float64]], info: dict[str, Any]) -> MapResult:
+    """The MAP search from each distinct updating optimum (projected into the prior); the highest log posterior.
+
+    The optima are ranked by the updating cost, which on 56 lines of noisy data is not the posterior's ranking:
+    in 11 of 100 SBC replications the best optimum by cost was another basin than the truth's (the log posterior
+    at the truth 36-4352 above the sampled maximum, docs/bayes.md); the posterior itself decides.
+    """
+    best: MapResult | None = None
+    rank = 0
+    for k, theta in enumerate(starts):
+        trial: dict[str, Any] = {}
+        m = find_map(post, _into_prior(post, theta, trial))
+        if best is None or m.log_prob > best.log_prob:
+            best, rank = m, k
+            info.pop("start_outside_prior", None)
+            info.update(trial)
+    assert best is not None
+    if len(starts) > 1:
+        info["start"] = f"{info.get('start', 'updating optimum')}; MAP from optimum {rank + 1} of {len(starts)}"
+    return best
 
 
 def run_study(
@@ -254,7 +288,8 @@ def _modal(
     rng: np.random.Generator,
     dt: xr.DataTree,
 ) -> ModalPosterior | None:
-    """The modal posterior; None, with a warning and the reason in ``dt.attrs``, when the fixed point fails."""
+    """The modal posterior; None, with a warning and the reason in ``dt.attrs``, when the fixed point fails on a
+    model without exact poles (a polynomial model takes its exact poles then, :func:`modal_posterior`)."""
     try:
         return modal_posterior(model, thetas, reference, n_draws=min(n_draws, thetas.shape[0]), rng=rng)
     except ModelError as exc:  # the fixed point (Eqs. 9-15) has no solution for this model: keep the run

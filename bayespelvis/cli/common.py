@@ -101,6 +101,25 @@ def parse_case(text: str) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def case_for_model(number: int | None, model: PelvisModel) -> Any:
+    """The paper's case ``number`` (default 7) when the model has the parameters it sets, else None.
+
+    A model without ``f_k, f_c`` (a beam) takes its own values when ``--case`` is left out; an explicit
+    ``--case`` for it is a ``ParameterError`` naming what the case sets.
+    """
+    from bayespelvis.model.cases import get_case
+
+    case = get_case(7 if number is None else number)
+    if set(case.settings) <= set(model.parameters.names):
+        return case
+    if number is not None:
+        raise ParameterError(
+            f"--case {number} sets {sorted(case.settings)}, which model {model.spec.name!r} does not have "
+            "(leave --case out: the model's own values, or --specimen/--set)"
+        )
+    return None
+
+
 def output_path(text: str, option: str = "--out") -> Path:
     """Check an output file before any work: its folder exists and is writable, and it is not a device or folder.
 
@@ -167,6 +186,21 @@ def mode_records(result: Any, exact: Any | None = None) -> list[dict[str, Any]]:
             rec["exact_damping_ratio"] = float(exact.damping_ratio[idx[r]])
         out.append(rec)
     return out
+
+
+def exact_mode_records(model: PelvisModel, theta: Any) -> list[dict[str, Any]]:
+    """``modes`` records of the exact poles (SI, damping as a fraction, ``method = "exact poles"``).
+
+    For a model the fixed point (Eqs. 9-15) has no solution for but which has exact poles (a finite-element
+    beam with a loss factor: frozen at a low mode, ``eta K / omega_r`` overdamps its high modes).
+    """
+    from bayespelvis.modal.exact import exact_poles
+
+    ex = exact_poles(model, theta)
+    return [
+        {"mode": k + 1, "frequency_hz": float(f), "damping_ratio": float(z), "method": "exact poles"}
+        for k, (f, z) in enumerate(zip(ex.frequency_hz, ex.damping_ratio, strict=True))
+    ]
 
 
 # --------------------------------------------------------------------------- free parameters and specimens

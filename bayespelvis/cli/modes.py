@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import warnings
+from typing import Any
 
-from bayespelvis.cli.common import add_model_option, mode_records, model_from_args, parse_case, print_json
-from bayespelvis.errors import ParameterError
+from bayespelvis.cli.common import (
+    add_model_option,
+    case_for_model,
+    exact_mode_records,
+    mode_records,
+    model_from_args,
+    parse_case,
+    print_json,
+)
+from bayespelvis.errors import ModelError, ParameterError, first_line
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import PAPER_TOLERANCE, fixed_point_modes
-from bayespelvis.model.cases import get_case
 
 __all__ = ["TOL_MAX", "add_parser", "format_table", "run"]
 
@@ -19,7 +28,12 @@ TOL_MAX = 1e-2
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
     p = sub.add_parser("modes", help="modal table of a case (Tables 3-4)", description=__doc__)
-    p.add_argument("--case", type=parse_case, default=7, help="case of Table 2, 1-7 (default 7)")
+    p.add_argument(
+        "--case",
+        type=parse_case,
+        default=None,
+        help="case of Table 2, 1-7 (default 7; none for a model without the paper's factors f_k, f_c)",
+    )
     p.add_argument(
         "--exact", action="store_true", help="also the exact poles of the complex quadratic and the differences"
     )
@@ -55,14 +69,37 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.tol <= TOL_MAX:
         raise ParameterError(f"--tol {args.tol:g}: must lie in (0, {TOL_MAX:g}] (a relative change; the paper's 1e-6)")
     model = model_from_args(args)
-    case = get_case(args.case)
-    theta = case.theta(model)
-    result = fixed_point_modes(model, theta, tol=args.tol)
+    case = case_for_model(args.case, model)
+    theta = model.parameters.nominal if case is None else case.theta(model)
+    try:
+        result = fixed_point_modes(model, theta, tol=args.tol)
+    except ModelError as exc:
+        if not model.polynomial:
+            raise
+        # a finite-element model with a loss factor: frozen at a low mode, Eq. 9-10's viscous equivalent
+        # eta K / omega_r overdamps the high modes, and the solver has no table; the exact poles have one
+        warnings.warn(f"fixed point unavailable ({first_line(exc)}): the exact poles", UserWarning, stacklevel=2)
+        return _exact_table(args, model, case, theta)
     exact = exact_poles(model, theta) if args.exact else None
     records = mode_records(result, exact)
     if args.json:
-        print_json({"case": case.number, **case.settings, "modes": records})
+        head = {"case": None} if case is None else {"case": case.number, **case.settings}
+        print_json({**head, "modes": records})
     else:
-        header = f"case {case.number} ({case.label}), model {model.spec.name}: fixed point Eqs. 9-15, tol {args.tol:g}"
-        print(format_table(records, header))
+        what = "nominal values" if case is None else f"case {case.number} ({case.label})"
+        print(format_table(records, f"{what}, model {model.spec.name}: fixed point Eqs. 9-15, tol {args.tol:g}"))
+    return 0
+
+
+def _exact_table(args: argparse.Namespace, model: Any, case: Any, theta: Any) -> int:
+    """The modal table of the exact poles alone (frequency Hz, damping %)."""
+    records = exact_mode_records(model, theta)
+    if args.json:
+        head = {"case": None} if case is None else {"case": case.number, **case.settings}
+        print_json({**head, "modes": records})
+        return 0
+    what = "nominal values" if case is None else f"case {case.number} ({case.label})"
+    lines = [f"{what}, model {model.spec.name}: exact poles", f"{'mode':>4} {'freq (Hz)':>11} {'damping (%)':>11}"]
+    lines += [f"{r['mode']:>4} {r['frequency_hz']:11.4f} {100 * r['damping_ratio']:11.4f}" for r in records]
+    print("\n".join(lines))
     return 0

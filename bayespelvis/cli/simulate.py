@@ -19,6 +19,7 @@ import numpy as np
 from bayespelvis.cli.common import (
     add_model_option,
     add_specimen_options,
+    case_for_model,
     model_from_args,
     output_path,
     parse_case,
@@ -31,7 +32,7 @@ from bayespelvis.frf.grids import GRIDS
 from bayespelvis.frf.noise import PAPER_NOISE_FACTOR
 from bayespelvis.io.files import write_text
 from bayespelvis.io.uff import write_uff
-from bayespelvis.model.cases import Case, get_case
+from bayespelvis.model.cases import Case
 
 __all__ = ["add_parser", "run"]
 
@@ -73,14 +74,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.noise_factor < 1:
         raise ParameterError(f"--noise-factor {args.noise_factor}: must lie in (0, 1) (g / max|alpha|)")
     model = model_from_args(args)
-    case: Case | None = get_case(7 if args.case is None else args.case)
-    if case is not None and not set(case.settings) <= set(model.parameters.names):
-        if args.case is not None:
-            raise ParameterError(
-                f"--case {args.case} sets {sorted(case.settings)}, which model {model.spec.name!r} does not have "
-                "(leave --case out: the model's own values, or --specimen/--set)"
-            )
-        case = None  # the paper's cases set f_k, f_c: a model without them simulates its own values
+    case: Case | None = case_for_model(args.case, model)  # a model without f_k, f_c: its own values
     theta, meta = truth_from_args(args, model, case)
     truth_record = {**meta, "model": model.spec.name, "truth": model.parameters.as_dict(theta)}
     meta = {k: v for k, v in meta.items() if k not in ("specimen", "spread", "set")}

@@ -26,6 +26,7 @@ from bayespelvis.cli.common import (
     add_specimen_options,
     add_version_options,
     check_count,
+    exact_mode_records,
     free_from_args,
     mode_records,
     model_from_args,
@@ -118,14 +119,19 @@ def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.nda
 def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
     """JSON record of a result: SI units, damping as fractions, modes of the updated model.
 
-    ``modes`` is empty, with a warning, when the fixed-point solver (Eqs. 9-15) has no solution for the
-    model at the optimum (a beam with structural damping): the fit is reported without them.
+    When the fixed-point solver (Eqs. 9-15) has no solution for the model at the optimum (a beam with
+    structural damping), ``modes`` are the exact poles (with a warning) or, for a model without them, empty.
     """
     try:
         mode_list = mode_records(fixed_point_modes(model, result.theta))
     except ModelError as exc:
-        warnings.warn(f"modes of the updated model left out: {first_line(exc)}", UserWarning, stacklevel=2)
-        mode_list = []
+        if model.polynomial:
+            note = f"fixed point unavailable ({first_line(exc)}): the modes are the exact poles"
+            warnings.warn(note, UserWarning, stacklevel=2)
+            mode_list = exact_mode_records(model, result.theta)
+        else:
+            warnings.warn(f"modes of the updated model left out: {first_line(exc)}", UserWarning, stacklevel=2)
+            mode_list = []
     trials = [
         {
             "index": t.index,

@@ -27,6 +27,7 @@ __all__ = [
     "FRFData",
     "check_frequency_axis",
     "noise_line_scale",
+    "recording_grid",
     "simulate",
 ]
 
@@ -283,9 +284,7 @@ def simulate(
     """
     if noise_reference not in NOISE_REFERENCES:
         raise ParameterError(f"noise_reference {noise_reference!r} must be one of {NOISE_REFERENCES}")
-    g = get_grid(grid)
-    if g.name == MODAL_GRID.name:  # the recording: 0.05 Hz lines to the model's f_max (a beam's 1000 Hz)
-        g = FrequencyGrid(g.name, _recording_omega(model) / (2 * np.pi))
+    g = recording_grid(model) if isinstance(grid, str) and grid == MODAL_GRID.name else get_grid(grid)
     if noise and model.spec.noise_kind != "receptance" and g.frequency_hz[0] == 0:
         # noise of one amplitude in another kind has no receptance amplitude at 0 Hz: that line is left out
         g = FrequencyGrid(g.name, g.frequency_hz[1:])
@@ -349,12 +348,20 @@ def _noisy(
     return h + eq8_noise(h.shape, g, rng) * scale, float(g)
 
 
-def _recording_omega(model: PelvisModel) -> NDArray[np.float64]:
-    """Lines of the recording Eq. 8's ``max|alpha|`` refers to: 0.05 Hz apart up to ``f_max_hz`` (rad/s)."""
+def recording_grid(model: PelvisModel) -> FrequencyGrid:
+    """The recording Eq. 8's ``max|alpha|`` refers to: lines 0.05 Hz apart from 0 to ``f_max_hz`` ("modal").
+
+    The pelvis (``f_max_hz`` = 550): :data:`~bayespelvis.frf.grids.MODAL_GRID` itself.
+    """
     f_max = model.spec.f_max_hz
     if f_max == MODAL_GRID.frequency_hz[-1]:
-        return MODAL_GRID.omega
-    return 2 * np.pi * np.round(np.arange(round(f_max / 0.05) + 1) * 0.05, 10)
+        return MODAL_GRID
+    return FrequencyGrid(MODAL_GRID.name, np.round(np.arange(round(f_max / 0.05) + 1) * 0.05, 10))
+
+
+def _recording_omega(model: PelvisModel) -> NDArray[np.float64]:
+    """:func:`recording_grid`'s lines, rad/s."""
+    return recording_grid(model).omega
 
 
 def _frame(x_axis: NDArray[np.float64]) -> NDArray[np.float64]:

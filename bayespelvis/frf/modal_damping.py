@@ -6,8 +6,11 @@ and ``Phi^T M Phi = I``, modal damping is the viscous matrix
     C_m = M Phi S Phi^T M,   S = diag(s_i),   s_i = 2 zeta_i omega_i,
 
 so that ``Phi^T C_m Phi = S``: in the modal basis it is diagonal, and it enters the
-dynamic stiffness as ``j omega C_m``. Modes without a ratio, and modes with
-``omega_i^2 <= 0`` (rigid-body modes), get ``s_i = 0``.
+dynamic stiffness as ``j omega C_m``. The modes are those of ``K`` and ``M`` as assembled
+(before any frequency law or loss factor of the terms scales ``K``). Modes without a ratio,
+and rigid-body modes (``omega_i^2 <= 64 eps max|omega^2|``, the rounding level of the
+eigenvalues, whose sign would otherwise switch the mode's damping on and off from one
+parameter vector to the next), get ``s_i = 0``.
 
 Derivatives. For a parameter ``p`` with ``G_K = Phi^T (dK/dp) Phi`` and
 ``G_M = Phi^T (dM/dp) Phi``, the modes change as ``dPhi = Phi A`` with
@@ -43,6 +46,7 @@ __all__ = [
     "damping_matrix",
     "damping_ratios",
     "damping_sensitivity",
+    "entry_matrices",
     "ratio_derivatives",
     "undamped_modes",
 ]
@@ -80,9 +84,15 @@ def ratio_derivatives(model: PelvisModel, names: Sequence[str]) -> NDArray[np.fl
     return out
 
 
+def _elastic_omega(lam: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``omega_i`` of the elastic modes, 0 for rigid-body modes (module docstring), same shape as ``lam``."""
+    floor = 64.0 * np.finfo(float).eps * np.max(np.abs(lam), axis=-1, keepdims=True)
+    return np.where(lam > floor, np.sqrt(np.maximum(lam, 0.0)), 0.0)
+
+
 def damping_diagonal(zeta: NDArray[np.float64], lam: NDArray[np.float64]) -> NDArray[np.float64]:
     """``s_i = 2 zeta_i omega_i`` (rad/s) from the ratios and ``lambda_i = omega_i^2``, same shape."""
-    return 2.0 * zeta * np.sqrt(np.maximum(lam, 0.0))
+    return 2.0 * zeta * _elastic_omega(lam)
 
 
 def undamped_modes(model: PelvisModel, theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -90,6 +100,24 @@ def undamped_modes(model: PelvisModel, theta: NDArray[np.float64]) -> tuple[NDAr
     k = np.atleast_3d(model.matrix("K", theta)).reshape(theta.shape[0], model.n_dof, model.n_dof)
     m = np.atleast_3d(model.matrix("M", theta)).reshape(theta.shape[0], model.n_dof, model.n_dof)
     return _cholesky_basis(np.array(k, dtype=float), m)
+
+
+def entry_matrices(model: PelvisModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``B_e = M Phi_e diag(2 omega_i) Phi_e^T M`` per modal-damping entry, (n_entries, n, n), at one vector.
+
+    ``C_m = sum_e zeta_e B_e`` at these modes: linear in the ratios (the equation-error start's atoms).
+    """
+    md = model.modal_damping
+    if md is None:
+        return np.zeros((0, model.n_dof, model.n_dof))
+    lam, phi = (a[0] for a in undamped_modes(model, theta[None]))
+    mp = model.matrix("M", theta) @ phi
+    out = np.zeros((len(md.parameters), model.n_dof, model.n_dof))
+    for e, (start, stop) in enumerate(md.modes):
+        two_omega = np.zeros(model.n_dof)
+        two_omega[start:stop] = 2.0 * _elastic_omega(lam)[start:stop]
+        out[e] = (mp * two_omega) @ mp.T
+    return out
 
 
 def damping_matrix(model: PelvisModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -132,7 +160,7 @@ def damping_sensitivity(
     dzeta : (n_p, n) ndarray
         ``d zeta_i / dp``.
     """
-    om = np.sqrt(np.maximum(lam, 0.0))
+    om = _elastic_omega(lam)
     s = 2.0 * zeta * om
     osum = om[:, None] + om[None, :]
     dlam = lam[None, :] - lam[:, None]

@@ -436,6 +436,13 @@ class Contribution:
     part: NDArray[np.float64]
 
 
+_ALL_MODES = 1 << 30  # the stop of a range without ``modes``: every mode
+
+
+def _span(start: int, stop: int) -> str:
+    return f"{start + 1}-{'last' if stop >= _ALL_MODES else stop}"
+
+
 @dataclass(frozen=True)
 class ModalDamping:
     """Damping ratios of the undamped modes (modal damping): ``C_m = M Phi diag(2 zeta_i omega_i) Phi^T M``.
@@ -443,7 +450,8 @@ class ModalDamping:
     Not a term ``c(omega) A`` of a fixed matrix: ``C_m`` follows the modes of the
     current ``K`` and ``M`` (``K phi_i = omega_i^2 M phi_i``, ``Phi^T M Phi = I``), so
     that ``Phi^T C_m Phi = diag(2 zeta_i omega_i)``: mode ``i`` alone has damping ratio
-    ``zeta_i`` when no other damping acts. It enters ``Z`` as ``j omega C_m`` (a
+    ``zeta_i`` when no other damping acts (the modes of ``K`` and ``M`` as assembled, before any
+    frequency law or loss factor scales ``K``). It enters ``Z`` as ``j omega C_m`` (a
     viscous matrix; exact poles and the fixed-point solver see it as one). The
     mathematics is in :mod:`bayespelvis.frf.modal_damping`.
 
@@ -467,9 +475,9 @@ class ModalDamping:
         if len(self.modes) != len(self.parameters):
             raise ModelError(f"modal damping: {len(self.modes)} mode ranges for {len(self.parameters)} parameters")
         spans = sorted(self.modes)
-        for (a0, b0), (a1, _) in itertools.pairwise(spans):
+        for (a0, b0), (a1, b1) in itertools.pairwise(spans):
             if a1 < b0:
-                raise ModelError(f"modal damping: mode ranges {a0 + 1}-{b0} and {a1 + 1}-... overlap")
+                raise ModelError(f"modal damping: mode ranges {_span(a0, b0)} and {_span(a1, b1)} overlap")
 
     def merged(self, other: ModalDamping) -> ModalDamping:
         """Both sets of entries (ranges must not overlap)."""
@@ -645,7 +653,7 @@ def _mode_range(spec: LawSpec) -> tuple[int, int]:
     """``modes = [first, last]`` (1-based, inclusive) -> ``(start, stop)``; default all modes."""
     value = spec.table.get("modes")
     if value is None:
-        return 0, 1 << 30
+        return 0, _ALL_MODES
     path = f"{spec.path}.modes"
     if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
         raise ModelError(f"{path}: expected [first, last] mode numbers (from 1, ascending frequency), got {value!r}")

@@ -122,6 +122,11 @@ def _parameter_box(
     or 1 when the prior is unbounded).
     """
     scale, relative = parameter_scale(model, name)
+    if relative and model.parameters.kinds[model.parameters.index(name)] == "factor":
+        # a modal-damping ratio (scaled by its nominal): its prior's support, within [0, relative_bounds[1]]
+        prior = model.spec.parameter(name).prior
+        lo, hi = prior.support() if prior is not None else (0.0, np.inf)
+        return False, scale, max(lo, 0.0) / scale, min(hi / scale, relative_bounds[1])
     if relative:
         return False, scale, relative_bounds[0], relative_bounds[1]
     i = model.parameters.index(name)

@@ -68,7 +68,7 @@ from scipy.optimize import lsq_linear, minimize
 
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
-from bayespelvis.frf.modal_damping import damping_matrix
+from bayespelvis.frf.modal_damping import entry_matrices
 from bayespelvis.frf.outputs import output_factor
 from bayespelvis.frf.stiffness import dynamic_stiffness, term_coefficients
 from bayespelvis.model.assembly import PelvisModel
@@ -88,8 +88,13 @@ _CACHE_SIZE = 32
 #: Squared residuals below this fraction of the weighted drive's energy ``sum ||W_k b||^2`` are round-off.
 _ROUND_OFF = 1e-20
 
-#: Name of the atom of modal damping (no matrix of the model carries it).
+#: Name of the atoms of modal damping (no matrix of the model carries them).
 MODAL_DAMPING_ATOM = "<modal damping>"
+
+
+def _ratios(model: PelvisModel) -> tuple[str, ...]:
+    """The modal-damping ratio of each entry, in entry order (a parameter may damp several ranges)."""
+    return () if model.modal_damping is None else model.modal_damping.parameters
 
 
 @dataclass(frozen=True)
@@ -215,7 +220,8 @@ def _split_parameters(
     """
     law = {p for t in model.terms for p in t.parameters}
     out = {p for ol in model.output_laws for p in ol.parameters}
-    in_matrix = {p for m in model.matrices for p in m.parameters}
+    # a modal-damping ratio is linear too: C_m = sum_e zeta_e B_e at the start's modes (_atom_matrices)
+    in_matrix = {p for m in model.matrices for p in m.parameters} | set(_ratios(model))
     unknown = sorted(set(profile_bounds) - (law | out))
     if unknown:
         raise ParameterError(f"profile_bounds names {unknown}, which are not parameters of a term or output law")
@@ -305,8 +311,10 @@ def _atom_matrices(
     """The atoms' matrices ``G_a`` (n_atoms, n_dof, n_dof), their matrix names and incidence, drive last.
 
     Matrices that no term multiplies do not enter ``Z`` and give no atom. Modal damping
-    (:mod:`bayespelvis.frf.modal_damping`) is one known atom, ``C_m`` at ``theta`` with the coefficient
-    ``j omega``: its matrix follows the modes, so the linear solve holds it at the start's.
+    (:mod:`bayespelvis.frf.modal_damping`) gives one atom per entry, ``B_e = M Phi_e diag(2 omega) Phi_e^T M``
+    at the modes of ``theta`` with the coefficient ``j omega``: a free ratio is solved for (``C_m`` is linear in
+    the ratios once the modes are held), a fixed one is known. The modes stay the start's: a start far from
+    the optimum biases the ratios, which the nonlinear fit then corrects.
     """
     in_z = {t.matrix for t in model.terms}
     known = theta.copy()
@@ -327,10 +335,10 @@ def _atom_matrices(
             names.append(spec.name)
             mats.append(fixed_part)
             cols.append(len(linear))
-    if model.modal_damping is not None:  # j omega C_m at theta: known, its modes those of the start
+    for p, b in zip(_ratios(model), entry_matrices(model, theta), strict=True):  # j omega zeta_e B_e
         names.append(MODAL_DAMPING_ATOM)
-        mats.append(damping_matrix(model, theta))
-        cols.append(len(linear))
+        mats.append(b if p in linear else theta[model.parameters.index(p)] * b)
+        cols.append(linear.index(p) if p in linear else len(linear))
     names.append(None)
     mats.append(np.zeros((model.n_dof, model.n_dof)))
     cols.append(len(linear))

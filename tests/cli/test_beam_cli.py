@@ -43,31 +43,44 @@ def test_the_fixed_point_has_no_solution_for_the_shipped_beam():
 
 
 @pytest.mark.filterwarnings("always::UserWarning")  # shown by the command as one line on stderr
-def test_update_reports_the_fit_of_a_beam_without_its_modes(beam_file, tmp_path, capsys):
+def test_update_reports_the_fit_of_a_beam_with_its_exact_poles(beam_file, tmp_path, capsys):
+    from bayespelvis.modal.exact import exact_poles
+
     out = tmp_path / "fit.json"
     code = main(["update", str(beam_file), "--model", BEAM, "--starts", "1", "--json", "--out", str(out)])
     captured = capsys.readouterr()
     assert code in (0, 1), captured.err  # 1: the search did not succeed (55 lines a beam's peaks fall between)
-    assert "update: warning: modes of the updated model left out: expected 82 underdamped" in captured.err
+    assert "fixed point unavailable (expected 82 underdamped" in captured.err
     record = json.loads(captured.out)
-    assert record["modes"] == [] and set(record["parameters"]) == {"EI", "rho_A", "eta", "k_suspension"}
-    assert json.loads(out.read_text())["modes"] == []
+    assert set(record["parameters"]) == {"EI", "rho_A", "eta", "k_suspension"}
+    model = build_model(load_model(BEAM))
+    theta = model.parameters.nominal.copy()
+    for name, value in record["parameters"].items():
+        theta[model.parameters.index(name)] = value["value"] if isinstance(value, dict) else value
+    exact = exact_poles(model, theta)
+    assert [m["method"] for m in record["modes"]] == ["exact poles"] * exact.n_modes
+    assert np.allclose([m["frequency_hz"] for m in record["modes"]], exact.frequency_hz, rtol=1e-9)
+    assert json.loads(out.read_text())["modes"] == record["modes"]
 
 
-@pytest.mark.filterwarnings("always::UserWarning")  # ours, and ArviZ's about the ESS of a 20-step run
-def test_sample_writes_the_run_of_a_beam_without_its_modal_posterior(beam_file, tmp_path, capsys):
+@pytest.mark.filterwarnings("always::UserWarning")  # ArviZ's about the ESS of a 20-step run
+def test_sample_writes_the_run_of_a_beam_with_its_modal_posterior_from_the_exact_poles(beam_file, tmp_path, capsys):
     from bayespelvis.bayes.runs import load_run
+    from bayespelvis.modal.exact import exact_poles
 
     out = tmp_path / "run.h5"
     argv = ["sample", str(beam_file), "--model", BEAM, "--max-steps", "20", "--walkers", "8", "--out", str(out)]
     code = main(argv)
     captured = capsys.readouterr()
     assert code == 0, captured.err
-    assert "sample: warning: modal posterior left out: the fixed-point solver fails on model 'beam-freefree'" in (
-        captured.err
-    )
+    assert "modal posterior left out" not in captured.err
     run = load_run(tmp_path / "run.nc")
-    assert run.modal is None and "underdamped" in str(run.attrs["modal_posterior_skipped"])
+    assert run.modal is not None and run.modal.method == "exact poles"
+    model = build_model(load_model(BEAM))
+    draw = run.modal.theta[0]
+    exact = exact_poles(model, draw)
+    assert np.allclose(run.modal.frequency_hz[0], exact.frequency_hz, rtol=1e-10)  # the draw's own poles
+    assert np.allclose(run.modal.damping_ratio[0], exact.damping_ratio, rtol=1e-8)
     # the report of that run: its default output is the beam's first (the pelvis's 'drive' is not one of its)
     code = main(["report", str(tmp_path / "run.nc"), "--out", str(tmp_path / "report")])
     captured = capsys.readouterr()
@@ -92,3 +105,21 @@ def test_diagnose_refuses_a_model_band_with_too_few_lines(beam_file):
     model = build_model(parse_model(raw))
     with pytest.raises(DataError, match=r"11 of its lines lie in the model file's band 990-1000 Hz \(\[model\] lines"):
         check_recording(model, read_uff(beam_file), "beam.uff")
+
+
+@pytest.mark.filterwarnings("always::UserWarning")  # the command's one-line warning
+def test_modes_of_a_beam_takes_its_own_values_and_the_exact_poles(capsys):
+    """No --case for a model without f_k, f_c (its own values), and the exact poles where the fixed point fails."""
+    code = main(["modes", "--model", BEAM, "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "fixed point unavailable" in captured.err
+    record = json.loads(captured.out)
+    model = build_model(load_model(BEAM))
+    from bayespelvis.modal.exact import exact_poles
+
+    exact = exact_poles(model, model.parameters.nominal)
+    assert record["case"] is None and len(record["modes"]) == exact.n_modes
+    assert np.allclose([m["frequency_hz"] for m in record["modes"]], exact.frequency_hz)
+    assert main(["modes", "--model", BEAM, "--case", "3"]) == 2
+    assert "--case 3 sets ['f_c', 'f_k']" in capsys.readouterr().err

@@ -208,9 +208,11 @@ def test_overlapping_ranges_and_a_ratio_of_the_wrong_kind_are_refused() -> None:
         parse_model(raw)
 
 
-def test_equation_error_carries_modal_damping_as_a_known_term() -> None:
-    """Noise-free data of a specimen: with ``C_m`` at the truth's modes the force balance is exact (the stiffnesses
-    and masses come back to round-off); the ratios are held, not solved for (their matrix follows the modes)."""
+@pytest.mark.parametrize("free_ratio", [False, True])
+def test_equation_error_carries_modal_damping(free_ratio: bool) -> None:
+    """Noise-free data of a specimen, the start at the truth's modes: the force balance is exact, and the
+    stiffnesses, masses and (free or held) ratio come back to round-off (``C_m`` is linear in the ratios once the
+    modes are held)."""
     from bayespelvis.frf.data import simulate
     from bayespelvis.model.specimens import draw_specimen
     from bayespelvis.update.equation_error import equation_error_estimate
@@ -222,7 +224,28 @@ def test_equation_error_carries_modal_damping_as_a_known_term() -> None:
     truth = draw_specimen(model, np.random.default_rng(11))
     truth[model.parameters.index("zeta_m")] = 0.03
     data = simulate(model, truth, "updating")
-    names = [n for n in model.free_parameters("A") if n != "zeta_m"]
-    est = equation_error_estimate(model, data, names, fixed=truth, noise_g=None)
+    names = [n for n in model.free_parameters("A") if n != "zeta_m"] + (["zeta_m"] if free_ratio else [])
+    start = truth.copy()
+    start[model.parameters.index("zeta_m")] = 0.02 if free_ratio else 0.03
+    est = equation_error_estimate(model, data, names, fixed=start, noise_g=None)
     idx = model.parameters.indices(names)
     assert_allclose(est.theta[idx], truth[idx], rtol=1e-8)
+
+
+def test_rigid_body_modes_in_a_ratios_range_get_no_damping() -> None:
+    """A free-free beam without suspension: its two rigid-body eigenvalues are rounding noise of either sign; the
+    damping matrix and the FRFs must not switch with that sign."""
+    raw = copy.deepcopy(load_model("beam-freefree.toml").raw)
+    for side in ("left", "right"):
+        raw["geometry"]["ends"][side] = {"support": "free"}
+    del raw["parameters"]["k_suspension"]
+    raw["parameters"]["zeta"] = _ratio(0.003)
+    raw["terms"].append({"law": "modal_damping", "parameter": "zeta"})
+    model = build_model(parse_model(raw))
+    th = model.parameters.nominal.copy()
+    batch = np.stack([th * (1 + 1e-9 * k) for k in range(4)])
+    c = damping_matrix(model, batch)
+    assert_allclose(c, np.broadcast_to(damping_matrix(model, th), c.shape), rtol=1e-6, atol=1e-9 * np.abs(c).max())
+    w = 2 * np.pi * np.linspace(20.0, 1000.0, 50)
+    h = frf_modal(model, batch, w)
+    assert peak_relative_error(h[3], frf_direct(model, batch[3], w)) < BEAM_ROUTES_RTOL
