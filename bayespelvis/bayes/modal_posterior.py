@@ -12,6 +12,7 @@ reference modes.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,15 +115,25 @@ def modal_posterior(
         if rng is None:
             raise ParameterError("choosing a subset of the draws needs an explicit rng")
         t = t[np.sort(rng.choice(t.shape[0], size=n_draws, replace=False))]
+    ref_theta = model.parameters.check(reference)
     try:
-        ref = fixed_point_modes(model, reference)
-        solve = _fixed_point
+        return _push(model, t, fixed_point_modes(model, ref_theta), _fixed_point, exact)
     except ModelError:
         if not model.polynomial:
             raise
-        # Eqs. 9-10 frozen at a beam's low mode overdamp its high modes (a loss factor's eta K / omega_r): the
-        # exact poles are the modal parameters then (and the fixed point's draws would take minutes each)
-        ref, solve, exact = _exact_modes(model, model.parameters.check(reference)), _exact_modes, False
+        # the fixed point failed at the reference or at a draw: Eqs. 9-10 frozen at a beam's low mode overdamp
+        # its high modes (a loss factor's eta K / omega_r); the exact poles are the modal parameters then
+        return _push(model, t, _exact_modes(model, ref_theta), _exact_modes, False)
+
+
+def _push(
+    model: PelvisModel,
+    t: NDArray[np.float64],
+    ref: ModalResult,
+    solve: Callable[[PelvisModel, NDArray[np.float64], ModalResult], ModalResult],
+    exact: bool,
+) -> ModalPosterior:
+    """The draws ``t`` through ``solve``, labelled by the reference modes (and through the exact poles)."""
     n = ref.n_modes
     f = np.empty((t.shape[0], n))
     z = np.empty_like(f)
@@ -145,8 +156,7 @@ def modal_posterior(
             fe[i] = ep.frequency_hz[q.index_b]
             ze[i] = ep.damping_ratio[q.index_b]
     if solve is _exact_modes:
-        fe, ze = f.copy(), z.copy()
-        return ModalPosterior(t, f, z, fe, ze, macs, swaps, ref, method="exact poles")
+        return ModalPosterior(t, f, z, f.copy(), z.copy(), macs, swaps, ref, method="exact poles")
     return ModalPosterior(t, f, z, fe, ze, macs, swaps, ref)
 
 
@@ -155,8 +165,11 @@ def _fixed_point(model: PelvisModel, theta: NDArray[np.float64], ref: ModalResul
 
 
 def _exact_modes(model: PelvisModel, theta: NDArray[np.float64], ref: ModalResult | None = None) -> ModalResult:
-    """The exact poles as a :class:`ModalResult` (no iterations; refined: unrefined, a beam's 0.5 Hz suspension
-    mode has its damping ratio 5e-4 off, its pole's error being ~1e-14 of the largest pole)."""
+    """The exact poles (refined) as a :class:`ModalResult`, no iterations.
+
+    Refined, since the unrefined poles err by ~1e-14 of the largest one: a beam's 0.5 Hz suspension mode then has
+    its damping ratio 5e-4 off.
+    """
     ep = exact_poles(model, theta)
     n = ep.n_modes
     shapes = normalize_shapes(ep.shapes[:, :n])

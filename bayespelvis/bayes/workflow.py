@@ -17,7 +17,7 @@ import xarray as xr
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.bayes.checks import PredictiveCheck, predictive_check
-from bayespelvis.bayes.likelihood import FRFLikelihood
+from bayespelvis.bayes.likelihood import EQ6_IMAG_WEIGHT, FRFLikelihood
 from bayespelvis.bayes.modal_posterior import ModalPosterior, modal_posterior
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.bayes.prior_predictive import PriorPredictive, prior_predictive
@@ -141,7 +141,7 @@ def posterior_start(
             n_starts=_START_SEARCHES,
             rng=np.random.default_rng(seed),
             fixed=held,
-            weights=(1.0, 10.0) if noise == "eq6" else (1.0, 1.0),
+            weights=(1.0, EQ6_IMAG_WEIGHT) if noise == "eq6" else (1.0, 1.0),
         )
         base = upd.theta.copy()
         info.setdefault(
@@ -172,12 +172,21 @@ def _best_map(post: Posterior, starts: Sequence[NDArray[np.float64]], info: dict
     rank = 0
     for k, theta in enumerate(starts):
         trial: dict[str, Any] = {}
-        m = find_map(post, _into_prior(post, theta, trial))
+        try:
+            m = find_map(post, _into_prior(post, theta, trial))
+        except (ParameterError, ModelError, FloatingPointError) as exc:
+            if k == 0 and len(starts) == 1:
+                raise
+            info[f"start_{k + 1}_failed"] = first_line(exc)
+            continue
+        if not np.isfinite(m.log_prob):
+            continue
         if best is None or m.log_prob > best.log_prob:
             best, rank = m, k
             info.pop("start_outside_prior", None)
             info.update(trial)
-    assert best is not None
+    if best is None:
+        raise ParameterError("no MAP search from the updating optima found a finite log posterior")
     if len(starts) > 1:
         info["start"] = f"{info.get('start', 'updating optimum')}; MAP from optimum {rank + 1} of {len(starts)}"
     return best
@@ -227,7 +236,8 @@ def run_study(
     modal_draws : int
         Posterior draws pushed through the fixed-point solver (0: none). A model the solver
         has no fixed point for (e.g. a beam with structural damping: its high modes are
-        overdamped at the low modes' frequencies) gets a warning and a run without it.
+        overdamped at the low modes' frequencies) takes its exact poles when it has them
+        (:func:`~bayespelvis.bayes.modal_posterior.modal_posterior`), else gets a warning and a run without it.
     meta : dict, optional
         More provenance for the netCDF attributes.
     rng : numpy.random.Generator, optional
@@ -294,7 +304,7 @@ def _modal(
         return modal_posterior(model, thetas, reference, n_draws=min(n_draws, thetas.shape[0]), rng=rng)
     except ModelError as exc:  # the fixed point (Eqs. 9-15) has no solution for this model: keep the run
         warnings.warn(
-            f"modal posterior left out: the fixed-point solver fails on model {model.spec.name!r} "
+            f"modal posterior left out: the modal solvers fail on model {model.spec.name!r} "
             f"({first_line(exc)}); the run is written without it",
             UserWarning,
             stacklevel=3,
@@ -323,6 +333,7 @@ def posterior_summary(result: StudyResult) -> dict[str, Any]:
     out: dict[str, Any] = {
         "parameters": params,
         "modes": result.modal.summary() if result.modal is not None else [],
+        "modes_method": result.modal.method if result.modal is not None else None,
         "converged": bool(s.converged),
         "n_steps": int(s.n_steps),
         "tau_max": float(np.max(s.tau)),

@@ -180,6 +180,7 @@ def mode_records(result: Any, exact: Any | None = None) -> list[dict[str, Any]]:
             "damping_ratio": float(result.damping_ratio[r]),
             "iterations": int(result.iterations[r]),
             "converged": bool(result.converged[r]),
+            "method": "fixed point",
         }
         if exact is not None and idx is not None:
             rec["exact_frequency_hz"] = float(exact.frequency_hz[idx[r]])

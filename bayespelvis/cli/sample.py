@@ -35,6 +35,7 @@ from bayespelvis.cli.common import (
     add_model_option,
     add_specimen_options,
     add_version_options,
+    case_for_model,
     check_sampler_counts,
     free_from_args,
     model_from_args,
@@ -49,7 +50,6 @@ from bayespelvis.frf.data import KIND_UNITS, FRFData, simulate
 from bayespelvis.frf.grids import GRIDS
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.model.cases import get_case
 
 __all__ = ["add_parser", "run"]
 
@@ -94,7 +94,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--seed", type=int, default=1, help="seed of the data noise and of the sampler")
     p.add_argument("--start", metavar="FIT.json", help="start from an updating optimum ({'parameters': {name: value}})")
-    p.add_argument("--modal-draws", type=int, default=1000, help="posterior draws through the fixed-point solver")
+    p.add_argument(
+        "--modal-draws",
+        type=int,
+        default=1000,
+        help="posterior draws through the fixed-point solver (the exact poles where it has no solution)",
+    )
     p.add_argument("--out", default="run.h5", help="checkpoint file (HDF5); the netCDF is written beside it")
     p.add_argument("--progress", action="store_true", help="progress bars")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -196,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     if args.case is None and (args.specimen is not None or args.set_values):
         raise ParameterError("--specimen and --set apply to --case only")
     if args.case is not None:
-        truth, truth_meta = truth_from_args(args, model, get_case(args.case))
+        truth, truth_meta = truth_from_args(args, model, case_for_model(args.case, model))
         data = simulate(model, truth, args.grid, noise=True, rng=np.random.default_rng(args.seed), meta=truth_meta)
         meta.update({**truth_meta, "grid": args.grid})
     else:

@@ -25,6 +25,7 @@ from bayespelvis.cli.common import (
     add_model_option,
     add_specimen_options,
     add_version_options,
+    case_for_model,
     check_count,
     exact_mode_records,
     free_from_args,
@@ -42,7 +43,6 @@ from bayespelvis.io.files import write_text
 from bayespelvis.io.uff import read_uff
 from bayespelvis.modal.fixed_point import fixed_point_modes
 from bayespelvis.model.assembly import PelvisModel
-from bayespelvis.model.cases import get_case
 from bayespelvis.model.spec import LineRule
 from bayespelvis.update.evaluation import compare_to_truth
 from bayespelvis.update.paper import PAPER_MAX_TRIALS, paper_procedure
@@ -97,7 +97,7 @@ def _check(args: argparse.Namespace) -> None:
 
 def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.ndarray | None]:
     if args.case is not None:
-        theta, meta = truth_from_args(args, model, get_case(args.case))
+        theta, meta = truth_from_args(args, model, case_for_model(args.case, model))
         noisy = not args.noise_free
         rng = np.random.default_rng(args.seed) if noisy else None
         data = simulate(model, theta, "updating", noise=noisy, rng=rng, meta=meta)
@@ -116,6 +116,16 @@ def _load(args: argparse.Namespace, model: PelvisModel) -> tuple[FRFData, np.nda
     return choice.data, None
 
 
+def _exact_fallback(model: PelvisModel, theta: Any, reason: str) -> tuple[list[dict[str, Any]], str]:
+    """The exact poles' mode records of a polynomial model, or none (with the reason) when they fail too."""
+    if not model.polynomial:
+        return [], reason
+    try:
+        return exact_mode_records(model, theta), reason
+    except ModelError as exc:  # an overdamped mode at this optimum: the fit is reported without modes
+        return [], first_line(exc)
+
+
 def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
     """JSON record of a result: SI units, damping as fractions, modes of the updated model.
 
@@ -125,13 +135,12 @@ def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
     try:
         mode_list = mode_records(fixed_point_modes(model, result.theta))
     except ModelError as exc:
-        if model.polynomial:
-            note = f"fixed point unavailable ({first_line(exc)}): the modes are the exact poles"
+        mode_list, reason = _exact_fallback(model, result.theta, first_line(exc))
+        if mode_list:
+            note = f"fixed point unavailable ({reason}): the modes are the exact poles"
             warnings.warn(note, UserWarning, stacklevel=2)
-            mode_list = exact_mode_records(model, result.theta)
         else:
-            warnings.warn(f"modes of the updated model left out: {first_line(exc)}", UserWarning, stacklevel=2)
-            mode_list = []
+            warnings.warn(f"modes of the updated model left out: {reason}", UserWarning, stacklevel=2)
     trials = [
         {
             "index": t.index,

@@ -272,11 +272,11 @@ def plot_modal_posterior(
     fig = Figure(figsize=(10, 8), layout="constrained")
     ax1, ax2, ax3 = fig.subplots(3, 1)
     q = np.quantile(z, [0.025, 0.5, 0.975], axis=0)
-    ax1.errorbar(
-        modes, q[1], yerr=[q[1] - q[0], q[2] - q[1]], fmt="o", ms=3, capsize=3, label="posterior 95 % (fixed point)"
-    )
+    fixed_point = modal.method != "exact poles"
+    label = "posterior 95 % (fixed point)" if fixed_point else "posterior 95 % (exact poles)"
+    ax1.errorbar(modes, q[1], yerr=[q[1] - q[0], q[2] - q[1]], fmt="o", ms=3, capsize=3, label=label)
     ze = modal.exact_damping_ratio * 100
-    if np.all(np.isfinite(ze)):
+    if fixed_point and np.all(np.isfinite(ze)):
         ax1.plot(modes + 0.2, np.median(ze, axis=0), "s", ms=3, color="C2", label="exact poles (median)")
     ref = modal.reference.damping_ratio * 100
     ax1.plot(modes, ref, "_", ms=12, color="C3", label=f"reference ({reference_label})")

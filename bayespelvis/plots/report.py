@@ -227,7 +227,8 @@ def summary_paragraph(run: RunData, modal: ModalPosterior | None) -> str:
     if modal is not None:
         zr = modal.damping_ratio.std(axis=0, ddof=1) / modal.damping_ratio.mean(axis=0)
         text.append(
-            f"Through the fixed-point solver ({modal.n_draws} draws), the damping ratios have relative posterior SDs "
+            f"Through the {'exact poles' if modal.method == 'exact poles' else 'fixed-point solver'} "
+            f"({modal.n_draws} draws), the damping ratios have relative posterior SDs "
             f"{zr.min():.1e} to {zr.max():.1e} (largest for mode {int(np.argmax(zr)) + 1}); "
             f"{int(np.sum(modal.swaps))} draws reorder modes (labels kept by MAC)."
         )
@@ -288,8 +289,9 @@ def write_report(
     tables = [("Parameters", header, cells, notes)]
     if modal is not None:
         mh, mc = mode_table(modal, "truth_full" in run.meta)
+        which = "Exact-pole modes" if modal.method == "exact poles" else "Fixed-point modes (Eqs. 9-15)"
         mode_note = (
-            f"Fixed-point modes (Eqs. 9-15) of {modal.n_draws} posterior draws; 95 % intervals from the 2.5 and 97.5 % "
+            f"{which} of {modal.n_draws} posterior draws; 95 % intervals from the 2.5 and 97.5 % "
             "quantiles; damping ratios in %."
         )
         tables.append(("Modes", mh, mc, [mode_note]))
