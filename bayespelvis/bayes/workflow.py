@@ -64,7 +64,7 @@ class StudyResult:
 
 
 _START_LINES = 400  # the updating start needs no more lines than this; the MAP search then uses all
-_START_SEARCHES = 8  # Latin-hypercube starts of the updating search before sampling (the updating default: 4)
+_START_SEARCHES = 16  # Latin-hypercube starts of the updating search before sampling (the updating default: 4)
 _START_OPTIMA = 4  # distinct updating optima a MAP search starts from; the highest log posterior wins
 #: Most lines whose pointwise log-likelihood a run stores unless asked (600 lines x 8000 draws: 38 MB).
 POINTWISE_LINES = 600
