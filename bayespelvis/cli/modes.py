@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import warnings
-from typing import Any
 
 from bayespelvis.cli.common import (
     add_model_option,
@@ -50,6 +49,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def format_table(records: list[dict[str, object]], header: str) -> str:
     """Plain-text modal table (frequency Hz, damping %, iterations; exact poles when present)."""
+    if "iterations" not in records[0]:  # the exact poles alone (a model the fixed point has no solution for)
+        cols = f"{'mode':>4} {'freq (Hz)':>11} {'damping (%)':>11}"
+        rows = [f"{r['mode']:>4} {r['frequency_hz']:11.4f} {100 * float(r['damping_ratio']):11.4f}" for r in records]  # type: ignore[arg-type]
+        return "\n".join([header, cols, *rows])
     exact = "exact_frequency_hz" in records[0]
     cols = f"{'mode':>4} {'freq (Hz)':>11} {'damping (%)':>11} {'iter':>4} {'conv':>5}"
     if exact:
@@ -79,27 +82,15 @@ def run(args: argparse.Namespace) -> int:
         # a finite-element model with a loss factor: frozen at a low mode, Eq. 9-10's viscous equivalent
         # eta K / omega_r overdamps the high modes, and the solver has no table; the exact poles have one
         warnings.warn(f"fixed point unavailable ({first_line(exc)}): the exact poles", UserWarning, stacklevel=2)
-        return _exact_table(args, model, case, theta)
-    exact = exact_poles(model, theta) if args.exact else None
-    records = mode_records(result, exact)
+        records = exact_mode_records(model, theta)
+        title = "exact poles"
+    else:
+        records = mode_records(result, exact_poles(model, theta) if args.exact else None)
+        title = f"fixed point Eqs. 9-15, tol {args.tol:g}"
     if args.json:
         head = {"case": None} if case is None else {"case": case.number, **case.settings}
         print_json({**head, "modes": records})
     else:
         what = "nominal values" if case is None else f"case {case.number} ({case.label})"
-        print(format_table(records, f"{what}, model {model.spec.name}: fixed point Eqs. 9-15, tol {args.tol:g}"))
-    return 0
-
-
-def _exact_table(args: argparse.Namespace, model: Any, case: Any, theta: Any) -> int:
-    """The modal table of the exact poles alone (frequency Hz, damping %)."""
-    records = exact_mode_records(model, theta)
-    if args.json:
-        head = {"case": None} if case is None else {"case": case.number, **case.settings}
-        print_json({**head, "modes": records})
-        return 0
-    what = "nominal values" if case is None else f"case {case.number} ({case.label})"
-    lines = [f"{what}, model {model.spec.name}: exact poles", f"{'mode':>4} {'freq (Hz)':>11} {'damping (%)':>11}"]
-    lines += [f"{r['mode']:>4} {r['frequency_hz']:11.4f} {100 * r['damping_ratio']:11.4f}" for r in records]
-    print("\n".join(lines))
+        print(format_table(records, f"{what}, model {model.spec.name}: {title}"))
     return 0

@@ -338,7 +338,7 @@ def _noisy(
     scale = noise_line_scale(kind, grid.omega)
     if g is None:
         own = not (reference == "recording" and grid.name != MODAL_GRID.name)  # g from the grid's own lines
-        ref = grid.omega if own else _recording_omega(model)
+        ref = grid.omega if own else recording_grid(model).omega
         ref = ref if scale is None else ref[ref > 0]
         h_ref = h if own else frf(model, theta, ref)
         g = noise_scale(h_ref if scale is None else h_ref / noise_line_scale(kind, ref), factor)  # type: ignore[operator]
@@ -357,11 +357,6 @@ def recording_grid(model: PelvisModel) -> FrequencyGrid:
     if f_max == MODAL_GRID.frequency_hz[-1]:
         return MODAL_GRID
     return FrequencyGrid(MODAL_GRID.name, np.round(np.arange(round(f_max / 0.05) + 1) * 0.05, 10))
-
-
-def _recording_omega(model: PelvisModel) -> NDArray[np.float64]:
-    """:func:`recording_grid`'s lines, rad/s."""
-    return recording_grid(model).omega
 
 
 def _frame(x_axis: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -97,9 +97,7 @@ def damping_diagonal(zeta: NDArray[np.float64], lam: NDArray[np.float64]) -> NDA
 
 def undamped_modes(model: PelvisModel, theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Eigenvalues (n_batch, n) and mass-normalised modes (n_batch, n, n) of ``(K, M)`` for validated vectors."""
-    k = np.atleast_3d(model.matrix("K", theta)).reshape(theta.shape[0], model.n_dof, model.n_dof)
-    m = np.atleast_3d(model.matrix("M", theta)).reshape(theta.shape[0], model.n_dof, model.n_dof)
-    return _cholesky_basis(np.array(k, dtype=float), m)
+    return _cholesky_basis(model.matrix("K", theta), model.matrix("M", theta))
 
 
 def entry_matrices(model: PelvisModel, theta: NDArray[np.float64]) -> NDArray[np.float64]:

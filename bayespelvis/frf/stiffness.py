@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bayespelvis.errors import DataError
+from bayespelvis.frf.modal_damping import damping_matrix
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["check_omega", "dynamic_stiffness", "term_coefficients"]
@@ -76,7 +77,5 @@ def dynamic_stiffness(model: PelvisModel, theta: ArrayLike, omega: ArrayLike) ->
     if z is None:  # pragma: no cover - PelvisModel always has the inertia term
         raise DataError("the model has no terms")
     if model.modal_damping is not None:
-        from bayespelvis.frf.modal_damping import damping_matrix
-
         z = z + (1j * w)[:, None, None] * damping_matrix(model, t)[..., None, :, :]
     return z
