@@ -9,8 +9,8 @@ with the plain model file.
 Phases (one JSON per recording under ``OUT/runs``; a rerun skips what is there, so an interrupted run continues):
 
 1. *thresholds*: one clean recording per (case, noise level); its first round gives, per sub-candidate,
-   ``threshold = z_crit / Screen.norm`` (units of the tested parameter) with ``z_crit = sqrt(q_{1 - alpha/2})``
-   of ``NullDraws.overall_max`` (the family-wise critical value of the score test). These recordings also
+   ``threshold = z_crit / Screen.norm`` (units of the tested parameter) with ``z_crit`` the family's critical
+   score (``NullDraws.critical_statistic``: its share of the level in the min-p over families). These recordings also
    count as clean recordings.
 2. *concealed*: each family at 1x, 3x and 10x the threshold of one fixed sub-candidate (paper noise) and at 3x and
    10x (40x noise); *clean*: the remaining clean recordings (>= 100 in all); *outside*: effects not in the
@@ -251,10 +251,11 @@ def _write(path: Path, obj: Any) -> None:
 def _thresholds(diag: Any) -> dict[str, Any]:
     rd = diag.rounds[0]
     scr, null = rd.screen, rd.null
-    z_crit = float(np.sqrt(np.quantile(null.overall_max, 1 - ALPHA / 2)))
+    z_overall = float(np.sqrt(np.quantile(null.overall_max, 1 - ALPHA / 2)))
     fams = scr.families()
-    out: dict[str, Any] = {"z_crit": z_crit, "families": {}}
+    out: dict[str, Any] = {"z_crit_largest_score": z_overall, "families": {}}
     for fam in sorted(set(fams)):
+        z_crit = float(np.sqrt(null.critical_statistic(fam, ALPHA / 2)))  # the family's share of the level (min-p)
         idx = [i for i, f in enumerate(fams) if f == fam]
         chosen = [i for i in idx if scr.candidates[i].label == CONCEALED.get(fam)]
         i = chosen[0] if chosen else idx[0]
@@ -262,6 +263,7 @@ def _thresholds(diag: Any) -> dict[str, Any]:
             "label": scr.candidates[i].label,
             "parameter": scr.candidates[i].parameter,
             "null_value": scr.candidates[i].null_value,
+            "z_crit": z_crit,
             "threshold": z_crit / float(scr.norm[i]),
             "min_threshold_over_subcandidates": float(np.min(z_crit / scr.norm[idx])),
             "z_crit_family_only": float(np.sqrt(np.quantile(null.family_max[fam], 1 - ALPHA / 2))),
@@ -380,16 +382,20 @@ def summarize(out: Path) -> dict[str, Any]:
     s: dict[str, Any] = {"n_runs": len(runs)}
     md: list[str] = []
     # thresholds
-    md.append("### Thresholds (z_crit / Screen.norm, reduced settings)\n")
-    md.append("| case | noise | z_crit | " + " | ".join(fams) + " |")
+    md.append("### Thresholds (z_crit / Screen.norm, reduced settings; z_crit per family, min-p)\n")
+    md.append("| case | noise | largest-score z_crit | " + " | ".join(fams) + " |")
     md.append("|---|---|---|" + "---|" * len(fams))
     s["thresholds"] = {}
     for p in sorted((out / "thresholds").glob("*.json")):
         t = json.loads(p.read_text())
         s["thresholds"][p.stem] = t
         case, noise = p.stem.split("_")
-        cells = [f"{t['families'][f]['threshold']:.3g}" if f in t["families"] else "-" for f in fams]
-        md.append(f"| {case[4:]} | {noise} | {t['z_crit']:.2f} | " + " | ".join(cells) + " |")
+        fam_t = t["families"]
+        cells = [
+            f"{fam_t[f]['threshold']:.3g} (z {fam_t[f].get('z_crit', 0.0):.2f})" if f in fam_t else "-" for f in fams
+        ]
+        z_all = t.get("z_crit_largest_score", t.get("z_crit", float("nan")))
+        md.append(f"| {case[4:]} | {noise} | {z_all:.2f} | " + " | ".join(cells) + " |")
     # false alarms
     md.append("\n### Clean recordings\n")
     md.append("| settings | noise | n | detected | named | interval (95 %, Clopper-Pearson) |")

@@ -201,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     settings = DiagnoseSettings(
         max_lines=args.max_lines, n_boot=args.bootstrap, seed=args.seed, identify=not args.no_identify
     )
-    steps = 1 + 2 * settings.max_rounds + 1 + settings.identify + (args.out is not None)  # as the workflow says
+    steps = 2 + 2 * settings.max_rounds + 1 + settings.identify + (args.out is not None)  # as the workflow says
     progress = _Progress(_progress_mode(args), steps)
     say: Callable[[str], None] = progress
     if raw.kind != "receptance":

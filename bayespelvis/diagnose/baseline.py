@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.signal import find_peaks
 
 from bayespelvis.bayes.likelihood import match_outputs
 from bayespelvis.errors import DataError
@@ -30,7 +31,10 @@ from bayespelvis.frf.data import FRFData, noise_line_scale
 from bayespelvis.frf.derivatives import frf_jacobian
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["Baseline", "baseline_state", "whiten"]
+__all__ = ["Baseline", "baseline_state", "peak_lines", "whiten"]
+
+#: Natural-log prominence of a resonance peak of the summed power (0.5: a factor 1.65 above the valleys about it).
+PEAK_PROMINENCE = 0.5
 
 
 def whiten(h: NDArray[np.complex128], sigma: float | NDArray[np.float64]) -> NDArray[np.float64]:
@@ -149,3 +153,40 @@ def _covariance(rr: NDArray[np.float64], norms: NDArray[np.float64]) -> NDArray[
         return None
     r_inv = np.linalg.solve(rr, np.eye(rr.shape[0]))
     return np.asarray((r_inv @ r_inv.T) / np.outer(norms, norms))
+
+
+def peak_lines(
+    data: FRFData, n_peaks: int, half_width: int, noise: float | NDArray[np.float64] | None = None
+) -> NDArray[np.intp]:
+    """Indices of the lines about the ``n_peaks`` most prominent resonance peaks of ``data``.
+
+    The peaks are those of ``P_k = sum_o |H_ok|^2`` (the square of the first CMIF for one input), ranked by
+    their prominence in ``log P`` (at least :data:`PEAK_PROMINENCE`); each brings the ``2 half_width + 1`` lines
+    centred on it (clipped to the data).
+
+    Parameters
+    ----------
+    data : FRFData
+    n_peaks : int
+        Peaks taken at most.
+    half_width : int
+        Lines on each side of a peak.
+    noise : float or (n_freq,) ndarray, optional
+        Eq. 8 amplitude of the noise in ``data`` (m/N): peaks below ``2 n_out noise^2`` (twice the noise's
+        expected power) are left out.
+
+    Returns
+    -------
+    (n,) ndarray of int
+        Increasing line indices (empty when there is no peak).
+    """
+    power = np.sum(np.abs(data.H) ** 2, axis=0)
+    idx, props = find_peaks(np.log(np.maximum(power, np.finfo(float).tiny)), prominence=PEAK_PROMINENCE)
+    if noise is not None:
+        keep = power[idx] > 2.0 * data.n_out * np.broadcast_to(np.asarray(noise, dtype=float) ** 2, power.shape)[idx]
+        idx, prom = idx[keep], props["prominences"][keep]
+    else:
+        prom = props["prominences"]
+    top = idx[np.argsort(-prom, kind="stable")[: max(n_peaks, 0)]]
+    lines = (top[:, None] + np.arange(-half_width, half_width + 1)).ravel()
+    return np.unique(np.clip(lines, 0, data.frequency_hz.size - 1)).astype(np.intp)

@@ -13,10 +13,25 @@ statistic and every map cell's sum, so that the largest score over a family
 (grids of frequencies, channels) and over all families, and the cells' null
 moments, are calibrated together with the correlations between them.
 
+Families share the score test's level equally (min-p over families). The
+largest score over all sub-candidates would hand the level to the family with
+the most of them (the resonator's 378 grid points and the 28 gains raised the
+critical ``z`` of a family with one sub-candidate from ~2.7 to ~4.3). Instead each
+family's largest statistic ``T_f`` is turned into a tail probability
+``P_f(T_f) = 1 - F_1(T_f)^m_f``: ``F_1`` the null distribution function of one
+sub-candidate's statistic (``chi^2_1``, or the ``chi-bar^2`` mixture
+``(1 + F_chi2_1) / 2`` when every sub-candidate of the family is one-sided), and
+``m_f`` the effective number of independent sub-candidates that matches the
+bootstrap's 90 % quantile of ``T_f`` (1 for one sub-candidate, fewer than the grid's
+points when they are correlated). The scores' statistic is ``min_f P_f(T_f)``, its
+null the same minimum per bootstrap draw (Westfall-Young min-p): exact under
+the bootstrap whatever the quality of the smooth tails, which only balance
+the families.
+
 Decision (stated false-alarm rate ``alpha``, default 1 %): a mismatch is
-detected when the omnibus p-value or the family-wise p-value of the largest
-score is below ``alpha / 2`` (Bonferroni over the two), so a recording the
-model explains is called clean with probability at least ``1 - alpha``.
+detected when the omnibus p-value or the min-p over the families' scores is
+below ``alpha / 2`` (Bonferroni over the two), so a recording the model
+explains is called clean with probability at least ``1 - alpha``.
 
 When ``g`` is estimated (the consistency combinations, not the file), every
 statistic is divided by ``g_hat^2``: each draw's statistics are divided by a
@@ -27,20 +42,32 @@ uncertainty (``g2_relative_sd``; 0 for a known ``g``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
 from bayespelvis.diagnose.baseline import Baseline, whiten
 from bayespelvis.diagnose.screen import Screen
 from bayespelvis.frf.noise import eq8_noise
 
-__all__ = ["DEFAULT_ALPHA", "Detection", "NullDraws", "detect", "null_draws", "omnibus_p_value", "residual_draws"]
+__all__ = [
+    "DEFAULT_ALPHA",
+    "Detection",
+    "NullDraws",
+    "detect",
+    "min_p",
+    "null_draws",
+    "omnibus_p_value",
+    "residual_draws",
+]
 
 #: Stated false-alarm rate of the detection.
 DEFAULT_ALPHA = 0.01
 _CHUNK = 25
+#: Quantile of a family's bootstrap maximum that fixes its effective number of sub-candidates.
+_TAIL_QUANTILE = 0.9
 
 
 @dataclass(frozen=True)
@@ -57,6 +84,8 @@ class NullDraws:
         Largest score statistic over every sub-candidate.
     cell_mean, cell_var : (n_cells,) ndarray
         Null moments of each map cell's ``sum |e|^2 / g^2``.
+    family_one_sided : dict of str to bool
+        Every sub-candidate of the family is one-sided (module docstring).
     """
 
     omnibus: NDArray[np.float64]
@@ -64,10 +93,38 @@ class NullDraws:
     overall_max: NDArray[np.float64]
     cell_mean: NDArray[np.float64]
     cell_var: NDArray[np.float64]
+    family_one_sided: dict[str, bool] = field(default_factory=dict)
 
     def p_value(self, null: NDArray[np.float64], observed: float) -> float:
         """``(1 + #{null >= observed}) / (n + 1)``."""
         return float((1 + np.sum(null >= observed)) / (null.size + 1))
+
+    def effective_count(self, family: str) -> float:
+        """``m_f``: ``F_1(q)^m_f = 0.9`` at the bootstrap's 90 % quantile ``q`` of the family's maximum."""
+        q = float(np.quantile(self.family_max[family], _TAIL_QUANTILE))
+        sf = float(self._sf1(family, q))
+        return float(np.log(_TAIL_QUANTILE) / np.log1p(-sf)) if 0.0 < sf < 1.0 else 1.0
+
+    def tail(self, family: str, t: float | NDArray[np.float64]) -> NDArray[np.float64]:
+        """``P_f(T) = 1 - F_1(T)^m_f`` (module docstring), for one value or an array."""
+        m = self.effective_count(family)
+        with np.errstate(divide="ignore"):  # T = 0 of a one-sided statistic: F_1 = 0, P = 1
+            return np.asarray(-np.expm1(m * np.log1p(-self._sf1(family, t))))
+
+    def critical_statistic(self, family: str, alpha: float) -> float:
+        """The family's largest statistic ``T_f`` at which the scores' min-p reaches ``alpha`` (its threshold)."""
+        m_crit = float(np.quantile(self.min_p(), alpha))
+        sf1 = -np.expm1(np.log1p(-m_crit) / self.effective_count(family))
+        return float(chi2.isf(2.0 * sf1 if self.family_one_sided.get(family, False) else sf1, 1))
+
+    def min_p(self) -> NDArray[np.float64]:
+        """``min_f P_f(T_f)`` of each draw (n_boot,): the null of the scores' min-p statistic."""
+        return np.min(np.stack([self.tail(f, v) for f, v in self.family_max.items()]), axis=0)
+
+    def _sf1(self, family: str, t: float | NDArray[np.float64]) -> NDArray[np.float64]:
+        """Survival function of one sub-candidate's statistic (``chi^2_1``, or half of it for one-sided)."""
+        sf = chi2.sf(np.maximum(t, 0.0), 1)
+        return np.asarray(np.where(np.asarray(t) > 0, 0.5 * sf, 1.0) if self.family_one_sided.get(family) else sf)
 
 
 def residual_draws(base: Baseline, k: int, rng: np.random.Generator) -> NDArray[np.float64]:
@@ -131,7 +188,8 @@ def null_draws(
         s1 += c.sum(axis=0)
         s2 += (c**2).sum(axis=0)
     mean = s1 / n_boot
-    return NullDraws(omni, fam_max, overall, mean, s2 / n_boot - mean**2)
+    sided = {f: bool(np.all(one_sided[fam_idx[f]])) for f in families}
+    return NullDraws(omni, fam_max, overall, mean, s2 / n_boot - mean**2, sided)
 
 
 @dataclass(frozen=True)
@@ -145,7 +203,7 @@ class Detection:
         ``min(2 min(p_omnibus, p_scores), 1)``: the Bonferroni p-value of the decision.
     p_omnibus : float
     p_scores : float
-        Family-wise p-value of the largest score statistic.
+        Family-wise p-value of the scores: the min-p over families (module docstring).
     chi2_per_dof : float
         ``||r||^2 / (2 n_out n_freq - n_free)``.
     alpha : float
@@ -163,6 +221,12 @@ class Detection:
 def detect(base: Baseline, scr: Screen, null: NullDraws, alpha: float = DEFAULT_ALPHA) -> Detection:
     """The decision of the module docstring from the data's statistics and their bootstrap null."""
     p_omni = null.p_value(null.omnibus, float(base.residual @ base.residual))
-    p_scores = null.p_value(null.overall_max, float(scr.statistic.max())) if scr.statistic.size else 1.0
+    p_scores = null.p_value(-null.min_p(), -float(min_p(scr, null))) if scr.statistic.size else 1.0
     p = min(1.0, 2.0 * min(p_omni, p_scores))
     return Detection(bool(p < alpha), p, p_omni, p_scores, base.chi2_per_dof(), alpha)
+
+
+def min_p(scr: Screen, null: NullDraws) -> float:
+    """The data's ``min_f P_f(T_f)`` over the families of ``null`` (module docstring)."""
+    fams = scr.families()
+    return min(float(null.tail(f, float(scr.statistic[scr.best_of(f)]))) for f in null.family_max if f in fams)

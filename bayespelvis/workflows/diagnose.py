@@ -56,6 +56,8 @@ _MIN_NOISE_LINES = 50
 _MODE_DRAWS = 200
 #: Refits whose Laplace evidence is checked by importance sampling (the final two).
 _N_CHECKED = 2
+#: Lines on each side of a resonance peak added to the second baseline search (0.6 Hz on a 0.05 Hz recording).
+_PEAK_HALF_WIDTH = 12
 #: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
 _NOISE_FREE = 1e-10
 
@@ -81,6 +83,9 @@ class DiagnoseSettings:
     seed : int
     identify : bool
         Compare the model's modes with the modes identified in the recording.
+    peak_search : bool
+        Search the baseline fit a second time with the lines about the recording's resonance peaks added
+        (:func:`_baseline_fit`; about doubles the baseline's cost).
     """
 
     max_lines: int = 600
@@ -91,6 +96,7 @@ class DiagnoseSettings:
     n_refit: int = 3
     seed: int = 0
     identify: bool = True
+    peak_search: bool = True
 
 
 @dataclass(frozen=True)
@@ -368,8 +374,6 @@ def diagnose(
     DataError
         If the recording misses an output of the model or has no usable noise level.
     """
-    from bayespelvis.update.search import fit
-
     s = DiagnoseSettings() if settings is None else settings
     say = progress or (lambda _msg: None)
     rec = recording if recording.kind == "receptance" else recording.as_kind("receptance")
@@ -378,8 +382,7 @@ def diagnose(
     data = select_lines(rec, s.max_lines, model.spec.lines.band)
     say(f"baseline fit of {model.spec.name} on {data.frequency_hz.size} lines")
     names = model.free_parameters()
-    # the Gaussian ML fit (weights 1, 1: Eq. 8 gives real and imaginary parts one variance), so that P r = 0
-    theta = fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=np.random.default_rng(s.seed)).theta
+    theta = _baseline_fit(model, rec, data, names, g, s, say)
     for attempt in range(_MAX_RESTARTS + 1):
         run = _rounds(model, data, theta, names, g, s, g2_sd, say)
         better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
@@ -400,6 +403,52 @@ def diagnose(
     return Diagnosis(
         consistency, tuple(rounds), verdict, tuple(found), g, g_source, data.frequency_hz.size, final, modes, final_map
     )
+
+
+def _baseline_fit(
+    model: PelvisModel,
+    rec: FRFData,
+    data: FRFData,
+    names: tuple[str, ...],
+    g: float,
+    s: DiagnoseSettings,
+    say: Callable[[str], None] | None = None,
+) -> NDArray[np.float64]:
+    """The baseline fit: the Gaussian ML fit of the model file on the diagnosis lines ``data``.
+
+    Eq. 6 with weights (1, 1) (Eq. 8 gives real and imaginary parts one variance), so that ``P r = 0``. On every
+    k-th line (0.95 Hz apart on a 0.05 Hz recording, wider than most half-power bands) the cost has basins tens
+    of posterior SDs apart, and at high noise the equation-error start falls in a wrong one (docs/diagnose.md).
+    So the search runs twice: on the diagnosis lines, and on them plus the lines about the recording's
+    resonance peaks (:func:`~bayespelvis.diagnose.baseline.peak_lines`, ``_PEAK_HALF_WIDTH`` lines on each
+    side of at most one peak per dof, where the data fix each mode's frequency), that fit polished by a local
+    fit on the diagnosis lines; the lower cost on the diagnosis lines wins. Models without the equation-error
+    start (a search about the nominal values) search once, and so does ``s.peak_search = False``.
+    """
+    from bayespelvis.diagnose.baseline import peak_lines
+    from bayespelvis.update.cost import UpdateCost
+    from bayespelvis.update.equation_error import equation_error_applicable
+    from bayespelvis.update.local import local_fit
+    from bayespelvis.update.search import fit
+
+    weights = (1.0, 1.0)
+    first = fit(model, data, names, n_starts=2, weights=weights, rng=np.random.default_rng(s.seed))
+    pool = rec if model.spec.lines.band is None else rec.band(*model.spec.lines.band)
+    if model.spec.noise_kind != "receptance":  # no receptance noise amplitude at 0 Hz
+        pool = pool.band(*_positive(pool))
+    if not s.peak_search or pool.frequency_hz.size <= data.frequency_hz.size or not equation_error_applicable(model):
+        return first.theta
+    scale = noise_line_scale(model.spec.noise_kind, pool.omega)
+    used = np.flatnonzero(np.isin(pool.frequency_hz, data.frequency_hz))
+    idx = np.union1d(used, peak_lines(pool, model.n_dof, _PEAK_HALF_WIDTH, g if scale is None else g * scale))
+    if idx.size == used.size:
+        return first.theta
+    if say is not None:
+        say(f"baseline fit again with {idx.size - used.size} lines about the resonance peaks added")
+    wide = fit(model, pool.at_lines(idx), names, n_starts=2, weights=weights, rng=np.random.default_rng(s.seed))
+    cost = UpdateCost(model, data, names, fixed=wide.theta, weights=weights)
+    polished = local_fit(cost, cost.clip(cost.x_of(wide.theta)))
+    return polished.theta if polished.cost < first.cost else first.theta
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,10 @@ BEAM = "beam-freefree.toml"
 
 @pytest.fixture(scope="module")
 def beam_file(tmp_path_factory):
+    from bayespelvis.model.specimens import draw_specimen
+
     model = build_model(load_model(BEAM))
-    theta = model.parameters.nominal
+    theta = draw_specimen(model, np.random.default_rng(3), 0.05)  # a specimen away from the file's values
     grid = FrequencyGrid("beam-1hz", np.arange(1.0, 1001.0))
     g = 1e-4 * float(np.abs(simulate(model, theta, grid).H).max())
     data = simulate(model, theta, grid, noise=True, rng=np.random.default_rng(1), noise_g=g)
@@ -69,7 +71,11 @@ def test_sample_writes_the_run_of_a_beam_with_its_modal_posterior_from_the_exact
     from bayespelvis.modal.exact import exact_poles
 
     out = tmp_path / "run.h5"
-    argv = ["sample", str(beam_file), "--model", BEAM, "--max-steps", "20", "--walkers", "8", "--out", str(out)]
+    argv = ["sample", str(beam_file), "--model", BEAM, "--max-steps", "20", "--walkers", "8", "--modal-draws", "16"]
+    # the plumbing, not the fit: 250 of the 1000 lines, started from a one-start updating fit (16 starts take ~25 s)
+    fit = tmp_path / "fit.json"
+    assert main(["update", str(beam_file), "--model", BEAM, "--starts", "1", "--out", str(fit)]) == 0
+    argv += ["--stride", "4", "--start", str(fit), "--out", str(out)]
     code = main(argv)
     captured = capsys.readouterr()
     assert code == 0, captured.err

@@ -194,3 +194,31 @@ def test_an_estimated_noise_level_widens_the_null_by_its_standard_error(model, t
     est = null_draws(base, scr, cells, n_cells, np.random.default_rng(1), 1500, g2_relative_sd=sd_g2)
     expect = np.var(known.omnibus) + (np.mean(known.omnibus) * sd_g2) ** 2
     assert_allclose(np.var(est.omnibus), expect, rtol=0.15)  # 1500 draws: SE of a variance 3.7 %
+
+
+def test_min_p_over_families_is_calibrated_and_gives_each_family_its_share(model, truth):
+    """The scores' decision is the min-p over families: uniform p under the null (KS), and a family of one
+    sub-candidate tested at its share of the level, not at the level of the largest of the library's 414 scores."""
+    from scipy.stats import chi2
+
+    subs = library(model)
+    n_fam = len(set(c.family for c in subs))
+    p_scores = []
+    for seed in range(24):
+        data = simulate(model, truth, LINES, noise=True, rng=np.random.default_rng(300 + seed))
+        base = _linearised_baseline(model, data, truth)
+        scr = screen(base, subs)
+        bands = modal_bands(model, truth, data.frequency_hz)
+        cells = cell_index(28, data.frequency_hz.size, bands)
+        nd = null_draws(base, scr, cells, 28 * len(bands.labels), np.random.default_rng(seed), n_boot=300)
+        p_scores.append(detect(base, scr, nd).p_scores)
+        if seed == 0:
+            alpha = 0.005
+            z_one = np.sqrt(nd.critical_statistic("sensor_mass", alpha))  # one one-sided sub-candidate
+            z_largest = np.sqrt(np.quantile(nd.overall_max, 1 - alpha))
+            z_share = np.sqrt(chi2.isf(2 * alpha / n_fam, 1))  # one-sided, Bonferroni share alpha / n_fam
+            assert z_one < 0.85 * z_largest
+            assert_allclose(z_one, z_share, rtol=0.08)  # the min-p is a little less conservative than Bonferroni
+            assert_allclose(nd.effective_count("sensor_mass"), 1.0, rtol=0.25)  # its own chi-bar^2 tail
+            assert nd.effective_count("attached_resonator") > 5  # a grid of correlated points: few independent
+    assert stats.kstest(p_scores, "uniform").pvalue > 0.01

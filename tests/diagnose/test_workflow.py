@@ -18,7 +18,8 @@ from tests.conftest import specimen
 
 #: Laplace and importance-sampling log Bayes factors agree within this (nats).
 LOG_BF_AGREEMENT = 1.0
-FAST = DiagnoseSettings(max_lines=120, n_boot=400, identify=False)  # a fast subset; the defaults: docs/diagnose.md
+# a fast subset (the second baseline search: tests/diagnose/test_baseline_search.py); the defaults: docs/diagnose.md
+FAST = DiagnoseSettings(max_lines=120, n_boot=400, identify=False, peak_search=False)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +37,7 @@ def _threshold(model, truth, family: str) -> tuple[object, float]:
     bands = modal_bands(model, truth, rec.frequency_hz)
     cells = cell_index(28, rec.frequency_hz.size, bands)
     nd = null_draws(base, screen(base, library(model)), cells, 28 * len(bands.labels), np.random.default_rng(1), 400)
-    z_crit = float(np.sqrt(np.quantile(nd.overall_max, 1 - FAST.alpha / 2)))
+    z_crit = float(np.sqrt(nd.critical_statistic(family, FAST.alpha / 2)))  # the family's share of the level
     i = int(np.argmax(scr.norm))
     return subs[i], z_crit / float(scr.norm[i])
 

@@ -1,0 +1,83 @@
+"""The baseline fit of ``diagnose``: the lines about the resonance peaks, and the basin it reaches at high noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bayespelvis.diagnose.baseline import peak_lines
+from bayespelvis.frf.data import FRFData, simulate
+from bayespelvis.update.cost import UpdateCost
+from bayespelvis.update.local import local_fit
+from bayespelvis.update.search import fit
+from bayespelvis.workflows.diagnose import DiagnoseSettings, _baseline_fit, select_lines
+from tests.conftest import specimen
+
+#: The 40 x noise of docs/diagnose.md: g = 2e-4 max|alpha|.
+NOISE_40X = 2e-4
+#: Eq. 6 at the baseline fit above the oracle's (relative): chi^2 about 30 of ~13000 on 200 lines at 40 x noise.
+BASIN_COST_TOL = 2e-3
+
+
+def _sdof_data(peaks_hz, heights, f):
+    """Three FRFs of a sum of lightly damped single modes (one height each), 1 % damping."""
+    h = sum(a / (1 - (f / p) ** 2 + 0.02j * f / p) for p, a in zip(peaks_hz, heights, strict=True))
+    hh = np.vstack([h, 0.5 * h, 0.25 * h])
+    n = np.arange(3)
+    return FRFData(f, hh, labels=("a", "b", "c"), response_nodes=n, response_dirs=n)
+
+
+def test_peak_lines_are_the_lines_about_the_most_prominent_peaks():
+    f = np.arange(1.0, 200.0, 0.5)
+    data = _sdof_data((20.0, 80.0, 150.0), (1.0, 1e-3, 1e-1), f)
+    k = [int(np.argmin(np.abs(f - p))) for p in (20.0, 80.0, 150.0)]
+    two = peak_lines(data, 2, 3)
+    assert set(two) == set(range(k[0] - 3, k[0] + 4)) | set(range(k[2] - 3, k[2] + 4))
+    # the noise floor leaves out a peak whose power is below twice the noise's
+    floor = np.sqrt(np.sum(np.abs(data.H[:, k[2]]) ** 2) / (2 * data.n_out)) * 1.01
+    assert set(peak_lines(data, 3, 0, noise=floor)) == {k[0]}
+    # a peak at the edge is clipped to the data; no peak: no lines
+    assert peak_lines(_sdof_data((1.5,), (1.0,), f), 5, 4).tolist() == list(range(6))
+    flat = FRFData(
+        f, np.ones((2, f.size), complex), labels=("a", "b"), response_nodes=np.arange(2), response_dirs=np.arange(2)
+    )
+    assert peak_lines(flat, 5, 4).size == 0
+
+
+@pytest.mark.slow
+def test_the_search_with_the_peak_lines_reaches_the_truths_basin_at_40x_noise(model):
+    """docs/diagnose.md, "The baseline search at 40 x noise": recording ``clean_001`` (case 1) of the benchmark.
+
+    The single search on every k-th line stops tens of SDs away from the optimum next to the truth (the
+    oracle: a local fit started at the specimen's own values); the second search, with the lines about the
+    peaks, reaches it.
+    """
+    rng = np.random.default_rng([20261216, 1])
+    from bayespelvis.model.cases import get_case
+    from bayespelvis.model.specimens import draw_specimen
+
+    truth = get_case(1).theta(model, draw_specimen(model, rng, 0.15))
+    rec = simulate(model, truth, "modal", noise=True, rng=rng, noise_factor=NOISE_40X)
+    s = DiagnoseSettings(max_lines=200)
+    data = select_lines(rec, s.max_lines)
+    names = model.free_parameters()
+    cost = UpdateCost(model, data, names, weights=(1.0, 1.0))
+    oracle = local_fit(cost, cost.clip(cost.x_of(truth))).cost
+    single = fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=np.random.default_rng(s.seed)).cost
+    theta = _baseline_fit(model, rec, data, names, float(rec.noise_g), s)
+    both = cost.cost_of_residuals(cost.residuals(cost.x_of(theta)))
+    print(f"Eq. 6 / oracle - 1: single search {single / oracle - 1:+.5f}, with the peak lines {both / oracle - 1:+.5f}")
+    assert single / oracle - 1 > 5 * BASIN_COST_TOL  # the premise: the single search is stuck
+    assert both / oracle - 1 < BASIN_COST_TOL
+
+
+def test_the_baseline_fit_on_a_clean_recording_is_not_worse_than_the_single_search(model):
+    truth = specimen(model, 7, seed=5)
+    rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(6))
+    s = DiagnoseSettings(max_lines=120)
+    data = select_lines(rec, s.max_lines)
+    names = model.free_parameters()
+    cost = UpdateCost(model, data, names, weights=(1.0, 1.0))
+    single = fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=np.random.default_rng(s.seed)).cost
+    theta = _baseline_fit(model, rec, data, names, float(rec.noise_g), s)
+    assert cost.cost_of_residuals(cost.residuals(cost.x_of(theta))) <= single * (1 + 1e-9)
