@@ -281,10 +281,14 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
     default = bool(job.get("default"))
     if not hasattr(search, "_bench_full_fit"):
         search._bench_full_fit = search.fit  # type: ignore[attr-defined]
+    oracle = fit == "oracle" and not default
     settings = (
         DiagnoseSettings(seed=int(job["index"]))
         if default
-        else DiagnoseSettings(max_lines=max_lines, n_boot=n_boot, identify=False, seed=int(job["index"]))
+        # the oracle replaces the whole baseline search: one local fit from the truth, no second search
+        else DiagnoseSettings(
+            max_lines=max_lines, n_boot=n_boot, identify=False, seed=int(job["index"]), peak_search=not oracle
+        )
     )
     model = _model()
     rng, theta = _specimen(job)
@@ -315,13 +319,13 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
     else:
         data, info = _outside(job["effect"], theta, factor, rng)
         rec["effect_detail"] = info
-    oracle = fit == "oracle" and not default
     search.fit = functools.partial(_oracle_fit, theta) if oracle else search._bench_full_fit  # type: ignore
     settings_dict = {
-        k: getattr(settings, k) for k in ("max_lines", "n_boot", "alpha", "max_rounds", "n_refit", "identify")
+        k: getattr(settings, k)
+        for k in ("max_lines", "n_boot", "alpha", "max_rounds", "n_refit", "identify", "peak_search")
     }
     rec["settings"] = dict(
-        settings_dict, fit="local fit from the truth" if oracle else "update.search.fit (the tool's own)"
+        settings_dict, fit="local fit from the truth" if oracle else "the tool's own (workflows.diagnose._baseline_fit)"
     )
     t0 = time.time()
     c0 = time.process_time()
@@ -392,7 +396,10 @@ def summarize(out: Path) -> dict[str, Any]:
         case, noise = p.stem.split("_")
         fam_t = t["families"]
         cells = [
-            f"{fam_t[f]['threshold']:.3g} (z {fam_t[f].get('z_crit', 0.0):.2f})" if f in fam_t else "-" for f in fams
+            f"{fam_t[f]['threshold']:.3g}" + (f" (z {fam_t[f]['z_crit']:.2f})" if "z_crit" in fam_t[f] else "")
+            if f in fam_t
+            else "-"
+            for f in fams
         ]
         z_all = t.get("z_crit_largest_score", t.get("z_crit", float("nan")))
         md.append(f"| {case[4:]} | {noise} | {z_all:.2f} | " + " | ".join(cells) + " |")

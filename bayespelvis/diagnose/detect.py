@@ -9,11 +9,11 @@ parametric bootstrap of Eq. 8 noise at the fit, linearised: a draw ``e`` moves
 the fitted residual by ``(I - P) e``, so ``S_b = ||(I - P) e_b||^2`` without a
 refit per draw (the nonlinear refit differs at second order in the noise,
 ~1e-6 of the fit here). The same draws give, per draw, every candidate's score
-statistic and every map cell's sum, so that the largest score over a family
-(grids of frequencies, channels) and over all families, and the cells' null
-moments, are calibrated together with the correlations between them.
+statistic and every map cell's sum, so that the largest score of each family
+(grids of frequencies, channels), the min-p over the families, and the cells'
+null moments are calibrated together with the correlations between them.
 
-Families share the score test's level equally (min-p over families). The
+Families share the score test's level (min-p over families). The
 largest score over all sub-candidates would hand the level to the family with
 the most of them (the resonator's 378 grid points and the 28 gains raised the
 critical ``z`` of a family with one sub-candidate from ~2.7 to ~4.3). Instead each
@@ -22,11 +22,14 @@ family's largest statistic ``T_f`` is turned into a tail probability
 sub-candidate's statistic (``chi^2_1``, or the ``chi-bar^2`` mixture
 ``(1 + F_chi2_1) / 2`` when every sub-candidate of the family is one-sided), and
 ``m_f`` the effective number of independent sub-candidates that matches the
-bootstrap's 90 % quantile of ``T_f`` (1 for one sub-candidate, fewer than the grid's
+bootstrap's 99 % quantile of ``T_f`` (1 for one sub-candidate, fewer than the grid's
 points when they are correlated). The scores' statistic is ``min_f P_f(T_f)``, its
 null the same minimum per bootstrap draw (Westfall-Young min-p): exact under
 the bootstrap whatever the quality of the smooth tails, which only balance
-the families.
+the families -- roughly: a grid's effective count grows further out in the tail
+(and a statistic with a heavier tail than chi-square, a gain on one channel, has
+an effective count above its number of sub-candidates), so the grids get
+somewhat more than an equal share and the single-parameter families somewhat less.
 
 Decision (stated false-alarm rate ``alpha``, default 1 %): a mismatch is
 detected when the omnibus p-value or the min-p over the families' scores is
@@ -66,8 +69,9 @@ __all__ = [
 #: Stated false-alarm rate of the detection.
 DEFAULT_ALPHA = 0.01
 _CHUNK = 25
-#: Quantile of a family's bootstrap maximum that fixes its effective number of sub-candidates.
-_TAIL_QUANTILE = 0.9
+#: Quantile of a family's bootstrap maximum that fixes its effective number of sub-candidates: near the tail the
+#: decision is made in (a grid's effective count grows out in the tail), with 10 of the default 1000 draws above it.
+_TAIL_QUANTILE = 0.99
 
 
 @dataclass(frozen=True)
@@ -100,7 +104,7 @@ class NullDraws:
         return float((1 + np.sum(null >= observed)) / (null.size + 1))
 
     def effective_count(self, family: str) -> float:
-        """``m_f``: ``F_1(q)^m_f = 0.9`` at the bootstrap's 90 % quantile ``q`` of the family's maximum."""
+        """``m_f``: ``F_1(q)^m_f = 0.99`` at the bootstrap's 99 % quantile ``q`` of the family's maximum."""
         q = float(np.quantile(self.family_max[family], _TAIL_QUANTILE))
         sf = float(self._sf1(family, q))
         return float(np.log(_TAIL_QUANTILE) / np.log1p(-sf)) if 0.0 < sf < 1.0 else 1.0
@@ -112,8 +116,16 @@ class NullDraws:
             return np.asarray(-np.expm1(m * np.log1p(-self._sf1(family, t))))
 
     def critical_statistic(self, family: str, alpha: float) -> float:
-        """The family's largest statistic ``T_f`` at which the scores' min-p reaches ``alpha`` (its threshold)."""
-        m_crit = float(np.quantile(self.min_p(), alpha))
+        """The family's largest statistic ``T_f`` above which the scores' p-value is below ``alpha`` (its threshold).
+
+        The decision's own order statistic: ``(1 + #{M_b <= M}) / (n + 1) < alpha`` holds for ``M`` below the
+        ``(K + 1)``-th smallest ``M_b``, ``K = ceil(alpha (n + 1) - 1) - 1``; infinite when no value can reach it.
+        """
+        n = self.omnibus.size
+        k = int(np.ceil(alpha * (n + 1) - 1.0)) - 1
+        if k < 0:
+            return float("inf")
+        m_crit = float(np.sort(self.min_p())[k])
         sf1 = -np.expm1(np.log1p(-m_crit) / self.effective_count(family))
         return float(chi2.isf(2.0 * sf1 if self.family_one_sided.get(family, False) else sf1, 1))
 

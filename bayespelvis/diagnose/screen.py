@@ -11,11 +11,12 @@ score test is ``z = U / sqrt(I)``; since ``P r = 0`` at the fit,
 ``s^T r = ((I - P) s)^T r``. Two-sided: ``T = z^2 ~ chi^2_1``; one-sided
 (``psi >= psi_0``, a mass or a stiffness that can only be added):
 ``T = max(z, 0)^2``, the ``chi-bar^2`` mixture. The family-wise null of the
-largest ``T`` over sub-candidates (grids of frequencies, channels) is simulated
-in :mod:`bayespelvis.diagnose.detect`.
+largest ``T`` over a family's sub-candidates (grids of frequencies, channels), and
+the min-p over families, are simulated in :mod:`bayespelvis.diagnose.detect`.
 
 A candidate is detectable from ``psi - psi_0 = z_crit / ||(I - P) s||``
-(its *threshold*, the effect whose expected ``z`` reaches the critical value);
+(its *threshold*, the effect whose expected ``z`` reaches its family's critical
+value, :meth:`~bayespelvis.diagnose.detect.NullDraws.critical_statistic`);
 the cosine between two candidates' projected signatures measures how
 collinear, and therefore how hard to tell apart, they are.
 """

@@ -7,7 +7,8 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
    when its ``[model] lines`` gives one, stated in the result;
 2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
    consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
-3. the baseline fit: the global search of the model's default version;
+3. the baseline fit: the global search of the model's default version, run again with the lines about the
+   recording's resonance peaks added (:func:`_baseline_fit`);
 4. rounds (at most ``max_rounds``): screen every candidate, simulate the null,
    detect; if detected, refit the leading families, accept the best by
    evidence if it explains the misfit, and start again from the extended model;

@@ -134,7 +134,7 @@ def _detection_table(result: Diagnosis) -> str:
         )
     return (
         "<table><tr><th>round</th><th class='l'>model</th><th>p (decision)</th><th>p omnibus</th>"
-        "<th>p largest score</th><th>chi2/dof</th><th>dof</th><th>detected</th><th class='l'>accepted</th></tr>"
+        "<th>p scores (min-p)</th><th>chi2/dof</th><th>dof</th><th>detected</th><th class='l'>accepted</th></tr>"
         + "".join(rows)
         + "</table>"
     )
@@ -316,11 +316,12 @@ def write_diagnosis_report(result: Diagnosis, out: str | Path) -> Path:
         f"<p>{_e(verdict_paragraph(result))}</p>",
         "<h2>Is there a mismatch?</h2>",
         f"<p>Stated false-alarm rate {det.alpha:g}: the mismatch is declared when the omnibus misfit "
-        "<code>||r||^2</code> or the largest score statistic over every candidate is improbable under Eq. 8 noise "
+        "<code>||r||^2</code> or the score tests (min-p over the candidate families, each family's largest "
+        "statistic given a share of the level) are improbable under Eq. 8 noise "
         f"at the fit (p below alpha / 2 = {det.alpha / 2:g} each, Bonferroni; the null from a parametric bootstrap "
         f"of {first.null.omnibus.size} draws of Eq. 8 noise, linearised about the fit). "
         f"First round: <b>{'detected' if det.detected else 'not detected'}</b>, p = {det.p_value:.3g} "
-        f"(omnibus {det.p_omnibus:.3g}, largest score {det.p_scores:.3g}).</p>",
+        f"(omnibus {det.p_omnibus:.3g}, scores {det.p_scores:.3g}).</p>",
         _detection_table(result),
         "<h2>Consistency test (model-free)</h2>",
         _consistency_section(result),

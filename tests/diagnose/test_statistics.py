@@ -199,8 +199,6 @@ def test_an_estimated_noise_level_widens_the_null_by_its_standard_error(model, t
 def test_min_p_over_families_is_calibrated_and_gives_each_family_its_share(model, truth):
     """The scores' decision is the min-p over families: uniform p under the null (KS), and a family of one
     sub-candidate tested at its share of the level, not at the level of the largest of the library's 414 scores."""
-    from scipy.stats import chi2
-
     subs = library(model)
     n_fam = len(set(c.family for c in subs))
     p_scores = []
@@ -213,12 +211,31 @@ def test_min_p_over_families_is_calibrated_and_gives_each_family_its_share(model
         nd = null_draws(base, scr, cells, 28 * len(bands.labels), np.random.default_rng(seed), n_boot=300)
         p_scores.append(detect(base, scr, nd).p_scores)
         if seed == 0:
-            alpha = 0.005
-            z_one = np.sqrt(nd.critical_statistic("sensor_mass", alpha))  # one one-sided sub-candidate
-            z_largest = np.sqrt(np.quantile(nd.overall_max, 1 - alpha))
-            z_share = np.sqrt(chi2.isf(2 * alpha / n_fam, 1))  # one-sided, Bonferroni share alpha / n_fam
-            assert z_one < 0.85 * z_largest
-            assert_allclose(z_one, z_share, rtol=0.08)  # the min-p is a little less conservative than Bonferroni
-            assert_allclose(nd.effective_count("sensor_mass"), 1.0, rtol=0.25)  # its own chi-bar^2 tail
-            assert nd.effective_count("attached_resonator") > 5  # a grid of correlated points: few independent
+            _check_shares(base, scr, subs, cells, 28 * len(bands.labels), n_fam)
     assert stats.kstest(p_scores, "uniform").pvalue > 0.01
+
+
+def _check_shares(base, scr, subs, cells, n_cells, n_fam):
+    """On 4000 draws: a one-sub-candidate family at its share of the level, and the power that buys."""
+    from dataclasses import replace
+
+    from scipy.stats import chi2
+
+    alpha = 0.005
+    nd = null_draws(base, scr, cells, n_cells, np.random.default_rng(7), n_boot=4000)
+    z_one = np.sqrt(nd.critical_statistic("sensor_mass", alpha))  # one one-sided sub-candidate
+    z_largest = np.sqrt(np.quantile(nd.overall_max, 1 - alpha))
+    z_share = np.sqrt(chi2.isf(2 * alpha / n_fam, 1))  # one-sided, Bonferroni share alpha / n_fam
+    assert z_one < 0.8 * z_largest
+    # the heavy-tailed grids take a little more than their share (bayespelvis.diagnose.detect): measured 3.32 / 3.19
+    assert_allclose(z_one, z_share, rtol=0.1)
+    assert_allclose(nd.effective_count("sensor_mass"), 1.0, rtol=0.15)  # its own chi-bar^2 tail
+    assert nd.effective_count("attached_resonator") > 5  # a grid of correlated points: few independent
+    # a sensor mass whose score is halfway between the two critical values: detected, and only by the min-p
+    i = next(k for k, c in enumerate(subs) if c.family == "sensor_mass")
+    z_now = float(scr.z[i])
+    shifted = replace(base, residual=base.residual - (0.5 * (z_one + z_largest) - z_now) * scr.unit[:, i])
+    scr2 = screen(shifted, subs)
+    det = detect(shifted, scr2, nd)
+    assert det.p_scores < alpha
+    assert nd.p_value(nd.overall_max, float(scr2.statistic.max())) > alpha  # the largest score over all: missed
