@@ -422,7 +422,8 @@ def _baseline_fit(
     of posterior SDs apart, and at high noise the equation-error start falls in a wrong one (docs/diagnose.md).
     So the search runs twice: on the diagnosis lines, and on them plus the lines about the recording's
     resonance peaks (:func:`~bayespelvis.diagnose.baseline.peak_lines`, ``_PEAK_HALF_WIDTH`` lines on each
-    side of at most one peak per dof, where the data fix each mode's frequency), that fit polished by a local
+    side of at most one peak per dof, where the data fix each mode's frequency; the equation-error start and its
+    refinements, no Latin-hypercube starts), that fit polished by a local
     fit on the diagnosis lines; the lower cost on the diagnosis lines wins. Models without the equation-error
     start (a search about the nominal values) search once, and so does ``s.peak_search = False``.
     """
@@ -446,7 +447,9 @@ def _baseline_fit(
         return first.theta
     if say is not None:
         say(f"baseline fit again with {idx.size - used.size} lines about the resonance peaks added")
-    wide = fit(model, pool.at_lines(idx), names, n_starts=2, weights=weights, rng=np.random.default_rng(s.seed))
+    # the equation-error start and its refinements only: on the peak lines they found the optimum next to the
+    # truth where two Latin-hypercube starts more added nothing (docs/diagnose.md); at most 5 local fits, not 7
+    wide = fit(model, pool.at_lines(idx), names, n_starts=0, weights=weights)
     cost = UpdateCost(model, data, names, fixed=wide.theta, weights=weights)
     polished = local_fit(cost, cost.clip(cost.x_of(wide.theta)))
     return polished.theta if polished.cost < first.cost else first.theta
