@@ -182,11 +182,10 @@ def peak_lines(
     """
     power = np.sum(np.abs(data.H) ** 2, axis=0)
     idx, props = find_peaks(np.log(np.maximum(power, np.finfo(float).tiny)), prominence=PEAK_PROMINENCE)
+    prom = props["prominences"]
     if noise is not None:
         keep = power[idx] > 2.0 * data.n_out * np.broadcast_to(np.asarray(noise, dtype=float) ** 2, power.shape)[idx]
-        idx, prom = idx[keep], props["prominences"][keep]
-    else:
-        prom = props["prominences"]
+        idx, prom = idx[keep], prom[keep]
     top = idx[np.argsort(-prom, kind="stable")[: max(n_peaks, 0)]]
     lines = (top[:, None] + np.arange(-half_width, half_width + 1)).ravel()
     return np.unique(np.clip(lines, 0, data.frequency_hz.size - 1)).astype(np.intp)

@@ -233,6 +233,7 @@ class Detection:
 def detect(base: Baseline, scr: Screen, null: NullDraws, alpha: float = DEFAULT_ALPHA) -> Detection:
     """The decision of the module docstring from the data's statistics and their bootstrap null."""
     p_omni = null.p_value(null.omnibus, float(base.residual @ base.residual))
+    # small min-p is extreme: p_value counts null >= observed, so both sides are negated
     p_scores = null.p_value(-null.min_p(), -float(min_p(scr, null))) if scr.statistic.size else 1.0
     p = min(1.0, 2.0 * min(p_omni, p_scores))
     return Detection(bool(p < alpha), p, p_omni, p_scores, base.chi2_per_dof(), alpha)

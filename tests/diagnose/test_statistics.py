@@ -61,17 +61,23 @@ def test_consistency_gives_g_and_finds_a_wrong_channel(model, truth):
     assert res.p_value < 0.01 and res.worst_channel == 11
 
 
+def _clean_null(model, truth, subs, data_seed, null_seed, n_boot=300):
+    """A clean recording's linearised baseline, its screen of ``subs``, the map's cells and the bootstrap null."""
+    data = simulate(model, truth, LINES, noise=True, rng=np.random.default_rng(data_seed))
+    base = _linearised_baseline(model, data, truth)
+    scr = screen(base, subs)
+    bands = modal_bands(model, truth, data.frequency_hz)
+    cells = cell_index(28, data.frequency_hz.size, bands)
+    nd = null_draws(base, scr, cells, 28 * len(bands.labels), np.random.default_rng(null_seed), n_boot=n_boot)
+    return base, scr, cells, nd
+
+
 def test_omnibus_and_scores_are_calibrated_for_eq8_noise(model, truth):
     """Clean recordings: the detection p-values are uniform (KS), so the stated false-alarm rate holds."""
     subs = [c for c in library(model) if c.family != "attached_resonator"][:12]
     p_omni, p_det = [], []
     for seed in range(24):
-        data = simulate(model, truth, LINES, noise=True, rng=np.random.default_rng(100 + seed))
-        base = _linearised_baseline(model, data, truth)
-        scr = screen(base, subs)
-        bands = modal_bands(model, truth, data.frequency_hz)
-        cells = cell_index(28, data.frequency_hz.size, bands)
-        nd = null_draws(base, scr, cells, 28 * len(bands.labels), np.random.default_rng(seed), n_boot=300)
+        base, scr, _, nd = _clean_null(model, truth, subs, 100 + seed, seed)
         det = detect(base, scr, nd)
         p_omni.append(det.p_omnibus)
         p_det.append(det.p_value)
@@ -203,15 +209,10 @@ def test_min_p_over_families_is_calibrated_and_gives_each_family_its_share(model
     n_fam = len(set(c.family for c in subs))
     p_scores = []
     for seed in range(24):
-        data = simulate(model, truth, LINES, noise=True, rng=np.random.default_rng(300 + seed))
-        base = _linearised_baseline(model, data, truth)
-        scr = screen(base, subs)
-        bands = modal_bands(model, truth, data.frequency_hz)
-        cells = cell_index(28, data.frequency_hz.size, bands)
-        nd = null_draws(base, scr, cells, 28 * len(bands.labels), np.random.default_rng(seed), n_boot=300)
+        base, scr, cells, nd = _clean_null(model, truth, subs, 300 + seed, seed)
         p_scores.append(detect(base, scr, nd).p_scores)
         if seed == 0:
-            _check_shares(base, scr, subs, cells, 28 * len(bands.labels), n_fam)
+            _check_shares(base, scr, subs, cells, nd.cell_mean.size, n_fam)
     assert stats.kstest(p_scores, "uniform").pvalue > 0.01
 
 
