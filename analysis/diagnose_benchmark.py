@@ -230,10 +230,13 @@ def _oracle_fit(truth: Any, model: Any, data: Any, names: Any, rng: Any = None, 
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
 
-    if len(truth) != model.parameters.names.__len__():
-        raise ValueError("the oracle start needs the plain model's parameter vector")
+    if len(truth) != model.parameters.names.__len__():  # a refit's start search (an extended model): the real one
+        from bayespelvis.update import search
+
+        return search._bench_full_fit(model, data, names, rng=rng, **options)  # type: ignore[attr-defined]
     weights = options.get("weights")
-    cost = UpdateCost(model, data, names, fixed=truth, **({} if weights is None else {"weights": weights}))
+    kw = {"within_prior": bool(options.get("within_prior", False))} | ({} if weights is None else {"weights": weights})
+    cost = UpdateCost(model, data, names, fixed=truth, **kw)
     return local_fit(cost, cost.clip(cost.x_of(truth)))
 
 
@@ -325,7 +328,7 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
         for k in ("max_lines", "n_boot", "alpha", "max_rounds", "n_refit", "identify", "peak_search")
     }
     rec["settings"] = dict(
-        settings_dict, fit="local fit from the truth" if oracle else "the tool's own (workflows.diagnose._baseline_fit)"
+        settings_dict, fit="local fit from the truth" if oracle else "the tool's own (workflows.diagnose)"
     )
     t0 = time.time()
     c0 = time.process_time()

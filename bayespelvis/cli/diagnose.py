@@ -201,7 +201,8 @@ def run(args: argparse.Namespace) -> int:
     settings = DiagnoseSettings(
         max_lines=args.max_lines, n_boot=args.bootstrap, seed=args.seed, identify=not args.no_identify
     )
-    steps = 2 + 2 * settings.max_rounds + 1 + settings.identify + (args.out is not None)  # as the workflow says
+    # as the workflow says: the fit, the rounds (two messages each), the final map, identification, the report
+    steps = 1 + 2 * settings.max_rounds + 1 + settings.identify + (args.out is not None)
     progress = _Progress(_progress_mode(args), steps)
     say: Callable[[str], None] = progress
     if raw.kind != "receptance":
@@ -245,5 +246,7 @@ def _print_summary(record: dict[str, Any], out: str | None) -> None:
             print(f"{'':>26}{n} = {v['mean']:.6g} +- {v['sd']:.2g}")
     if m["channels"]:
         print(f"channels: {', '.join(m['channels'][:10])}")
+    if record["baseline_at_prior_bound"]:
+        print(f"the baseline fit sits on a bound of the prior of: {', '.join(record['baseline_at_prior_bound'])}")
     if out is not None:
         print(f"report: {Path(out) / 'index.html'}")

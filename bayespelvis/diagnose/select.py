@@ -50,12 +50,15 @@ __all__ = [
     "importance_check",
     "map_fit",
     "refit_candidate",
+    "searched_start",
     "with_importance",
 ]
 
 #: Added law or output-law parameters up to which a refit also starts from the extended model's global search
 #: (a resonator's three would make its equation-error profile five-dimensional: minutes instead of seconds).
 _MAX_PROFILED = 1
+#: Fractions of the one-step estimate's step from the null from which a refit may also start.
+_BACKTRACK = (0.5, 0.25)
 #: Bayes-factor threshold of acceptance, natural log (20:1, "strong").
 LOG_BF_THRESHOLD = float(np.log(20.0))
 #: Relative ESS of the importance weights above which the importance-sampling evidence is taken as reliable.
@@ -152,13 +155,17 @@ def map_fit(
     return post, res, full
 
 
-def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float) -> Refit:
-    """Fit sub-candidate ``index`` of the screen (its held parameters freed) and weigh it against the baseline."""
+def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float, search: FRFData | None = None) -> Refit:
+    """Fit sub-candidate ``index`` of the screen (its held parameters freed) and weigh it against the baseline.
+
+    ``search``: the lines of the extended model's equation-error search among the starts (default the baseline's
+    lines; the fit itself is always on them).
+    """
     cand: SubCandidate = scr.candidates[index]
     model = extended_model(base.model, cand)
     added = tuple(n for n in model.parameters.names if n not in base.model.parameters.names)
     names = (*base.names, *added)
-    post, res, full = map_fit(model, base.data, names, _start(base, scr, index, model, names), base.g)
+    post, res, full = map_fit(model, base.data, names, _start(base, scr, index, model, names, search), base.g)
     try:
         log_z = laplace_log_evidence(post, res).log_z
     except ParameterError:  # a degenerate posterior (an added parameter with no information): no evidence for it
@@ -222,21 +229,37 @@ def with_importance(refit: Refit, base: Evidence, rng: np.random.Generator) -> R
     return replace(refit, importance=ev, log_bayes_factor_importance=lbf, importance_reliable=reliable)
 
 
-def _start(base: Baseline, scr: Screen, index: int, model: PelvisModel, names: tuple[str, ...]) -> NDArray[np.float64]:
-    """The better (by log posterior) of two starts: the baseline with the one-step estimate, and the extended
-    model's own global search (its equation-error start solves a mass or a stiffness linearly: when the baseline
-    absorbed the missing physics, e.g. f_k beyond its prior, the one-step start is far from the optimum)."""
+def _start(
+    base: Baseline,
+    scr: Screen,
+    index: int,
+    model: PelvisModel,
+    names: tuple[str, ...],
+    search: FRFData | None = None,
+) -> NDArray[np.float64]:
+    """The best (by log posterior) of the starts: the baseline with the one-step estimate, with half and a quarter of
+    its step, the baseline itself (the candidate at its null), and the extended model's own global search (its
+    equation-error start solves a mass or a stiffness linearly: when the baseline absorbed the missing physics,
+    e.g. a frequency law beyond its prior, the one-step start is far from the optimum), on ``search``'s lines
+    when given."""
     from bayespelvis.update.search import fit
 
-    cand = scr.candidates[index]
-    one_step = extended_theta(model, base.theta, base.model, cand)
-    one_step[model.parameters.index(cand.parameter)] = scr.psi_one_step[index]
-    starts = [one_step]
-    in_matrices = {p for m in model.matrices for p in m.parameters}
-    profiled = [n for n in model.parameters.names if n not in base.model.parameters.names and n not in in_matrices]
-    if len(profiled) <= _MAX_PROFILED:  # each profiled parameter multiplies the equation error's grid
+    starts = _one_step_starts(base, scr, index, model)
+    one_step = starts[0]
+    if searched_start(base.model, model):
         try:
-            starts.append(fit(model, base.data, names, n_starts=0, rng=np.random.default_rng(0), fixed=one_step).theta)
+            starts.append(
+                fit(
+                    model,
+                    base.data if search is None else search,
+                    names,
+                    n_starts=0,
+                    rng=np.random.default_rng(0),
+                    fixed=one_step,
+                    weights=(1.0, 1.0),
+                    within_prior=True,
+                ).theta
+            )
         except BayespelvisError:  # no equation-error start for this model: the one-step start alone
             pass
     lik = FRFLikelihood(model, base.data, names, fixed=one_step, g=base.g, require_all_outputs=False)
@@ -244,6 +267,32 @@ def _start(base: Baseline, scr: Screen, index: int, model: PelvisModel, names: t
     idx = model.parameters.indices(names)
     scores = [float(post.log_prob(post.to_x(_clip_into(post, t[idx])))) for t in starts]
     return starts[int(np.argmax(scores))]
+
+
+def searched_start(base: PelvisModel, model: PelvisModel) -> bool:
+    """Whether a refit of ``model`` (``base`` extended) also starts from the extended model's own search: at most
+    ``_MAX_PROFILED`` added parameters outside the matrices (each multiplies the equation error's profile grid)."""
+    in_matrices = {p for m in model.matrices for p in m.parameters}
+    profiled = [n for n in model.parameters.names if n not in base.parameters.names and n not in in_matrices]
+    return len(profiled) <= _MAX_PROFILED
+
+
+def _one_step_starts(base: Baseline, scr: Screen, index: int, model: PelvisModel) -> list[NDArray[np.float64]]:
+    """The baseline extended by sub-candidate ``index`` at its one-step estimate, at ``_BACKTRACK`` fractions of
+    that step, and at its null (full vectors of ``model``, the one-step one first).
+
+    A linearisation can overshoot far from the fit: a power law's refit from its one-step estimate ended 78510
+    nats below the baseline it contains (docs/diagnose.md); the null start is never worse than the baseline.
+    """
+    cand = scr.candidates[index]
+    null = extended_theta(model, base.theta, base.model, cand)
+    i = model.parameters.index(cand.parameter)
+    starts = []
+    for shrink in (1.0, *_BACKTRACK):
+        t = null.copy()
+        t[i] = cand.null_value + shrink * (scr.psi_one_step[index] - cand.null_value)
+        starts.append(t)
+    return [*starts, null]
 
 
 def _savage_dickey(post: Posterior, res: MapResult, i: int, null: float) -> float:

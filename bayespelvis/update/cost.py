@@ -166,6 +166,9 @@ class UpdateCost:
     factor_bounds : (float, float)
         Bounds of dimensionless factors (the paper's ``f_k``, ``f_c``). Other absolute
         parameters (a delay) are bounded by their prior's support.
+    within_prior : bool
+        Bound every free parameter by its prior's support as well (a MAP search under uniform priors; the
+        diagnosis's baseline, whose evidence and scores are taken under the prior).
 
     Raises
     ------
@@ -185,6 +188,7 @@ class UpdateCost:
         residual_scale: float | None = None,
         relative_bounds: tuple[float, float] = DEFAULT_RELATIVE_BOUNDS,
         factor_bounds: tuple[float, float] = DEFAULT_FACTOR_BOUNDS,
+        within_prior: bool = False,
     ) -> None:
         if data.kind != "receptance":
             raise DataError(f"the updating cost compares receptances; the data are {data.kind!r} (use as_kind)")
@@ -222,6 +226,8 @@ class UpdateCost:
         self.scale = np.array([b[1] for b in boxes])
         self.lower = np.array([b[2] for b in boxes])
         self.upper = np.array([b[3] for b in boxes])
+        if within_prior:
+            self._bound_by_prior()
         self.kernel: FRFKernel | GeneralKernel = frf_kernel(model, data.omega, self.names)
         scale = noise_line_scale(model.spec.noise_kind, data.omega)
         #: line weight w_k of each residual component (n_residuals,), None when all are 1 (receptance noise)
@@ -247,6 +253,22 @@ class UpdateCost:
         self._cache_r: NDArray[np.float64] | None = None
         self.n_evaluations = 0
         self.n_jacobians = 0
+
+    def _bound_by_prior(self) -> None:
+        """Intersect the box with each free parameter's prior support (dimensionless)."""
+        for i, name in enumerate(self.names):
+            prior = self.model.spec.parameter(name).prior
+            if prior is None:
+                continue
+            lo, hi = prior.support()
+            self.lower[i] = max(self.lower[i], lo / self.scale[i])
+            self.upper[i] = min(self.upper[i], hi / self.scale[i])
+            if not self.lower[i] < self.upper[i]:
+                box = (self.lower[i] * self.scale[i], self.upper[i] * self.scale[i])
+                raise ParameterError(
+                    f"parameter {name!r}: its prior's support [{lo:g}, {hi:g}] does not overlap the updating box"
+                    f" [{box[0]:g}, {box[1]:g}] (SI)"
+                )
 
     # ------------------------------------------------------------------ parameters
     @property

@@ -241,6 +241,7 @@ def global_search(
     cluster_tol: float = 1e-3,
     weights: tuple[float, float] | None = None,
     refine: int = 4,
+    within_prior: bool = False,
 ) -> UpdateResult:
     """Global minimum of Eq. 6 and the distinct local optima around it.
 
@@ -279,6 +280,8 @@ def global_search(
         energy: noise-free data fitted exactly). At the paper's noise the first one
         confirms the optimum; with 20-100 times more noise the basins lie within a few
         tens of % of each other and the iterations move between them.
+    within_prior : bool
+        Search within the priors' supports too (:class:`~bayespelvis.update.cost.UpdateCost`).
 
     Returns
     -------
@@ -300,7 +303,7 @@ def global_search(
         raise ParameterError("n_starts is 0 and no equation-error start is available: nothing to search from")
     rng = np.random.default_rng() if rng is None else rng
     t0 = time.perf_counter()
-    cost = UpdateCost(model, data, version, fixed=fixed, weights=weights)
+    cost = UpdateCost(model, data, version, fixed=fixed, weights=weights, within_prior=within_prior)
     trials: list[Trial] = []
     fits: list[tuple[int, LocalFit]] = []
     if use_ee:

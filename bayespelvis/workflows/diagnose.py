@@ -7,8 +7,9 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
    when its ``[model] lines`` gives one, stated in the result;
 2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
    consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
-3. the baseline fit: the global search of the model's default version, run again with the lines about the
-   recording's resonance peaks added (:func:`_baseline_fit`);
+3. the baseline fit: the global search of the model's default version within its priors' supports
+   (:func:`_first_fit`), run again with the lines about the recording's resonance peaks added when the first
+   round detects a mismatch (:func:`_peak_fit`);
 4. rounds (at most ``max_rounds``): screen every candidate, simulate the null,
    detect; if detected, refit the leading families, accept the best by
    evidence if it explains the misfit, and start again from the extended model;
@@ -39,6 +40,7 @@ from bayespelvis.diagnose.select import (
     importance_check,
     map_fit,
     refit_candidate,
+    searched_start,
     with_importance,
 )
 from bayespelvis.errors import BayespelvisError, DataError
@@ -57,6 +59,8 @@ _MIN_NOISE_LINES = 50
 _MODE_DRAWS = 200
 #: Refits whose Laplace evidence is checked by importance sampling (the final two).
 _N_CHECKED = 2
+#: Why a refit that passed the Bayes factor and its parameter's support was not accepted.
+_MISFIT_LEFT = "the misfit is not back to the noise with it"
 #: Lines on each side of a resonance peak added to the second baseline search (0.6 Hz on a 0.05 Hz recording).
 _PEAK_HALF_WIDTH = 12
 #: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
@@ -85,8 +89,9 @@ class DiagnoseSettings:
     identify : bool
         Compare the model's modes with the modes identified in the recording.
     peak_search : bool
-        Search the baseline fit a second time with the lines about the recording's resonance peaks added
-        (:func:`_baseline_fit`; on a 40 x noise recording at the defaults the first search took 58 s, the second 125 s).
+        When the first round detects a mismatch, search the baseline fit a second time with the lines about the
+        recording's resonance peaks added (:func:`_peak_fit`; on a 40 x noise recording at the defaults the first
+        search took 58 s, the second 125 s).
     """
 
     max_lines: int = 600
@@ -185,6 +190,7 @@ class Diagnosis:
                 "chi2_per_dof_after": self.final.chi2_per_dof(),
                 "remaining_misfit": bool(self.rounds[-1].detection.detected and self.rounds[-1].accepted is None),
             },
+            "baseline_at_prior_bound": list(_at_prior_bound(first.baseline)),
             "noise_g": self.g,
             "noise_g_source": self.g_source,
             "noise_g_unit": KIND_UNITS[self.final.model.spec.noise_kind],  # g is constant in FRFs of this kind
@@ -198,6 +204,23 @@ class Diagnosis:
         if not c.available or not (c.p_value < self.rounds[0].detection.alpha):
             return None
         return str(self.final.data.labels[c.worst_channel])
+
+
+def _at_prior_bound(base: Baseline) -> tuple[str, ...]:
+    """Free parameters of a fit on a bound of their prior: the data pull beyond what the model file allows, so a
+    candidate's evidence is against a baseline held by its prior.
+
+    On a bound: within 1e-6 of the prior's width, or of the parameter's scale (its nominal, or 1 for a factor)
+    for a prior unbounded on that side.
+    """
+    from bayespelvis.model.scales import parameter_scale
+
+    lo, hi = _support(base)
+    th = base.theta[base.model.parameters.indices(base.names)]
+    unit = np.array([parameter_scale(base.model, n)[0] for n in base.names])
+    tol = 1e-6 * np.where(np.isfinite(hi - lo), hi - lo, unit)
+    near = (np.isfinite(lo) & (th - lo <= tol)) | (np.isfinite(hi) & (hi - th <= tol))
+    return tuple(n for n, b in zip(base.names, near, strict=True) if b)
 
 
 def _nan_none(x: float) -> float | None:
@@ -318,9 +341,20 @@ def _checked(refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: Diag
 
 
 def _select(
-    rd: Round, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float = 0.0, restart: bool = True
+    rd: Round,
+    data: FRFData,
+    g: float,
+    s: DiagnoseSettings,
+    g2_sd: float = 0.0,
+    restart: bool = True,
+    peak: FRFData | None = None,
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
+
+    A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more with
+    its start searched on ``peak`` (:func:`_peak_data`; the first such refit of the round only): from the
+    baseline's basin a refit can stay where the baseline had absorbed the effect (a delay at 40 x noise, the
+    baseline's damping on its prior's bounds: 202 nats below the refit from the truth, docs/diagnose.md).
 
     Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was
     found and ``restart`` allows it (then nothing is accepted: the round is to be run again from it).
@@ -338,19 +372,34 @@ def _select(
         return replace(rd, refits=refits, log_z=log_z), None, better
     refits = _checked(refits, post, res, s)
     why: dict[str, str] = {}
+    retry = peak
     for r in sorted(refits, key=lambda r: -r.log_bayes_factor_decision):
         fam = r.candidate.family
-        if r.log_bayes_factor_decision <= LOG_BF_THRESHOLD:
-            why[fam] = f"log B {r.log_bayes_factor_decision:.3g} not above the threshold {LOG_BF_THRESHOLD:.2f}"
-            continue
-        if not _supported(r):
-            why[fam] = "its parameter is within 2 SD of its null or on a bound of its prior"
-            continue
-        ok, after = _explains(r, data, g, s, g2_sd)
-        if ok:
+        reason, after = _verdict(r, data, g, s, g2_sd)
+        if reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model):
+            # its second chance: the extended model's own search on the lines about the peaks
+            again = refit_candidate(base, rd.screen, rd.screen.best_of(fam), log_z, search=retry)
+            retry = None
+            if again.map.log_prob > r.map.log_prob + _BASIN_NATS:
+                refits = tuple(again if x is r else x for x in refits)
+                r = again
+                reason, after = _verdict(r, data, g, s, g2_sd)
+        if reason is None:
             return replace(rd, refits=refits, accepted=r, log_z=log_z, rejected=why), after, None
-        why[fam] = "the misfit is not back to the noise with it"
+        why[fam] = reason
     return replace(rd, refits=refits, log_z=log_z, rejected=why), None, None
+
+
+def _verdict(
+    r: Refit, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float
+) -> tuple[str | None, Baseline | None]:
+    """Why the refit is not accepted (None: accepted), and its fit's state when its misfit was tested."""
+    if r.log_bayes_factor_decision <= LOG_BF_THRESHOLD:
+        return f"log B {r.log_bayes_factor_decision:.3g} not above the threshold {LOG_BF_THRESHOLD:.2f}", None
+    if not _supported(r):
+        return "its parameter is within 2 SD of its null or on a bound of its prior", None
+    ok, after = _explains(r, data, g, s, g2_sd)
+    return (None if ok else _MISFIT_LEFT), after
 
 
 def diagnose(
@@ -383,9 +432,15 @@ def diagnose(
     data = select_lines(rec, s.max_lines, model.spec.lines.band)
     say(f"baseline fit of {model.spec.name} on {data.frequency_hz.size} lines")
     names = model.free_parameters()
-    theta = _baseline_fit(model, rec, data, names, g, s, say)
+    theta = _first_fit(model, data, names, s)
+
+    def second(at: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        return _peak_fit(model, rec, data, names, g, at, say)
+
+    peak = _peak_data(model, rec, data, g) if s.peak_search else None
     for attempt in range(_MAX_RESTARTS + 1):
-        run = _rounds(model, data, theta, names, g, s, g2_sd, say)
+        first = second if attempt == 0 and s.peak_search else None
+        run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, peak)
         better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
         if better is None:
             break
@@ -406,53 +461,82 @@ def diagnose(
     )
 
 
-def _baseline_fit(
+def _first_fit(model: PelvisModel, data: FRFData, names: tuple[str, ...], s: DiagnoseSettings) -> NDArray[np.float64]:
+    """The baseline fit: the MAP of the model file on the diagnosis lines ``data`` (uniform priors).
+
+    Eq. 6 with weights (1, 1) (Eq. 8 gives real and imaginary parts one variance), so that ``P r = 0``, searched
+    within the priors' supports: the evidence, the scores and the refits are taken under the prior, and a fit
+    outside it (at 40 x noise a damping coefficient at 2 % of its prior's lower bound, traded for a hysteretic
+    factor) has no posterior mass: every Bayes factor against it would be wrong by the prior's cut.
+    """
+    from bayespelvis.update.search import fit
+
+    rng = np.random.default_rng(s.seed)
+    return fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=rng, within_prior=True).theta
+
+
+def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> FRFData | None:
+    """The diagnosis lines ``data`` plus the lines about the recording's resonance peaks.
+
+    :func:`~bayespelvis.diagnose.baseline.peak_lines`: ``_PEAK_HALF_WIDTH`` lines on each side of at most one peak
+    per dof, where the data fix each mode's frequency. None when the recording has no other lines, when no peak
+    adds one, or when the model has no equation-error start (the searches that use these lines).
+    """
+    from bayespelvis.diagnose.baseline import peak_lines
+    from bayespelvis.update.equation_error import equation_error_applicable
+
+    pool = rec if model.spec.lines.band is None else rec.band(*model.spec.lines.band)
+    if model.spec.noise_kind != "receptance":  # no receptance noise amplitude at 0 Hz
+        pool = pool.band(*_positive(pool))
+    if pool.frequency_hz.size <= data.frequency_hz.size or not equation_error_applicable(model):
+        return None
+    scale = noise_line_scale(model.spec.noise_kind, pool.omega)
+    used = np.flatnonzero(np.isin(pool.frequency_hz, data.frequency_hz))
+    idx = np.union1d(used, peak_lines(pool, model.n_dof, _PEAK_HALF_WIDTH, g if scale is None else g * scale))
+    return None if idx.size == used.size else pool.at_lines(idx)
+
+
+def _peak_fit(
     model: PelvisModel,
     rec: FRFData,
     data: FRFData,
     names: tuple[str, ...],
     g: float,
-    s: DiagnoseSettings,
+    theta: NDArray[np.float64],
     say: Callable[[str], None] | None = None,
-) -> NDArray[np.float64]:
-    """The baseline fit: the Gaussian ML fit of the model file on the diagnosis lines ``data``.
+) -> NDArray[np.float64] | None:
+    """The baseline searched again with the lines about the recording's resonance peaks; None if not better.
 
-    Eq. 6 with weights (1, 1) (Eq. 8 gives real and imaginary parts one variance), so that ``P r = 0``. On every
-    k-th line (0.95 Hz apart on a 0.05 Hz recording, wider than most half-power bands) the cost has basins tens
-    of posterior SDs apart, and at high noise the equation-error start falls in a wrong one (docs/diagnose.md).
-    So the search runs twice: on the diagnosis lines, and on them plus the lines about the recording's
-    resonance peaks (:func:`~bayespelvis.diagnose.baseline.peak_lines`, ``_PEAK_HALF_WIDTH`` lines on each
-    side of at most one peak per dof, where the data fix each mode's frequency; the equation-error start and its
-    refinements, no Latin-hypercube starts), that fit polished by a local fit on the diagnosis lines; the lower
-    cost on the diagnosis lines wins. Models without the equation-error start (a search about the nominal
-    values) search once, and so does ``s.peak_search = False``.
+    On every k-th line (0.95 Hz apart on a 0.05 Hz recording, wider than most half-power bands) the cost has
+    basins tens of posterior SDs apart, and at high noise the equation-error start falls in a wrong one
+    (docs/diagnose.md). This search runs on :func:`_peak_data` (the equation-error start and its refinements, no
+    Latin-hypercube starts), and its optimum is polished by a local fit on the diagnosis lines.
+
+    Returns
+    -------
+    (n_param,) ndarray or None
+        The polished fit when its log-likelihood on the diagnosis lines beats that of ``theta`` by more than
+        ``_BASIN_NATS``; None when it does not, or when there are no peak lines (:func:`_peak_data`).
     """
-    from bayespelvis.diagnose.baseline import peak_lines
     from bayespelvis.update.cost import UpdateCost
-    from bayespelvis.update.equation_error import equation_error_applicable
     from bayespelvis.update.local import local_fit
     from bayespelvis.update.search import fit
 
-    weights = (1.0, 1.0)
-    first = fit(model, data, names, n_starts=2, weights=weights, rng=np.random.default_rng(s.seed))
-    pool = rec if model.spec.lines.band is None else rec.band(*model.spec.lines.band)
-    if model.spec.noise_kind != "receptance":  # no receptance noise amplitude at 0 Hz
-        pool = pool.band(*_positive(pool))
-    if not s.peak_search or pool.frequency_hz.size <= data.frequency_hz.size or not equation_error_applicable(model):
-        return first.theta
-    scale = noise_line_scale(model.spec.noise_kind, pool.omega)
-    used = np.flatnonzero(np.isin(pool.frequency_hz, data.frequency_hz))
-    idx = np.union1d(used, peak_lines(pool, model.n_dof, _PEAK_HALF_WIDTH, g if scale is None else g * scale))
-    if idx.size == used.size:
-        return first.theta
+    peak = _peak_data(model, rec, data, g)
+    if peak is None:
+        return None
     if say is not None:
-        say(f"baseline fit again with {idx.size - used.size} lines about the resonance peaks added")
+        n_added = peak.frequency_hz.size - data.frequency_hz.size
+        say(f"mismatch at the first fit: fit again with {n_added} lines about the resonance peaks")
+    weights = (1.0, 1.0)
     # the equation-error start and its refinements only: on the peak lines they found the optimum next to the
     # truth where two Latin-hypercube starts more added nothing (docs/diagnose.md); at most 5 local fits, not 7
-    wide = fit(model, pool.at_lines(idx), names, n_starts=0, weights=weights)
-    cost = UpdateCost(model, data, names, fixed=wide.theta, weights=weights)
+    wide = fit(model, peak, names, n_starts=0, weights=weights, within_prior=True)
+    cost = UpdateCost(model, data, names, fixed=wide.theta, weights=weights, within_prior=True)
     polished = local_fit(cost, cost.clip(cost.x_of(wide.theta)))
-    return polished.theta if polished.cost < first.cost else first.theta
+    # Eq. 6 with weights (1, 1) over the noise's power is minus the Gaussian log-likelihood (Eq. 8, g^2 / 2 per part)
+    gain = (cost.cost_theta(theta) - polished.cost) / (g * cost.noise_unit) ** 2
+    return polished.theta if gain > _BASIN_NATS else None
 
 
 @dataclass(frozen=True)
@@ -476,8 +560,15 @@ def _rounds(
     s: DiagnoseSettings,
     g2_sd: float,
     say: Callable[[str], None],
+    second: Callable[[NDArray[np.float64]], NDArray[np.float64] | None] | None = None,
+    peak: FRFData | None = None,
 ) -> _Run:
-    """Screen-detect-select rounds from the baseline fit ``theta`` until nothing is detected or accepted."""
+    """Screen-detect-select rounds from the baseline fit ``theta`` until nothing is detected or accepted.
+
+    ``second`` is the baseline's second search (:func:`_peak_fit`): run once, when the first round detects a
+    mismatch, before any candidate is refitted; when it finds a better fit the round is run again from it.
+    ``peak`` holds the lines of a refit's second chance (:func:`_select`).
+    """
     rounds: list[Round] = []
     found: list[str] = []
     current, final = model, None
@@ -490,8 +581,14 @@ def _rounds(
             rounds.append(rd)
             final = rd.baseline
             break
+        if second is not None and not rounds:
+            better_fit, second = second(theta), None
+            if better_fit is not None:
+                say(f"round 1: a better fit of {current.spec.name} found with the peak lines; testing again from it")
+                theta = better_fit
+                continue
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
-        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restarts < _MAX_RESTARTS)
+        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restarts < _MAX_RESTARTS, peak=peak)
         if better is not None:  # the fit had stopped in a worse basin: test again
             say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
             theta, restarts = better, restarts + 1

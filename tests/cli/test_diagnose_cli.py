@@ -119,6 +119,9 @@ def test_diagnose_json_has_the_keys_and_types_of_the_issue(diagnosed, recording)
     assert imp["chi2_per_dof_after"] <= imp["chi2_per_dof_before"] * (1 + 1e-9)
     assert_allclose(obj["noise_g"], recording.noise_g, rtol=1e-12)  # the file's g (UFF ID line), unchanged
     assert obj["noise_g_source"] == "file"
+    assert isinstance(obj["baseline_at_prior_bound"], list) and set(obj["baseline_at_prior_bound"]) <= set(
+        build_model(load_model(PELVIS)).parameters.names
+    )
     assert obj["lines"] == 119  # 120 lines, the 0 Hz line dropped by the conversion from mobility
 
 
@@ -135,6 +138,20 @@ def test_diagnose_report_files_exist_and_name_the_verdict(diagnosed):
     assert not list(folder.glob(".*.part"))  # atomic writes leave no temporary file
     if verdict in ("none", "unexplained"):  # nothing added: one map, the baseline's
         assert _png_width(folder / "residual_map.png") < 1400
+
+
+def test_the_text_summary_states_the_verdict_the_fit_and_the_parameters_held_by_their_prior(diagnosed, capsys):
+    from bayespelvis.cli.diagnose import _print_summary
+
+    record = json.loads(diagnosed[1])
+    capsys.readouterr()
+    _print_summary(record, None)
+    text = capsys.readouterr().out
+    assert f"missing physics: {record['missing_physics']}" in text and "chi2/dof" in text
+    assert "bound of the prior" not in text or record["baseline_at_prior_bound"]
+    held = [*record["baseline_at_prior_bound"], build_model(load_model(PELVIS)).parameters.names[0]]  # one more
+    _print_summary({**record, "baseline_at_prior_bound": held}, None)
+    assert f"the baseline fit sits on a bound of the prior of: {', '.join(held)}" in capsys.readouterr().out
 
 
 def _png_width(path: Path) -> int:

@@ -34,7 +34,7 @@ def recording(model):
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory, recording):
+def files(tmp_path_factory, recording, model):
     from dataclasses import replace
 
     d = tmp_path_factory.mktemp("recording")
@@ -45,6 +45,10 @@ def files(tmp_path_factory, recording):
     out["27"] = write_uff(d / "27.uff", recording.select(np.arange(27)))
     coarse = FrequencyGrid.from_array(np.arange(0.15, 550, 0.3))
     out["coarse"] = write_uff(d / "coarse.uff", simulate_on(recording, coarse))
+    # a start at the model file's nominal values (the tests of the sample's start search are in tests/bayes)
+    params = dict(zip(model.parameters.names, model.parameters.nominal.tolist(), strict=True))
+    (d / "start.json").write_text(json.dumps({"parameters": params}))
+    out["start"] = d / "start.json"
     return out
 
 
@@ -214,6 +218,7 @@ def test_sample_on_a_recording_states_its_lines_and_writes_a_small_run(capsys, f
 
     out = files["dir"] / "run.h5"
     args = ["--walkers", "40", "--max-steps", "20", "--chunk", "10", "--modal-draws", "0", "--json"]
+    args += ["--start", files["start"]]
     code, stdout, err = cli(capsys, "sample", files["accelerance"], "--version", "B", "--out", out, *args)
     assert code == 0, err
     assert re.search(r"^bayespelvis sample: lines: 55 of the recording's 11000 lines", err, re.M), err

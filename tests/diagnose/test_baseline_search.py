@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bayespelvis.diagnose.baseline import peak_lines
+from bayespelvis.diagnose.baseline import baseline_state, peak_lines
 from bayespelvis.frf.data import FRFData, simulate
 from bayespelvis.update.cost import UpdateCost
 from bayespelvis.update.local import local_fit
 from bayespelvis.update.search import fit
-from bayespelvis.workflows.diagnose import DiagnoseSettings, _baseline_fit, select_lines
+from bayespelvis.workflows.diagnose import DiagnoseSettings, _at_prior_bound, _first_fit, _peak_fit, select_lines
 from tests.conftest import specimen
 
 #: The 40 x noise of docs/diagnose.md: g = 2e-4 max|alpha|.
@@ -62,46 +62,79 @@ def test_the_search_with_the_peak_lines_reaches_the_truths_basin_at_40x_noise(mo
     s = DiagnoseSettings()
     data = select_lines(rec, s.max_lines)
     names = model.free_parameters()
-    cost = UpdateCost(model, data, names, weights=(1.0, 1.0))
+    cost = UpdateCost(model, data, names, weights=(1.0, 1.0), within_prior=True)
     oracle = local_fit(cost, cost.clip(cost.x_of(truth))).cost
-    single = fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=np.random.default_rng(s.seed)).cost
-    theta = _baseline_fit(model, rec, data, names, float(rec.noise_g), s)
-    both = cost.cost_of_residuals(cost.residuals(cost.x_of(theta)))
+    first = _first_fit(model, data, names, s)
+    single = cost.cost_theta(first)
+    second = _peak_fit(model, rec, data, names, float(rec.noise_g), first)
+    assert second is not None  # the second search found a lower cost
+    both = cost.cost_theta(second)
     print(f"Eq. 6 / oracle - 1: single search {single / oracle - 1:+.5f}, with the peak lines {both / oracle - 1:+.5f}")
     assert single / oracle - 1 > 10 * BASIN_COST_TOL  # the premise: the single search is stuck
     assert both / oracle - 1 < BASIN_COST_TOL
 
 
-@pytest.mark.parametrize("peak_search", [True, False])
-def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model, monkeypatch, peak_search):
+def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model, monkeypatch):
     import bayespelvis.update.search as search
 
     calls = []
     real = search.fit
 
     def recorded(model, data, *args, **kwargs):
-        calls.append(data.frequency_hz)
+        calls.append((data.frequency_hz, kwargs.get("within_prior")))
         return real(model, data, *args, **kwargs)
 
     monkeypatch.setattr(search, "fit", recorded)
     truth = specimen(model, 7, seed=5)
     rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(6))
-    s = DiagnoseSettings(max_lines=60, peak_search=peak_search)
+    s = DiagnoseSettings(max_lines=60)
     data = select_lines(rec, s.max_lines)
-    theta = _baseline_fit(model, rec, data, model.free_parameters(), float(rec.noise_g), s)
-    assert np.array_equal(calls[0], data.frequency_hz)
-    if not peak_search:
-        assert len(calls) == 1
-        return
-    assert len(calls) == 2
+    names = model.free_parameters()
+    first = _first_fit(model, data, names, s)
+    assert len(calls) == 1 and np.array_equal(calls[0][0], data.frequency_hz) and calls[0][1]
+    second = _peak_fit(model, rec, data, names, float(rec.noise_g), first)
+    assert len(calls) == 2 and calls[1][1]  # both searches within the priors' supports
     peaks = rec.frequency_hz[peak_lines(rec, model.n_dof, 12, rec.noise_g)]
-    assert np.array_equal(calls[1], np.union1d(data.frequency_hz, peaks))
+    assert np.array_equal(calls[1][0], np.union1d(data.frequency_hz, peaks))
     # the second search sees each mode's peak: a few lines within the half-power band of the truth's modes
     from bayespelvis.modal.fixed_point import fixed_point_modes
 
     poles = fixed_point_modes(model, truth).poles
     f_r, bw = np.abs(poles) / (2 * np.pi), -poles.real / np.pi
-    seen = [np.any(np.abs(calls[1] - f) <= max(b, 0.05)) for f, b in zip(f_r, bw, strict=True)]
+    seen = [np.any(np.abs(calls[1][0] - f) <= max(b, 0.05)) for f, b in zip(f_r, bw, strict=True)]
     assert sum(seen) >= 16, f"modes with a line in their half-power band: {sum(seen)} of 18"
-    cost = UpdateCost(model, data, model.free_parameters(), weights=(1.0, 1.0))
-    assert np.all(np.isfinite(theta)) and cost.cost_of_residuals(cost.residuals(cost.x_of(theta))) > 0
+    # its answer: a lower cost on the diagnosis lines, or None
+    cost = UpdateCost(model, data, names, weights=(1.0, 1.0), within_prior=True)
+    assert second is None or cost.cost_theta(second) < cost.cost_theta(first)
+
+
+def test_a_fit_within_the_priors_stays_in_their_supports(model):
+    """Data of a specimen far outside the priors (every stiffness at 1.6 x nominal, the priors' bound 1.3 x): the
+    search within the priors ends on their bounds, the plain search beyond them."""
+    from bayespelvis.bayes.priors import model_prior
+
+    names = model.free_parameters()
+    truth = specimen(model, 7, seed=8)
+    stiff = [i for i, n in enumerate(model.parameters.names) if model.parameters.kinds[i] == "stiffness"]
+    truth[stiff] = 1.6 * model.parameters.nominal[stiff]
+    rec = select_lines(simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(9)), 120)
+    prior = model_prior(model, names)
+    idx = model.parameters.indices(names)
+    full = fit(model, rec, names, n_starts=0, weights=(1.0, 1.0), within_prior=True).theta
+    inside = full[idx]
+    plain = fit(model, rec, names, n_starts=0, weights=(1.0, 1.0)).theta[idx]
+    assert np.all((inside >= prior.lower) & (inside <= prior.upper))
+    assert np.any(plain > prior.upper)
+    # the diagnosis reports the parameters its baseline holds on a bound: stiffnesses at the upper one (and masses
+    # that the fit lowers instead), each at a bound of its prior
+    held = _at_prior_bound(baseline_state(model, rec, full, names, float(rec.noise_g)))
+    value = {n: full[model.parameters.index(n)] for n in held}
+    width = {n: prior.upper[names.index(n)] - prior.lower[names.index(n)] for n in held}
+    at_upper = {n for n in held if abs(value[n] - prior.upper[names.index(n)]) <= 1e-6 * width[n]}
+    at_lower = {n for n in held if abs(value[n] - prior.lower[names.index(n)]) <= 1e-6 * width[n]}
+    assert at_upper | at_lower == set(held)
+    assert any(model.parameters.kinds[model.parameters.index(n)] == "stiffness" for n in at_upper)
+    cost = UpdateCost(model, rec, names, within_prior=True)
+    lo, hi = cost.bounds
+    assert np.allclose(np.maximum(lo * cost.scale, prior.lower), lo * cost.scale)
+    assert np.all(hi * cost.scale <= prior.upper * (1 + 1e-12))

@@ -12,6 +12,7 @@ from bayespelvis.diagnose.localize import benjamini_hochberg
 from bayespelvis.diagnose.screen import extended_model, screen
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
+from tests.conftest import specimen
 from tests.diagnose.test_statistics import LINES, _linearised_baseline
 
 
@@ -36,7 +37,13 @@ def test_a_refit_without_a_laplace_evidence_is_not_supported(monkeypatch, model)
         raise ParameterError("Laplace covariance is not positive definite")
 
     monkeypatch.setattr(select, "laplace_log_evidence", singular)
-    theta = model.parameters.nominal.copy()
+    # the refit from its null (the starts' search is tested in test_statistics.py)
+    monkeypatch.setattr(
+        select,
+        "_start",
+        lambda base, scr, i, model, names, search=None: select._one_step_starts(base, scr, i, model)[-1],
+    )
+    theta = specimen(model, 7, seed=12)
     data = simulate(model, theta, LINES, noise=True, rng=np.random.default_rng(1))
     base = _linearised_baseline(model, data, theta)
     cands = [c for c in library(model) if c.family == "structural_damping"]
@@ -112,3 +119,45 @@ def test_later_rounds_keep_the_first_round_s_map_cells(monkeypatch, model):
     monkeypatch.setattr(wf, "modal_bands", no_modes)
     again = wf._round(model, data, theta, names, data.noise_g, fast, 0.0, first.map.bands)
     assert again.map.bands is first.map.bands
+
+
+def test_a_refit_that_leaves_misfit_gets_one_second_chance_on_the_peak_lines(monkeypatch, model):
+    """The leading refit passes the Bayes factor but (here, forced) not the misfit: it is refitted once more, its
+    start searched on the diagnosis lines plus the peak lines; no other refit of the round gets one."""
+    from dataclasses import replace
+
+    import bayespelvis.update.search as search
+    import bayespelvis.workflows.diagnose as workflow
+    from bayespelvis.diagnose.screen import extended_theta
+    from bayespelvis.frf.grids import FrequencyGrid
+    from bayespelvis.workflows.diagnose import DiagnoseSettings, _peak_data, _round, _select, select_lines
+
+    cand = next(c for c in library(model) if c.family == "sensor_mass")
+    ext = extended_model(model, cand)
+    truth = extended_theta(ext, specimen(model, 7, seed=13), model, cand)
+    truth[ext.parameters.index(cand.parameter)] = 3e-4
+    rec = simulate(
+        ext, truth, FrequencyGrid.from_array(np.arange(0.0, 551.0, 0.5)), noise=True, rng=np.random.default_rng(2)
+    )
+    s = DiagnoseSettings(max_lines=140, n_boot=400, n_refit=2, identify=False)
+    data = select_lines(rec, s.max_lines)
+    names = model.free_parameters()
+    rd = _round(model, data, truth[: model.parameters.names.__len__()], names, rec.noise_g, s)
+    peak = _peak_data(model, rec, data, rec.noise_g)
+    assert peak is not None and peak.frequency_hz.size > data.frequency_hz.size
+    searched = []
+
+    def start_search(model, data, names, **kwargs):  # the refit start's own search, recorded, not run
+        searched.append(data.frequency_hz.size)
+        return type("Fit", (), {"theta": kwargs["fixed"]})()
+
+    monkeypatch.setattr(search, "fit", start_search)
+    monkeypatch.setattr(workflow, "_explains", lambda *args: (False, None))
+    # two leading families whose refits start from their own search (one profiled parameter at most)
+    rd = replace(rd, family_p={f: rd.family_p[f] for f in ("sensor_mass", "time_delay")})
+    out, accepted, better = _select(rd, data, rec.noise_g, s, restart=False, peak=peak)
+    assert accepted is None and better is None and out.accepted is None
+    assert searched.count(peak.frequency_hz.size) == 1  # one second chance, on the peak lines
+    assert all(n in (data.frequency_hz.size, peak.frequency_hz.size) for n in searched)
+    assert set(out.rejected) == {"sensor_mass", "time_delay"}
+    assert "the misfit is not back to the noise with it" in out.rejected.values()

@@ -240,3 +240,33 @@ def _check_shares(base, scr, subs, cells, n_cells, n_fam):
     det = detect(shifted, scr2, nd)
     assert det.p_scores < alpha
     assert nd.p_value(nd.overall_max, float(scr2.statistic.max())) > alpha  # the largest score over all: missed
+
+
+def test_a_refit_does_not_start_from_a_one_step_estimate_that_overshoots(model, truth):
+    """A one-step estimate far beyond the effect (here 30 x it): the refit starts from a backtracked step, the
+    null or the equation-error search, never from a start worse than the baseline it extends."""
+    from bayespelvis.bayes.likelihood import FRFLikelihood
+    from bayespelvis.bayes.posterior import Posterior
+    from bayespelvis.diagnose.select import _clip_into, _one_step_starts, _start
+
+    cand = next(c for c in library(model) if c.family == "sensor_mass")
+    ext = extended_model(model, cand)
+    t_ext = extended_theta(ext, truth, model, cand)
+    i = ext.parameters.index(cand.parameter)
+    t_ext[i] = 3e-5
+    data = simulate(ext, t_ext, LINES, noise=True, rng=np.random.default_rng(9))
+    names = model.free_parameters("B")
+    base = baseline_state(model, data, truth, names, data.noise_g)  # the start needs no fit: the truth will do
+    scr = replace(screen(base, [cand]), psi_one_step=np.array([9e-4]))
+    starts = _one_step_starts(base, scr, 0, ext)
+    assert_allclose([t[i] for t in starts], [9e-4, 4.5e-4, 2.25e-4, cand.null_value], rtol=1e-12)
+    ext_names = (*names, cand.parameter)
+    post = Posterior(FRFLikelihood(ext, data, ext_names, fixed=starts[-1], g=data.noise_g))
+    idx = ext.parameters.indices(ext_names)
+
+    def lp(t):
+        return float(post.log_prob(post.to_x(_clip_into(post, t[idx]))))
+
+    assert lp(starts[0]) < lp(starts[-1])  # the premise: the overshooting start is worse than the baseline
+    chosen = _start(base, scr, 0, ext, ext_names)
+    assert lp(chosen) >= lp(starts[-1]) and chosen[i] != 9e-4

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from bayespelvis.bayes.priors import model_prior
 from bayespelvis.diagnose.baseline import baseline_state
 from bayespelvis.diagnose.candidates import library
 from bayespelvis.diagnose.detect import null_draws
@@ -42,21 +45,48 @@ def _threshold(model, truth, family: str) -> tuple[object, float]:
     return subs[i], z_crit / float(scr.norm[i])
 
 
-def test_clean_recording_is_clean(model, truth):
+def _record_second_searches(monkeypatch, better: bool = False) -> list[int]:
+    """Count the calls of the baseline's second search, replaced by one that finds nothing better, or (``better``)
+    one that returns the fit it was given as a better one (the round is then run again from it)."""
+    import bayespelvis.workflows.diagnose as workflow
+
+    calls: list[int] = []
+
+    def second(model, rec, data, names, g, theta, say=None):
+        calls.append(1)
+        return theta.copy() if better else None
+
+    monkeypatch.setattr(workflow, "_peak_fit", second)
+    return calls
+
+
+def test_clean_recording_is_clean(model, truth, monkeypatch):
     rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(3))
-    d = diagnose(model, rec, FAST)
+    second = _record_second_searches(monkeypatch)
+    d = diagnose(model, rec, replace(FAST, peak_search=True))
+    assert not second  # nothing detected at the first fit: no second search
+    lo, hi = model_prior(model, d.final.names).lower, model_prior(model, d.final.names).upper
+    free = d.final.theta[model.parameters.indices(d.final.names)]
+    assert np.all((free >= lo) & (free <= hi))  # the baseline is a MAP: within the priors' supports
     out = d.to_json()
     assert out["missing_physics"] == "none" and not out["mismatch"]["detected"]
     assert 0.9 < out["improvement"]["chi2_per_dof_before"] < 1.1
 
 
-def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, truth):
+def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, truth, monkeypatch):
     cand, thr = _threshold(model, truth, "sensor_mass")
     ext = extended_model(model, cand)
     t = extended_theta(ext, truth, model, cand)
     t[ext.parameters.index("m_sensor")] = 3 * thr
     rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
-    out = diagnose(model, rec, FAST).to_json()
+    second = _record_second_searches(monkeypatch, better=True)
+    said: list[str] = []
+    out = diagnose(model, rec, replace(FAST, peak_search=True), progress=said.append).to_json()
+    assert len(second) == 1  # detected at the first fit: the baseline searched once more before any refit
+    # its "better" fit was tested again, once: round 1 screened twice, then the candidates refitted
+    assert [m for m in said if m.startswith("round 1: screening")] == [
+        "round 1: screening candidates and simulating the null"
+    ] * 2
     print(f"threshold {thr * 1e6:.3f} mg; concealed {3 * thr * 1e6:.3f} mg: {out['missing_physics']}")
     assert out["missing_physics"] == "sensor_mass"
     est = next(c for c in out["candidates"] if c["name"] == "sensor_mass")["parameters"]["m_sensor"]
@@ -114,3 +144,30 @@ def test_two_effects_are_both_found_or_the_rest_reported(model, truth):
     out = diagnose(model, rec, FAST).to_json()
     assert out["missing_physics"] == "sensor_mass"  # the stronger one first
     assert out["found"] == ["sensor_mass", "time_delay"] or out["improvement"]["remaining_misfit"]
+
+
+@pytest.mark.slow
+def test_a_4_g_sensor_mass_at_40x_noise_is_named_at_the_defaults(model, tmp_path, capsys):
+    """docs/diagnose.md, "The defaults at 40 x": ``simulate --model pelvis-sensors.toml --case 4 --specimen 11 --set
+    m_sensor=0.004 --noise --seed 3 --noise-factor 2e-4``, diagnosed with the plain model at the defaults.
+
+    Before the baseline was searched within the priors it ended outside them (a damping coefficient at 2 % of its
+    prior's lower bound) and the tool named an attached resonator, the sensor-mass refit at 19.5 g.
+    """
+    import json
+    from pathlib import Path
+
+    from bayespelvis.cli.main import main
+    from bayespelvis.io.uff import read_uff
+
+    uff = tmp_path / "s40.uff"
+    sensors = Path(__file__).parents[2] / "models" / "pelvis-sensors.toml"
+    argv = ["simulate", "--model", sensors, "--case", "4", "--specimen", "11", "--set", "m_sensor=0.004"]
+    assert main([str(a) for a in [*argv, "--noise", "--seed", "3", "--noise-factor", "2e-4", "--out", uff]]) == 0
+    capsys.readouterr()
+    out = diagnose(model, read_uff(uff), DiagnoseSettings(identify=False)).to_json()
+    print(json.dumps({k: out[k] for k in ("missing_physics", "found", "improvement")}))
+    assert out["missing_physics"] == "sensor_mass"
+    est = next(c for c in out["candidates"] if c["name"] == "sensor_mass")["parameters"]["m_sensor"]
+    assert abs(est["mean"] - 0.004) < 3 * est["sd"]  # the 99.7 % interval holds the truth
+    assert not out["improvement"]["remaining_misfit"]
