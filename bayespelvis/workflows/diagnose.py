@@ -464,15 +464,38 @@ def diagnose(
 def _first_fit(model: PelvisModel, data: FRFData, names: tuple[str, ...], s: DiagnoseSettings) -> NDArray[np.float64]:
     """The baseline fit: the MAP of the model file on the diagnosis lines ``data`` (uniform priors).
 
-    Eq. 6 with weights (1, 1) (Eq. 8 gives real and imaginary parts one variance), so that ``P r = 0``, searched
-    within the priors' supports: the evidence, the scores and the refits are taken under the prior, and a fit
-    outside it (at 40 x noise a damping coefficient at 2 % of its prior's lower bound, traded for a hysteretic
-    factor) has no posterior mass: every Bayes factor against it would be wrong by the prior's cut.
+    Eq. 6 with weights (1, 1) (Eq. 8 gives real and imaginary parts one variance), so that ``P r = 0``; within the
+    priors' supports (:func:`_map_search`): the evidence, the scores and the refits are taken under the prior, and
+    a fit outside it has no posterior mass.
     """
+    return _map_search(model, data, names, 2, np.random.default_rng(s.seed))
+
+
+def _map_search(
+    model: PelvisModel, data: FRFData, names: tuple[str, ...], n_starts: int, rng: np.random.Generator | None = None
+) -> NDArray[np.float64]:
+    """The global search of Eq. 6 (weights (1, 1)) held within the priors' supports.
+
+    The updating search runs in its own box (0.01-100 x nominal); when it ends inside the priors, that is the
+    MAP. When it ends outside (at 40 x noise a damping coefficient at 2 % of its prior's lower bound, traded for
+    a hysteretic factor), the better of two: its optimum clipped into the priors and polished there, and the
+    search within the priors. Neither alone suffices: the box can block the path to the optimum (a clean 40 x
+    recording: 316 nats short within it, the optimum itself from outside), and the polished point can stay in
+    a worse basin (the 4 g sensor mass of docs/diagnose.md: 43 nats short).
+    """
+    from bayespelvis.update.cost import UpdateCost
+    from bayespelvis.update.local import local_fit
     from bayespelvis.update.search import fit
 
-    rng = np.random.default_rng(s.seed)
-    return fit(model, data, names, n_starts=2, weights=(1.0, 1.0), rng=rng, within_prior=True).theta
+    weights = (1.0, 1.0)
+    free = fit(model, data, names, n_starts=n_starts, weights=weights, rng=rng)
+    cost = UpdateCost(model, data, names, fixed=free.theta, weights=weights, within_prior=True)
+    x = cost.x_of(free.theta)
+    if np.all((x >= cost.lower) & (x <= cost.upper)):
+        return free.theta
+    polished = local_fit(cost, cost.clip(x))
+    boxed = fit(model, data, names, n_starts=n_starts, weights=weights, rng=rng, within_prior=True)
+    return polished.theta if polished.cost <= cost.cost_theta(boxed.theta) else boxed.theta
 
 
 def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> FRFData | None:
@@ -520,7 +543,6 @@ def _peak_fit(
     """
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
-    from bayespelvis.update.search import fit
 
     peak = _peak_data(model, rec, data, g)
     if peak is None:
@@ -531,9 +553,9 @@ def _peak_fit(
     weights = (1.0, 1.0)
     # the equation-error start and its refinements only: on the peak lines they found the optimum next to the
     # truth where two Latin-hypercube starts more added nothing (docs/diagnose.md); at most 5 local fits, not 7
-    wide = fit(model, peak, names, n_starts=0, weights=weights, within_prior=True)
-    cost = UpdateCost(model, data, names, fixed=wide.theta, weights=weights, within_prior=True)
-    polished = local_fit(cost, cost.clip(cost.x_of(wide.theta)))
+    wide = _map_search(model, peak, names, 0)
+    cost = UpdateCost(model, data, names, fixed=wide, weights=weights, within_prior=True)
+    polished = local_fit(cost, cost.clip(cost.x_of(wide)))
     # Eq. 6 with weights (1, 1) over the noise's power is minus the Gaussian log-likelihood (Eq. 8, g^2 / 2 per part)
     gain = (cost.cost_theta(theta) - polished.cost) / (g * cost.noise_unit) ** 2
     return polished.theta if gain > _BASIN_NATS else None

@@ -91,17 +91,21 @@ def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model,
     data = select_lines(rec, s.max_lines)
     names = model.free_parameters()
     first = _first_fit(model, data, names, s)
-    assert len(calls) == 1 and np.array_equal(calls[0][0], data.frequency_hz) and calls[0][1]
+    n_first = len(calls)
+    # the updating search, and the search within the priors only if it ended outside them
+    assert n_first in (1, 2) and all(np.array_equal(c[0], data.frequency_hz) for c in calls)
+    assert not calls[0][1] and all(c[1] for c in calls[1:])
     second = _peak_fit(model, rec, data, names, float(rec.noise_g), first)
-    assert len(calls) == 2 and calls[1][1]  # both searches within the priors' supports
     peaks = rec.frequency_hz[peak_lines(rec, model.n_dof, 12, rec.noise_g)]
-    assert np.array_equal(calls[1][0], np.union1d(data.frequency_hz, peaks))
+    assert len(calls) > n_first
+    assert all(np.array_equal(c[0], np.union1d(data.frequency_hz, peaks)) for c in calls[n_first:])
+    calls = calls[n_first:]
     # the second search sees each mode's peak: a few lines within the half-power band of the truth's modes
     from bayespelvis.modal.fixed_point import fixed_point_modes
 
     poles = fixed_point_modes(model, truth).poles
     f_r, bw = np.abs(poles) / (2 * np.pi), -poles.real / np.pi
-    seen = [np.any(np.abs(calls[1][0] - f) <= max(b, 0.05)) for f, b in zip(f_r, bw, strict=True)]
+    seen = [np.any(np.abs(calls[0][0] - f) <= max(b, 0.05)) for f, b in zip(f_r, bw, strict=True)]
     assert sum(seen) >= 16, f"modes with a line in their half-power band: {sum(seen)} of 18"
     # its answer: a lower cost on the diagnosis lines, or None
     cost = UpdateCost(model, data, names, weights=(1.0, 1.0), within_prior=True)
