@@ -158,8 +158,9 @@ def map_fit(
 def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float, search: FRFData | None = None) -> Refit:
     """Fit sub-candidate ``index`` of the screen (its held parameters freed) and weigh it against the baseline.
 
-    ``search``: the lines of the extended model's equation-error search among the starts (default the baseline's
-    lines; the fit itself is always on them).
+    ``search``: lines on which the extended model's own search runs, and from whose optimum alone the refit then
+    starts (a second chance; default: the best of every start, that search on the baseline's lines; the fit
+    itself is always on the baseline's lines).
     """
     cand: SubCandidate = scr.candidates[index]
     model = extended_model(base.model, cand)
@@ -240,28 +241,31 @@ def _start(
     """The best (by log posterior) of the starts: the baseline with the one-step estimate, with half and a quarter of
     its step, the baseline itself (the candidate at its null), and the extended model's own global search (its
     equation-error start solves a mass or a stiffness linearly: when the baseline absorbed the missing physics,
-    e.g. a frequency law beyond its prior, the one-step start is far from the optimum), on ``search``'s lines
-    when given."""
+    e.g. a frequency law beyond its prior, the one-step start is far from the optimum). With ``search`` (a
+    refit's second chance, the other starts already tried) the search runs on those lines and is the start.
+    """
     from bayespelvis.update.search import fit
 
     starts = _one_step_starts(base, scr, index, model)
     one_step = starts[0]
     if searched_start(base.model, model):
         try:
-            starts.append(
-                fit(
-                    model,
-                    base.data if search is None else search,
-                    names,
-                    n_starts=0,
-                    rng=np.random.default_rng(0),
-                    fixed=one_step,
-                    weights=(1.0, 1.0),
-                    within_prior=True,
-                ).theta
-            )
-        except BayespelvisError:  # no equation-error start for this model: the one-step start alone
+            own = fit(
+                model,
+                base.data if search is None else search,
+                names,
+                n_starts=0,
+                rng=np.random.default_rng(0),
+                fixed=one_step,
+                weights=(1.0, 1.0),
+                within_prior=True,
+            ).theta
+        except BayespelvisError:  # no equation-error start for this model: the one-step starts alone
             pass
+        else:
+            if search is not None:  # a second chance: the other starts were tried by the first refit
+                return own
+            starts.append(own)
     lik = FRFLikelihood(model, base.data, names, fixed=one_step, g=base.g, require_all_outputs=False)
     post = Posterior(lik)
     idx = model.parameters.indices(names)

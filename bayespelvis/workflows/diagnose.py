@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bayespelvis.bayes.evidence import Evidence
 from bayespelvis.bayes.likelihood import match_outputs
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.diagnose.baseline import Baseline, baseline_state
@@ -90,8 +91,8 @@ class DiagnoseSettings:
         Compare the model's modes with the modes identified in the recording.
     peak_search : bool
         When the first round detects a mismatch, search the baseline fit a second time with the lines about the
-        recording's resonance peaks added (:func:`_peak_fit`; on a 40 x noise recording at the defaults the first
-        search took 58 s, the second 125 s).
+        recording's resonance peaks added (:func:`_peak_fit`), and give a refit that leaves misfit a second
+        chance from a search on those lines (:func:`_select`).
     """
 
     max_lines: int = 600
@@ -325,19 +326,21 @@ def _supported(r: Refit) -> bool:
     return bool(abs(mean - r.candidate.null_value) > 2.0 * sd and r.candidate.parameter not in r.at_prior_bound)
 
 
-def _checked(refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings) -> tuple[Refit, ...]:
+def _checked(
+    refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings
+) -> tuple[tuple[Refit, ...], Evidence | None]:
     """The two refits of largest positive Laplace ``log B`` checked by importance sampling against the
-    baseline's importance-sampling evidence."""
+    baseline's importance-sampling evidence (returned too; None: not computed)."""
     contenders = sorted((r for r in refits if r.log_bayes_factor > 0.0), key=lambda r: -r.log_bayes_factor)[:_N_CHECKED]
     if not contenders:
-        return refits
+        return refits, None
     rng = np.random.default_rng(s.seed + 3)
     try:
         base = importance_check(post, res, rng)
     except (BayespelvisError, np.linalg.LinAlgError, ValueError):  # no proposal for the baseline: Laplace alone
-        return refits
+        return refits, None
     done = {id(r): with_importance(r, base, rng) for r in contenders}
-    return tuple(done.get(id(r), r) for r in refits)
+    return tuple(done.get(id(r), r) for r in refits), base
 
 
 def _select(
@@ -351,10 +354,12 @@ def _select(
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
 
-    A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more with
-    its start searched on ``peak`` (:func:`_peak_data`; the first such refit of the round only): from the
-    baseline's basin a refit can stay where the baseline had absorbed the effect (a delay at 40 x noise, the
-    baseline's damping on its prior's bounds: 202 nats below the refit from the truth, docs/diagnose.md).
+    A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more from
+    the extended model's own search on ``peak`` (:func:`_peak_data`; the first such refit of the round whose
+    family has that search, :func:`~bayespelvis.diagnose.select.searched_start`): from the baseline's basin a
+    refit can stay where the baseline had absorbed the effect (a delay at 40 x noise, the baseline's damping on
+    its prior's bounds: 202 nats below the refit from the truth, docs/diagnose.md). The new refit replaces the
+    old one when it is better by more than ``_BASIN_NATS``, and is checked by importance sampling when that was.
 
     Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was
     found and ``restart`` allows it (then nothing is accepted: the round is to be run again from it).
@@ -370,17 +375,22 @@ def _select(
     better = _better_baseline(base, refits, res.log_prob, g) if restart else None
     if better is not None:
         return replace(rd, refits=refits, log_z=log_z), None, better
-    refits = _checked(refits, post, res, s)
+    refits, base_ev = _checked(refits, post, res, s)
     why: dict[str, str] = {}
     retry = peak
     for r in sorted(refits, key=lambda r: -r.log_bayes_factor_decision):
         fam = r.candidate.family
         reason, after = _verdict(r, data, g, s, g2_sd)
         if reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model):
-            # its second chance: the extended model's own search on the lines about the peaks
+            # its second chance: the refit from the extended model's own search on the lines about the peaks
             again = refit_candidate(base, rd.screen, rd.screen.best_of(fam), log_z, search=retry)
             retry = None
             if again.map.log_prob > r.map.log_prob + _BASIN_NATS:
+                better = _better_baseline(base, (again,), res.log_prob, g) if restart else None
+                if better is not None:  # the baseline was stuck as well: the round is to be run again from it
+                    return replace(rd, refits=refits, log_z=log_z), None, better
+                if r.importance is not None and base_ev is not None:  # checked as the refit it replaces was
+                    again = with_importance(again, base_ev, np.random.default_rng(s.seed + 4))
                 refits = tuple(again if x is r else x for x in refits)
                 r = again
                 reason, after = _verdict(r, data, g, s, g2_sd)

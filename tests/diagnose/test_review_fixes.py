@@ -121,30 +121,39 @@ def test_later_rounds_keep_the_first_round_s_map_cells(monkeypatch, model):
     assert again.map.bands is first.map.bands
 
 
-def test_a_refit_that_leaves_misfit_gets_one_second_chance_on_the_peak_lines(monkeypatch, model):
-    """The leading refit passes the Bayes factor but (here, forced) not the misfit: it is refitted once more, its
-    start searched on the diagnosis lines plus the peak lines; no other refit of the round gets one."""
+@pytest.fixture(scope="module")
+def sensor_round(model):
+    """Round 1 of a 0.5 Hz recording with a concealed sensor mass, the fit at the truth, two leading families
+    whose refits start from their own search; and the diagnosis lines plus the peak lines."""
     from dataclasses import replace
 
-    import bayespelvis.update.search as search
-    import bayespelvis.workflows.diagnose as workflow
     from bayespelvis.diagnose.screen import extended_theta
     from bayespelvis.frf.grids import FrequencyGrid
-    from bayespelvis.workflows.diagnose import DiagnoseSettings, _peak_data, _round, _select, select_lines
+    from bayespelvis.workflows.diagnose import DiagnoseSettings, _peak_data, _round, select_lines
 
     cand = next(c for c in library(model) if c.family == "sensor_mass")
     ext = extended_model(model, cand)
     truth = extended_theta(ext, specimen(model, 7, seed=13), model, cand)
     truth[ext.parameters.index(cand.parameter)] = 3e-4
-    rec = simulate(
-        ext, truth, FrequencyGrid.from_array(np.arange(0.0, 551.0, 0.5)), noise=True, rng=np.random.default_rng(2)
-    )
+    grid = FrequencyGrid.from_array(np.arange(0.0, 551.0, 0.5))
+    rec = simulate(ext, truth, grid, noise=True, rng=np.random.default_rng(2))
     s = DiagnoseSettings(max_lines=140, n_boot=400, n_refit=2, identify=False)
     data = select_lines(rec, s.max_lines)
-    names = model.free_parameters()
-    rd = _round(model, data, truth[: model.parameters.names.__len__()], names, rec.noise_g, s)
+    rd = _round(model, data, truth[: len(model.parameters.names)], model.free_parameters(), rec.noise_g, s)
+    rd = replace(rd, family_p={f: rd.family_p[f] for f in ("sensor_mass", "time_delay")})
     peak = _peak_data(model, rec, data, rec.noise_g)
     assert peak is not None and peak.frequency_hz.size > data.frequency_hz.size
+    return rd, data, peak, s
+
+
+def test_a_refit_that_leaves_misfit_gets_one_second_chance_on_the_peak_lines(monkeypatch, sensor_round):
+    """The leading refit passes the Bayes factor but (here, forced) not the misfit: it is refitted once more, its
+    start searched on the diagnosis lines plus the peak lines; no other refit of the round gets one."""
+    import bayespelvis.update.search as search
+    import bayespelvis.workflows.diagnose as workflow
+    from bayespelvis.workflows.diagnose import _select
+
+    rd, data, peak, s = sensor_round
     searched = []
 
     def start_search(model, data, names, **kwargs):  # the refit start's own search, recorded, not run
@@ -153,11 +162,41 @@ def test_a_refit_that_leaves_misfit_gets_one_second_chance_on_the_peak_lines(mon
 
     monkeypatch.setattr(search, "fit", start_search)
     monkeypatch.setattr(workflow, "_explains", lambda *args: (False, None))
-    # two leading families whose refits start from their own search (one profiled parameter at most)
-    rd = replace(rd, family_p={f: rd.family_p[f] for f in ("sensor_mass", "time_delay")})
-    out, accepted, better = _select(rd, data, rec.noise_g, s, restart=False, peak=peak)
+    out, accepted, better = _select(rd, data, rd.baseline.g, s, restart=False, peak=peak)
     assert accepted is None and better is None and out.accepted is None
     assert searched.count(peak.frequency_hz.size) == 1  # one second chance, on the peak lines
     assert all(n in (data.frequency_hz.size, peak.frequency_hz.size) for n in searched)
     assert set(out.rejected) == {"sensor_mass", "time_delay"}
     assert "the misfit is not back to the noise with it" in out.rejected.values()
+
+
+def test_a_second_chance_that_fits_better_replaces_the_refit_and_can_be_accepted(monkeypatch, sensor_round):
+    from dataclasses import replace
+
+    import bayespelvis.update.search as search
+    import bayespelvis.workflows.diagnose as workflow
+    from bayespelvis.workflows.diagnose import _select
+
+    rd, data, peak, s = sensor_round
+    real = workflow.refit_candidate
+    again: list[float] = []
+
+    def refit(base, scr, index, log_z, search=None):  # the second chance: 10 nats better than the first refit
+        r = real(base, scr, index, log_z)
+        if search is None:
+            return r
+        again.append(r.map.log_prob + 10.0)
+        return replace(r, map=replace(r.map, log_prob=again[-1]))
+
+    monkeypatch.setattr(workflow, "refit_candidate", refit)
+    monkeypatch.setattr(
+        search, "fit", lambda model, data, names, **kwargs: type("Fit", (), {"theta": kwargs["fixed"]})()
+    )
+    # the misfit is explained by the second chance only
+    monkeypatch.setattr(
+        workflow, "_explains", lambda r, *args: (bool(again) and r.map.log_prob == again[-1], rd.baseline)
+    )
+    out, accepted, better = _select(rd, data, rd.baseline.g, s, restart=False, peak=peak)
+    assert len(again) == 1 and better is None and accepted is rd.baseline
+    assert out.accepted is not None and out.accepted.map.log_prob == again[0] and out.accepted in out.refits
+    assert out.accepted.candidate.family not in out.rejected
