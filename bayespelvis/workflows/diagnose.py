@@ -212,7 +212,8 @@ def _at_prior_bound(base: Baseline) -> tuple[str, ...]:
     candidate's evidence is against a baseline held by its prior.
 
     On a bound: within 1e-6 of the prior's width, or of the parameter's scale (its nominal, or 1 for a factor)
-    for a prior unbounded on that side.
+    for a prior unbounded on that side. A lower bound at 0 is not reported: it is the physical one (no loss
+    factor, no added mass), which no prior can widen.
     """
     from bayespelvis.model.scales import parameter_scale
 
@@ -220,7 +221,7 @@ def _at_prior_bound(base: Baseline) -> tuple[str, ...]:
     th = base.theta[base.model.parameters.indices(base.names)]
     unit = np.array([parameter_scale(base.model, n)[0] for n in base.names])
     tol = 1e-6 * np.where(np.isfinite(hi - lo), hi - lo, unit)
-    near = (np.isfinite(lo) & (th - lo <= tol)) | (np.isfinite(hi) & (hi - th <= tol))
+    near = (np.isfinite(lo) & (lo != 0.0) & (th - lo <= tol)) | (np.isfinite(hi) & (hi - th <= tol))
     return tuple(n for n, b in zip(base.names, near, strict=True) if b)
 
 
@@ -489,9 +490,10 @@ def _map_search(
     The updating search runs in its own box (0.01-100 x nominal); when it ends inside the priors, that is the
     MAP. When it ends outside (at 40 x noise a damping coefficient at 2 % of its prior's lower bound, traded for
     a hysteretic factor), the better of two: its optimum clipped into the priors and polished there, and the
-    search within the priors. Neither alone suffices: the box can block the path to the optimum (a clean 40 x
-    recording: 316 nats short within it, the optimum itself from outside), and the polished point can stay in
-    a worse basin (the 4 g sensor mass of docs/diagnose.md: 43 nats short).
+    search within the priors (its equation-error start and refinements). Neither alone suffices: the box can
+    block the path to the optimum (a clean 40 x recording: 316 nats short within it, the optimum itself from
+    outside), and the polished point can stay in a worse basin (the 4 g sensor mass of docs/diagnose.md: 43
+    nats short).
     """
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
@@ -504,7 +506,8 @@ def _map_search(
     if np.all((x >= cost.lower) & (x <= cost.upper)):
         return free.theta
     polished = local_fit(cost, cost.clip(x))
-    boxed = fit(model, data, names, n_starts=n_starts, weights=weights, rng=rng, within_prior=True)
+    # the equation-error start and its refinements (no Latin-hypercube starts: they are the wide search's)
+    boxed = fit(model, data, names, n_starts=0, weights=weights, within_prior=True)
     return polished.theta if polished.cost <= cost.cost_theta(boxed.theta) else boxed.theta
 
 
@@ -553,6 +556,7 @@ def _peak_fit(
     """
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
+    from bayespelvis.update.search import fit
 
     peak = _peak_data(model, rec, data, g)
     if peak is None:
@@ -563,7 +567,9 @@ def _peak_fit(
     weights = (1.0, 1.0)
     # the equation-error start and its refinements only: on the peak lines they found the optimum next to the
     # truth where two Latin-hypercube starts more added nothing (docs/diagnose.md); at most 5 local fits, not 7
-    wide = _map_search(model, peak, names, 0)
+    # in the updating box (one search: both, as in _map_search, took 278 s at the defaults on 40 x noise), polished
+    # within the priors on the diagnosis lines
+    wide = fit(model, peak, names, n_starts=0, weights=weights).theta
     cost = UpdateCost(model, data, names, fixed=wide, weights=weights, within_prior=True)
     polished = local_fit(cost, cost.clip(cost.x_of(wide)))
     # Eq. 6 with weights (1, 1) over the noise's power is minus the Gaussian log-likelihood (Eq. 8, g^2 / 2 per part)

@@ -137,6 +137,7 @@ def test_a_fit_within_the_priors_stays_in_their_supports(model):
     at_upper = {n for n in held if abs(value[n] - prior.upper[names.index(n)]) <= 1e-6 * width[n]}
     at_lower = {n for n in held if abs(value[n] - prior.lower[names.index(n)]) <= 1e-6 * width[n]}
     assert at_upper | at_lower == set(held)
+    assert all(prior.lower[names.index(n)] != 0.0 for n in at_lower)  # a physical zero is no prior's bound
     assert any(model.parameters.kinds[model.parameters.index(n)] == "stiffness" for n in at_upper)
     cost = UpdateCost(model, rec, names, within_prior=True)
     lo, hi = cost.bounds
