@@ -445,12 +445,14 @@ def diagnose(
     names = model.free_parameters()
     theta = _first_fit(model, data, names, s)
 
-    def second(at: NDArray[np.float64]) -> NDArray[np.float64] | None:
-        return _peak_fit(model, rec, data, names, g, at, say)
-
     peak = _peak_data(model, rec, data, g) if s.peak_search else None
+
+    def second(at: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        assert peak is not None
+        return _peak_fit(model, peak, data, names, g, at, say)
+
     for attempt in range(_MAX_RESTARTS + 1):
-        first = second if attempt == 0 and s.peak_search else None
+        first = second if attempt == 0 and peak is not None else None
         run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, peak)
         better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
         if better is None:
@@ -534,7 +536,7 @@ def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> FRF
 
 def _peak_fit(
     model: PelvisModel,
-    rec: FRFData,
+    peak: FRFData,
     data: FRFData,
     names: tuple[str, ...],
     g: float,
@@ -545,22 +547,20 @@ def _peak_fit(
 
     On every k-th line (0.95 Hz apart on a 0.05 Hz recording, wider than most half-power bands) the cost has
     basins tens of posterior SDs apart, and at high noise the equation-error start falls in a wrong one
-    (docs/diagnose.md). This search runs on :func:`_peak_data` (the equation-error start and its refinements, no
-    Latin-hypercube starts), and its optimum is polished by a local fit on the diagnosis lines.
+    (docs/diagnose.md). This search runs on ``peak``, the lines of :func:`_peak_data` (the equation-error start
+    and its refinements, no Latin-hypercube starts), and its optimum is polished by a local fit on the diagnosis
+    lines ``data``.
 
     Returns
     -------
     (n_param,) ndarray or None
         The polished fit when its log-likelihood on the diagnosis lines beats that of ``theta`` by more than
-        ``_BASIN_NATS``; None when it does not, or when there are no peak lines (:func:`_peak_data`).
+        ``_BASIN_NATS``; None when it does not.
     """
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
     from bayespelvis.update.search import fit
 
-    peak = _peak_data(model, rec, data, g)
-    if peak is None:
-        return None
     if say is not None:
         n_added = peak.frequency_hz.size - data.frequency_hz.size
         say(f"mismatch at the first fit: fit again with {n_added} lines about the resonance peaks")

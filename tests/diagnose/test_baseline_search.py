@@ -10,7 +10,14 @@ from bayespelvis.frf.data import FRFData, simulate
 from bayespelvis.update.cost import UpdateCost
 from bayespelvis.update.local import local_fit
 from bayespelvis.update.search import fit
-from bayespelvis.workflows.diagnose import DiagnoseSettings, _at_prior_bound, _first_fit, _peak_fit, select_lines
+from bayespelvis.workflows.diagnose import (
+    DiagnoseSettings,
+    _at_prior_bound,
+    _first_fit,
+    _peak_data,
+    _peak_fit,
+    select_lines,
+)
 from tests.conftest import specimen
 
 #: The 40 x noise of docs/diagnose.md: g = 2e-4 max|alpha|.
@@ -66,7 +73,7 @@ def test_the_search_with_the_peak_lines_reaches_the_truths_basin_at_40x_noise(mo
     oracle = local_fit(cost, cost.clip(cost.x_of(truth))).cost
     first = _first_fit(model, data, names, s)
     single = cost.cost_theta(first)
-    second = _peak_fit(model, rec, data, names, float(rec.noise_g), first)
+    second = _peak_fit(model, _peak_data(model, rec, data, float(rec.noise_g)), data, names, float(rec.noise_g), first)
     assert second is not None  # the second search found a lower cost
     both = cost.cost_theta(second)
     print(f"Eq. 6 / oracle - 1: single search {single / oracle - 1:+.5f}, with the peak lines {both / oracle - 1:+.5f}")
@@ -95,7 +102,7 @@ def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model,
     # the updating search, and the search within the priors only if it ended outside them
     assert n_first in (1, 2) and all(np.array_equal(c[0], data.frequency_hz) for c in calls)
     assert not calls[0][1] and all(c[1] for c in calls[1:])
-    second = _peak_fit(model, rec, data, names, float(rec.noise_g), first)
+    second = _peak_fit(model, _peak_data(model, rec, data, float(rec.noise_g)), data, names, float(rec.noise_g), first)
     peaks = rec.frequency_hz[peak_lines(rec, model.n_dof, 12, rec.noise_g)]
     assert len(calls) > n_first
     assert all(np.array_equal(c[0], np.union1d(data.frequency_hz, peaks)) for c in calls[n_first:])

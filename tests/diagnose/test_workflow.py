@@ -52,7 +52,7 @@ def _record_second_searches(monkeypatch, better: bool = False) -> list[int]:
 
     calls: list[int] = []
 
-    def second(model, rec, data, names, g, theta, say=None):
+    def second(model, peak, data, names, g, theta, say=None):
         calls.append(1)
         return theta.copy() if better else None
 
