@@ -8,8 +8,8 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
 2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
    consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
 3. the baseline fit: the global search of the model's default version within its priors' supports
-   (:func:`_first_fit`), run again with the lines about the recording's resonance peaks added when the first
-   round detects a mismatch (:func:`_peak_fit`);
+   (:func:`_first_fit`), run again on the lines about the recording's resonance peaks, alone and with the
+   diagnosis lines, when the first round detects a mismatch (:func:`_peak_fit`);
 4. rounds (at most ``max_rounds``): screen every candidate, simulate the null,
    detect; if detected, refit the leading families, accept the best by
    evidence if it explains the misfit, and start again from the extended model;
@@ -62,7 +62,7 @@ _MODE_DRAWS = 200
 _N_CHECKED = 2
 #: Why a refit that passed the Bayes factor and its parameter's support was not accepted.
 _MISFIT_LEFT = "the misfit is not back to the noise with it"
-#: Lines on each side of a resonance peak added to the second baseline search (0.6 Hz on a 0.05 Hz recording).
+#: Lines on each side of a resonance peak in the second baseline search (0.6 Hz on a 0.05 Hz recording).
 _PEAK_HALF_WIDTH = 12
 #: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
 _NOISE_FREE = 1e-10
@@ -90,9 +90,10 @@ class DiagnoseSettings:
     identify : bool
         Compare the model's modes with the modes identified in the recording.
     peak_search : bool
-        When the first round detects a mismatch, search the baseline fit a second time with the lines about the
-        recording's resonance peaks added (:func:`_peak_fit`), and give a refit that leaves misfit a second
-        chance from a search on those lines (:func:`_select`).
+        When the first round detects a mismatch, search the baseline fit a second time on the lines about the
+        recording's resonance peaks, alone and with the diagnosis lines (:func:`_peak_fit`), and give a refit
+        that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
+        (:func:`_select`).
     """
 
     max_lines: int = 600
@@ -356,7 +357,8 @@ def _select(
     """Refit the leading families and accept the best supported one that explains the misfit.
 
     A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more from
-    the extended model's own search on ``peak`` (:func:`_peak_data`; the first such refit of the round whose
+    the extended model's own search on ``peak`` (the second of :func:`_peak_data`: the peak lines with the
+    diagnosis lines; the first such refit of the round whose
     family has that search, :func:`~bayespelvis.diagnose.select.searched_start`): from the baseline's basin a
     refit can stay where the baseline had absorbed the effect (a delay at 40 x noise, the baseline's damping on
     its prior's bounds: 202 nats below the refit from the truth, docs/diagnose.md). The new refit replaces the
@@ -453,7 +455,7 @@ def diagnose(
 
     for attempt in range(_MAX_RESTARTS + 1):
         first = second if attempt == 0 and peak is not None else None
-        run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, peak)
+        run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, None if peak is None else peak[1])
         better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
         if better is None:
             break
@@ -513,8 +515,8 @@ def _map_search(
     return polished.theta if polished.cost <= cost.cost_theta(boxed.theta) else boxed.theta
 
 
-def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> FRFData | None:
-    """The diagnosis lines ``data`` plus the lines about the recording's resonance peaks.
+def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> tuple[FRFData, FRFData] | None:
+    """The recording's lines about its resonance peaks: alone, and with the diagnosis lines ``data``.
 
     :func:`~bayespelvis.diagnose.baseline.peak_lines`: ``_PEAK_HALF_WIDTH`` lines on each side of at most one peak
     per dof, where the data fix each mode's frequency. None when the recording has no other lines, when no peak
@@ -530,51 +532,66 @@ def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> FRF
         return None
     scale = noise_line_scale(model.spec.noise_kind, pool.omega)
     used = np.flatnonzero(np.isin(pool.frequency_hz, data.frequency_hz))
-    idx = np.union1d(used, peak_lines(pool, model.n_dof, _PEAK_HALF_WIDTH, g if scale is None else g * scale))
-    return None if idx.size == used.size else pool.at_lines(idx)
+    idx = peak_lines(pool, model.n_dof, _PEAK_HALF_WIDTH, g if scale is None else g * scale)
+    both = np.union1d(used, idx)
+    return None if both.size == used.size else (pool.at_lines(idx), pool.at_lines(both))
 
 
 def _peak_fit(
     model: PelvisModel,
-    peak: FRFData,
+    peak: tuple[FRFData, FRFData],
     data: FRFData,
     names: tuple[str, ...],
     g: float,
     theta: NDArray[np.float64],
     say: Callable[[str], None] | None = None,
 ) -> NDArray[np.float64] | None:
-    """The baseline searched again with the lines about the recording's resonance peaks; None if not better.
+    """The baseline searched again on the lines about the recording's resonance peaks; None if not better.
 
     On every k-th line (0.95 Hz apart on a 0.05 Hz recording, wider than most half-power bands) the cost has
     basins tens of posterior SDs apart, and at high noise the equation-error start falls in a wrong one
-    (docs/diagnose.md). This search runs on ``peak``, the lines of :func:`_peak_data` (the equation-error start
-    and its refinements, no Latin-hypercube starts), and its optimum is polished by a local fit on the diagnosis
-    lines ``data``.
+    (docs/diagnose.md). Two searches (the equation-error start and its refinements, no Latin-hypercube starts),
+    each optimum polished by a local fit on the diagnosis lines ``data``, the better kept:
+
+    - on the peak lines alone (``peak[0]``, :func:`_peak_data`): between the every-k-th lines a sharp model mode
+      reaches the recording's peak only by passing its resonance through one of them, a barrier that held the
+      search with them in a wrong basin (clean 40 x recordings: the upper modes 5-10 % off, 57-176 nats short of
+      the optimum, which the search on the peak lines alone reached);
+    - on the peak lines and the diagnosis lines (``peak[1]``): with a physics the model lacks, its fit to the
+      peaks alone can end far off on the diagnosis lines (a 4 g sensor mass at 40 x, at the defaults: 73466 nats
+      worse than the first fit there; with the diagnosis lines, better).
 
     Returns
     -------
     (n_param,) ndarray or None
-        The polished fit when its log-likelihood on the diagnosis lines beats that of ``theta`` by more than
-        ``_BASIN_NATS``; None when it does not.
+        The better of the two polished fits when its log-likelihood on the diagnosis lines beats that of
+        ``theta`` by more than ``_BASIN_NATS``; None when it does not.
     """
     from bayespelvis.update.cost import UpdateCost
     from bayespelvis.update.local import local_fit
     from bayespelvis.update.search import fit
 
     if say is not None:
-        n_added = peak.frequency_hz.size - data.frequency_hz.size
-        say(f"mismatch at the first fit: fit again with {n_added} lines about the resonance peaks")
+        n_peak, n_data = peak[0].frequency_hz.size, data.frequency_hz.size
+        say(
+            f"mismatch at the first fit: fit again on the {n_peak} lines about the resonance peaks,"
+            f" alone and with the {n_data} diagnosis lines"
+        )
     weights = (1.0, 1.0)
-    # the equation-error start and its refinements only: on the peak lines they found the optimum next to the
-    # truth where two Latin-hypercube starts more added nothing (docs/diagnose.md); at most 5 local fits, not 7
-    # in the updating box (one search: both, as in _map_search, took 278 s at the defaults on 40 x noise), polished
-    # within the priors on the diagnosis lines
-    wide = fit(model, peak, names, n_starts=0, weights=weights).theta
-    cost = UpdateCost(model, data, names, fixed=wide, weights=weights, within_prior=True)
-    polished = local_fit(cost, cost.clip(cost.x_of(wide)))
+    cost = UpdateCost(model, data, names, fixed=theta, weights=weights, within_prior=True)
+    first_cost = cost.cost_theta(theta)
+    best, best_cost = theta, first_cost
+    for lines in peak:
+        # the equation-error start and its refinements only (at most 5 local fits): on the peak lines they found
+        # the optimum next to the truth where two Latin-hypercube starts more added nothing (docs/diagnose.md);
+        # in the updating box alone (in both boxes, as in _map_search, one such search took 278 s at the
+        # defaults on 40 x noise), polished within the priors
+        polished = local_fit(cost, cost.clip(cost.x_of(fit(model, lines, names, n_starts=0, weights=weights).theta)))
+        if polished.cost < best_cost:
+            best, best_cost = polished.theta, polished.cost
     # Eq. 6 with weights (1, 1) over the noise's power is minus the Gaussian log-likelihood (Eq. 8, g^2 / 2 per part)
-    gain = (cost.cost_theta(theta) - polished.cost) / (g * cost.noise_unit) ** 2
-    return polished.theta if gain > _BASIN_NATS else None
+    gain = (first_cost - best_cost) / (g * cost.noise_unit) ** 2
+    return best if gain > _BASIN_NATS else None
 
 
 @dataclass(frozen=True)

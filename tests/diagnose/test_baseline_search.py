@@ -58,7 +58,8 @@ def test_the_search_with_the_peak_lines_reaches_the_truths_basin_at_40x_noise(mo
 
     The single search on every k-th line (579 lines) stops far from the optimum next to the truth (the oracle: a
     local fit started at the specimen's own values; measured +0.18, chi^2 +5970); the second search, with the
-    lines about the peaks, reaches it (+0.0021).
+    lines about the peaks (the better of its two searches: alone, and with the diagnosis lines), reaches it
+    (+0.00019; +0.0021 with the second line set alone).
     """
     from bayespelvis.model.cases import get_case
     from bayespelvis.model.specimens import draw_specimen
@@ -81,7 +82,9 @@ def test_the_search_with_the_peak_lines_reaches_the_truths_basin_at_40x_noise(mo
     assert both / oracle - 1 < BASIN_COST_TOL
 
 
-def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model, monkeypatch):
+def test_the_second_search_runs_on_the_peak_lines_alone_and_with_the_diagnosis_lines(model, monkeypatch):
+    """Two searches: on the peak lines alone (no every-k-th line between a sharp mode and its peak, ``_peak_fit``)
+    and on them with the diagnosis lines; each optimum is polished on the diagnosis lines."""
     import bayespelvis.update.search as search
 
     calls = []
@@ -104,8 +107,12 @@ def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model,
     assert not calls[0][1] and all(c[1] for c in calls[1:])
     second = _peak_fit(model, _peak_data(model, rec, data, float(rec.noise_g)), data, names, float(rec.noise_g), first)
     peaks = rec.frequency_hz[peak_lines(rec, model.n_dof, 12, rec.noise_g)]
-    assert len(calls) > n_first
-    assert all(np.array_equal(c[0], np.union1d(data.frequency_hz, peaks)) for c in calls[n_first:])
+    assert len(calls) == n_first + 2  # one equation-error search per line set
+    searched = [c[0] for c in calls[n_first:]]
+    both = np.union1d(data.frequency_hz, peaks)
+    assert any(np.array_equal(f, peaks) for f in searched) and any(np.array_equal(f, both) for f in searched)
+    assert all(np.array_equal(f, peaks) or np.array_equal(f, both) for f in searched)
+    assert not np.all(np.isin(peaks, data.frequency_hz))
     calls = calls[n_first:]
     # the second search sees each mode's peak: a few lines within the half-power band of the truth's modes
     from bayespelvis.modal.fixed_point import fixed_point_modes
@@ -117,6 +124,41 @@ def test_the_second_search_runs_on_the_diagnosis_lines_and_the_peak_lines(model,
     # its answer: a lower cost on the diagnosis lines, or None
     cost = UpdateCost(model, data, names, weights=(1.0, 1.0), within_prior=True)
     assert second is None or cost.cost_theta(second) < cost.cost_theta(first)
+
+
+@pytest.mark.parametrize("order", ["alone better", "with the diagnosis lines better", "neither better"])
+def test_the_second_search_keeps_the_better_of_its_two_searches(model, monkeypatch, order):
+    """``_peak_fit`` with both searches and the polish replaced: the lower cost on the diagnosis lines is kept
+    when it beats the first fit by more than 1 nat, whichever line set found it; else None."""
+    from types import SimpleNamespace
+
+    import bayespelvis.update.local as local
+    import bayespelvis.update.search as search
+
+    truth = specimen(model, 7, seed=5)
+    rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(6))
+    data = select_lines(rec, 60)
+    names = model.free_parameters()
+    lines = _peak_data(model, rec, data, float(rec.noise_g))
+    assert lines is not None
+    stiff = [i for i, k in enumerate(model.parameters.kinds) if k == "stiffness"]
+    off = truth.copy()
+    off[stiff] *= 1.1  # the first fit: a worse basin
+    worse = truth.copy()
+    worse[stiff] *= 1.2
+    found = {
+        "alone better": (truth, worse),
+        "with the diagnosis lines better": (worse, truth),
+        "neither better": (worse, off),
+    }[order]
+    by_lines = {lines[0].frequency_hz.size: found[0], lines[1].frequency_hz.size: found[1]}
+    monkeypatch.setattr(search, "fit", lambda m, d, n, **kw: SimpleNamespace(theta=by_lines[d.frequency_hz.size]))
+    monkeypatch.setattr(local, "local_fit", lambda c, x: SimpleNamespace(theta=c.theta(x), cost=c.cost(x)))
+    out = _peak_fit(model, lines, data, names, float(rec.noise_g), off)
+    if order == "neither better":
+        assert out is None
+    else:
+        np.testing.assert_allclose(out, truth, rtol=1e-12)
 
 
 def test_a_fit_within_the_priors_stays_in_their_supports(model):

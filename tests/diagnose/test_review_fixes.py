@@ -141,12 +141,15 @@ def sensor_round(model):
     data = select_lines(rec, s.max_lines)
     rd = _round(model, data, truth[: len(model.parameters.names)], model.free_parameters(), rec.noise_g, s)
     rd = replace(rd, family_p={f: rd.family_p[f] for f in ("sensor_mass", "time_delay")})
-    peak = _peak_data(model, rec, data, rec.noise_g)
-    assert peak is not None and peak.frequency_hz.size > data.frequency_hz.size
+    lines = _peak_data(model, rec, data, rec.noise_g)
+    assert lines is not None
+    alone, peak = lines  # the second chance searches the peak lines with the diagnosis lines
+    assert np.array_equal(peak.frequency_hz, np.union1d(data.frequency_hz, alone.frequency_hz))
+    assert peak.frequency_hz.size > data.frequency_hz.size
     return rd, data, peak, s
 
 
-def test_a_refit_that_leaves_misfit_gets_one_second_chance_on_the_peak_lines(monkeypatch, sensor_round):
+def test_a_refit_that_leaves_misfit_gets_one_second_chance_on_the_peak_and_diagnosis_lines(monkeypatch, sensor_round):
     """The leading refit passes the Bayes factor but (here, forced) not the misfit: it is refitted once more, its
     start searched on the diagnosis lines plus the peak lines; no other refit of the round gets one."""
     import bayespelvis.update.search as search

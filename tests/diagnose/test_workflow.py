@@ -45,15 +45,15 @@ def _threshold(model, truth, family: str) -> tuple[object, float]:
     return subs[i], z_crit / float(scr.norm[i])
 
 
-def _record_second_searches(monkeypatch, better: bool = False) -> list[int]:
-    """Count the calls of the baseline's second search, replaced by one that finds nothing better, or (``better``)
-    one that returns the fit it was given as a better one (the round is then run again from it)."""
+def _record_second_searches(monkeypatch, better: bool = False) -> list:
+    """Record the line sets of each call of the baseline's second search, replaced by one that finds nothing
+    better, or (``better``) one that returns the fit it was given as a better one (the round is then run again)."""
     import bayespelvis.workflows.diagnose as workflow
 
-    calls: list[int] = []
+    calls: list = []
 
     def second(model, peak, data, names, g, theta, say=None):
-        calls.append(1)
+        calls.append(peak)
         return theta.copy() if better else None
 
     monkeypatch.setattr(workflow, "_peak_fit", second)
@@ -80,9 +80,22 @@ def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, 
     t[ext.parameters.index("m_sensor")] = 3 * thr
     rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
     second = _record_second_searches(monkeypatch, better=True)
+    import bayespelvis.workflows.diagnose as workflow
+
+    chances: list = []
+    real_select = workflow._select
+
+    def select(*args, **kwargs):  # the lines a refit's second chance would search
+        chances.append(kwargs.get("peak"))
+        return real_select(*args, **kwargs)
+
+    monkeypatch.setattr(workflow, "_select", select)
     said: list[str] = []
     out = diagnose(model, rec, replace(FAST, peak_search=True), progress=said.append).to_json()
     assert len(second) == 1  # detected at the first fit: the baseline searched once more before any refit
+    alone, both = second[0]  # the peak lines alone, and with the diagnosis lines: the second chance's lines
+    assert chances and all(c is both for c in chances)
+    assert both.frequency_hz.size > alone.frequency_hz.size
     # its "better" fit was tested again, once: round 1 screened twice, then the candidates refitted
     assert [m for m in said if m.startswith("round 1: screening")] == [
         "round 1: screening candidates and simulating the null"
