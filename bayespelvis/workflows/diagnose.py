@@ -358,10 +358,10 @@ def _select(
 
     A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more from
     the extended model's own search on ``peak`` (the second of :func:`_peak_data`: the peak lines with the
-    diagnosis lines; the first such refit of the round whose
-    family has that search, :func:`~bayespelvis.diagnose.select.searched_start`): from the baseline's basin a
-    refit can stay where the baseline had absorbed the effect (a delay at 40 x noise, the baseline's damping on
-    its prior's bounds: 202 nats below the refit from the truth, docs/diagnose.md). The new refit replaces the
+    diagnosis lines; the first such refit of the round whose family has that search,
+    :func:`~bayespelvis.diagnose.select.searched_start`): from the baseline's basin a refit can stay where the
+    baseline had absorbed the effect (a delay at 40 x noise, the baseline's damping on its prior's bounds: 202
+    nats below the refit from the truth, docs/diagnose.md). The new refit replaces the
     old one when it is better by more than ``_BASIN_NATS``, and is checked by importance sampling when that was.
 
     Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was

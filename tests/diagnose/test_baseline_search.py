@@ -59,7 +59,7 @@ def test_the_search_with_the_peak_lines_reaches_the_truths_basin_at_40x_noise(mo
     The single search on every k-th line (579 lines) stops far from the optimum next to the truth (the oracle: a
     local fit started at the specimen's own values; measured +0.18, chi^2 +5970); the second search, with the
     lines about the peaks (the better of its two searches: alone, and with the diagnosis lines), reaches it
-    (+0.00019; +0.0021 with the second line set alone).
+    (+0.00019; +0.0034 on the core that searched the peak lines with the diagnosis lines alone).
     """
     from bayespelvis.model.cases import get_case
     from bayespelvis.model.specimens import draw_specimen
