@@ -28,6 +28,7 @@ def residual_peaks(
     sigma: float | None = None,
     window: int = 9,
     p_value: float = 1e-6,
+    dof_per_term: int = 2,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """Frequencies where the fit error is larger than noise.
 
@@ -43,6 +44,10 @@ def residual_peaks(
         Lines per window ``L`` (odd).
     p_value : float
         Family-wise false-alarm probability over the band.
+    dof_per_term : {2, 1}
+        Degrees of freedom of ``|e|^2 / sigma^2`` per complex term: 2 for noise with variance ``sigma^2`` in each
+        part (the module docstring); 1 for Eq. 8 noise of amplitude ``sigma = g`` (``|e|^2 / g^2 = n_n^2``, the
+        modulus half-normal), whose tail is heavier. ``sigma`` must then be given.
 
     Returns
     -------
@@ -57,9 +62,11 @@ def residual_peaks(
         raise ParameterError(f"window {window}: must be an odd number of lines >= 1")
     if not 0 < p_value < 1:
         raise ParameterError(f"p_value {p_value}: must lie in (0, 1)")
+    if dof_per_term not in (1, 2) or (dof_per_term == 1 and sigma is None):
+        raise ParameterError(f"dof_per_term {dof_per_term!r}: must be 2, or 1 with the Eq. 8 amplitude as sigma")
     n_rhs, n_f = resid.shape
     power = np.sum(np.abs(resid) ** 2, axis=0)  # (n_freq,)
-    dof_line = 2 * n_rhs
+    dof_line = dof_per_term * n_rhs
     if sigma is None:
         med = float(np.median(power))
         sigma = float(np.sqrt(med / chi2.median(dof_line))) if med > 0 else 0.0

@@ -8,8 +8,9 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
 2. noise: the file's ``g`` (UFF ID line), else the model-free estimate of the
    consistency test (:mod:`bayespelvis.diagnose.consistency`) -- never the misfit;
 3. the baseline fit: the global search of the model's default version within its priors' supports
-   (:func:`_first_fit`), run again on the lines about the recording's resonance peaks, alone and with the
-   diagnosis lines, when the first round detects a mismatch (:func:`_peak_fit`);
+   (:func:`_first_fit`); when the first round detects a mismatch, run again on the lines about the recording's
+   resonance peaks, alone and with the diagnosis lines (:func:`_peak_fit`), then with its modes hopped to the
+   recording's identified poles and residual peaks (:func:`_mode_hops`);
 4. rounds (at most ``max_rounds``): screen every candidate, simulate the null,
    detect; if detected, refit the leading families, accept the best by
    evidence if it explains the misfit, and start again from the extended model;
@@ -54,6 +55,19 @@ __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 _BASIN_NATS = 1.0
 #: Baselines replaced so at most per diagnosis.
 _MAX_RESTARTS = 2
+#: Hops of a mode onto a residual peak tried at most in the second baseline search (a modal move and a local fit each).
+_MAX_HOPS = 8
+#: Probability of a false residual peak anywhere in the band (the peaks the hops go to).
+_HOP_FALSE_PEAK = 0.05
+#: A mode is moved onto a peak from (at least, at most) these relative distances, and from at least
+#: ``_HOP_MIN_LINES`` lines (closer, its local fit reaches the peak; a low mode's peak line is up to one line
+#: spacing, 1 % at 5 Hz, from its frequency).
+_HOP_REACH = (2e-3, 0.1)
+_HOP_MIN_LINES = 4
+#: Residual power summed over this many lines on each side of a line (a sharp upper mode's band at 40 x noise).
+_HOP_HALF_WINDOW = 3
+#: What a hop that cannot be computed raises (the package's errors and LinAlgError are ValueErrors): the hop is dropped.
+_HOP_ERRORS = (ValueError, FloatingPointError)
 #: Unused lines from which an estimated g is taken (fewer: from every line).
 _MIN_NOISE_LINES = 50
 #: Draws of the fit's Gaussian approximation behind the modal table's SDs.
@@ -91,7 +105,8 @@ class DiagnoseSettings:
         Compare the model's modes with the modes identified in the recording.
     peak_search : bool
         When the first round detects a mismatch, search the baseline fit a second time on the lines about the
-        recording's resonance peaks, alone and with the diagnosis lines (:func:`_peak_fit`), and give a refit
+        recording's resonance peaks, alone and with the diagnosis lines (:func:`_peak_fit`), then hop its modes to
+        the recording's identified poles and residual peaks (:func:`_mode_hops`), and give a refit
         that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
         (:func:`_select`).
     """
@@ -451,7 +466,9 @@ def diagnose(
 
     def second(at: NDArray[np.float64]) -> NDArray[np.float64] | None:
         assert peak is not None
-        return _peak_fit(model, peak, data, names, g, at, say)
+        better = _peak_fit(model, peak, data, names, g, at, say)
+        hopped = _mode_hops(model, _pool(model, rec), data, names, g, at if better is None else better, say)
+        return better if hopped is None else hopped
 
     for attempt in range(_MAX_RESTARTS + 1):
         first = second if attempt == 0 and peak is not None else None
@@ -515,6 +532,12 @@ def _map_search(
     return polished.theta if polished.cost <= cost.cost_theta(boxed.theta) else boxed.theta
 
 
+def _pool(model: PelvisModel, rec: FRFData) -> FRFData:
+    """The recording's lines in the model file's band (above 0 Hz where the noise is not of receptances)."""
+    pool = rec if model.spec.lines.band is None else rec.band(*model.spec.lines.band)
+    return pool if model.spec.noise_kind == "receptance" else pool.band(*_positive(pool))
+
+
 def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> tuple[FRFData, FRFData] | None:
     """The recording's lines about its resonance peaks: alone, and with the diagnosis lines ``data``.
 
@@ -525,9 +548,7 @@ def _peak_data(model: PelvisModel, rec: FRFData, data: FRFData, g: float) -> tup
     from bayespelvis.diagnose.baseline import peak_lines
     from bayespelvis.update.equation_error import equation_error_applicable
 
-    pool = rec if model.spec.lines.band is None else rec.band(*model.spec.lines.band)
-    if model.spec.noise_kind != "receptance":  # no receptance noise amplitude at 0 Hz
-        pool = pool.band(*_positive(pool))
+    pool = _pool(model, rec)
     if pool.frequency_hz.size <= data.frequency_hz.size or not equation_error_applicable(model):
         return None
     scale = noise_line_scale(model.spec.noise_kind, pool.omega)
@@ -594,6 +615,139 @@ def _peak_fit(
     return best if gain > _BASIN_NATS else None
 
 
+def _mode_hops(
+    model: PelvisModel,
+    pool: FRFData,
+    data: FRFData,
+    names: tuple[str, ...],
+    g: float,
+    theta: NDArray[np.float64],
+    say: Callable[[str], None] | None = None,
+) -> NDArray[np.float64] | None:
+    """Hops of the fit's modes to frequencies the recording shows (:mod:`bayespelvis.update.hops`).
+
+    Each hop moves modes in the parameters and polishes the result by a local fit of Eq. 6 on the diagnosis lines
+    ``data`` within the priors; it is kept when it beats the best so far by more than ``_BASIN_NATS``.
+
+    - First, every mode paired with a pole PolyMAX identifies in ``pool`` (the recording's lines in the model
+      file's band) to that pole (the unpaired modes free), when one of them is off by more than ``_HOP_REACH[0]``.
+    - Then up to ``_MAX_HOPS`` times, at the best fit so far: the largest untried peak of the residual power
+      (:func:`_residual_peaks_hz`), and a mode next to it moved onto it, every other mode held at its frequency
+      (:func:`_next_move`).
+
+    At 40 x the paper's noise, fits with sharp upper modes 1-10 % off (24-255 nats above the optimum next to the
+    truth) reached it this way (docs/diagnose.md).
+
+    Returns
+    -------
+    (n_param,) ndarray or None
+        The best fit when it beats ``theta`` by more than ``_BASIN_NATS``; None when no hop does.
+    """
+    from bayespelvis.update.cost import UpdateCost
+    from bayespelvis.update.hops import mode_frequencies, move_modes, pair_frequencies
+    from bayespelvis.update.local import local_fit
+
+    cost = UpdateCost(model, data, names, fixed=theta, weights=(1.0, 1.0), within_prior=True)
+    nats = (g * cost.noise_unit) ** 2  # Eq. 6 with weights (1, 1) per nat (_peak_fit)
+    x, c = cost.x_of(theta), cost.cost_theta(theta)
+    first = c
+
+    def hop(modes: NDArray[np.intp], target: NDArray[np.float64]) -> None:
+        nonlocal x, c
+        try:
+            polished = local_fit(cost, move_modes(cost, x, modes, target))
+        except _HOP_ERRORS:
+            return
+        if polished.cost < c - _BASIN_NATS * nats:
+            x, c = polished.x, polished.cost
+
+    try:
+        fm = mode_frequencies(model, theta)
+    except _HOP_ERRORS:
+        return None
+    if say is not None:
+        say("hopping the fit's modes to the recording's identified poles and residual peaks")
+    fid = _identified(model, pool)
+    mi, ii = pair_frequencies(fm, fid, max_log_ratio=_HOP_REACH[1])
+    if np.any(np.abs(np.log(fm[mi] / fid[ii])) > _HOP_REACH[0]):
+        hop(mi, fid[ii])
+    f_lines = pool.frequency_hz
+    spacing = float(np.median(np.diff(f_lines))) if f_lines.size > 1 else 0.0
+    tried: list[tuple[float, float]] = []
+    for _ in range(_MAX_HOPS):
+        try:
+            fm = mode_frequencies(model, cost.theta(x))
+            move = _next_move(fm, _residual_peaks_hz(model, pool, cost.theta(x), g), spacing, tried)
+        except _HOP_ERRORS:
+            break
+        if move is None:
+            break
+        tried.append(move)
+        target = fm.copy()
+        target[int(np.argmin(np.abs(fm - move[0])))] = move[1]
+        hop(np.arange(fm.size), target)
+    return cost.theta(x) if (first - c) / nats > _BASIN_NATS else None
+
+
+def _residual_peaks_hz(model: PelvisModel, pool: FRFData, theta: NDArray[np.float64], g: float) -> NDArray[np.float64]:
+    """Peaks of the residual power of the fit ``theta`` over ``pool``, the largest first, Hz.
+
+    :func:`~bayespelvis.identify.diagnostics.residual_peaks` on ``(H(theta) - D) / s_k`` with the Eq. 8 amplitude
+    ``g`` (one degree of freedom per term), windows of ``2 _HOP_HALF_WINDOW + 1`` lines, a false peak anywhere in
+    the band with probability ``_HOP_FALSE_PEAK``.
+    """
+    from bayespelvis.frf.synthesis import frf
+    from bayespelvis.identify.diagnostics import residual_peaks
+
+    rows = match_outputs(model, pool, require_all=False)
+    resid = frf(model, theta, pool.omega)[rows] - pool.H
+    scale = noise_line_scale(model.spec.noise_kind, pool.omega)
+    if scale is not None:
+        resid = resid / scale
+    window = 2 * _HOP_HALF_WINDOW + 1
+    f, excess, _ = residual_peaks(
+        pool.frequency_hz, resid, sigma=g, window=window, p_value=_HOP_FALSE_PEAK, dof_per_term=1
+    )
+    return np.asarray(f[np.argsort(-excess, kind="stable")], dtype=float)
+
+
+def _next_move(
+    fm: NDArray[np.float64], peaks_hz: NDArray[np.float64], spacing: float, tried: list[tuple[float, float]]
+) -> tuple[float, float] | None:
+    """The first untried move ``(mode's frequency, peak's)`` of :func:`_mode_hops`, peaks in the order given.
+
+    For each peak, the nearest mode below it and the nearest above (the nearer first), when it is more than
+    ``_HOP_REACH[0]`` and ``_HOP_MIN_LINES`` lines from the peak and at most ``_HOP_REACH[1]``. A mode that sits
+    on a peak is not moved; its neighbour on the other side may be moved onto that peak too (a pair of modes
+    in one place, which the local fit then parts: at 40 x noise the move that found the optimum of ``clean_135``).
+    """
+    for f_peak in map(float, peaks_hz):
+        near = max(_HOP_REACH[0] * f_peak, _HOP_MIN_LINES * spacing)
+        below, above = fm[fm < f_peak], fm[fm >= f_peak]
+        sides = ([float(below.max())] if below.size else []) + ([float(above.min())] if above.size else [])
+        for f_mode in sorted(sides, key=lambda f: abs(f - f_peak)):
+            done = any(abs(f_peak - p) < near and abs(f_mode - m) < near for m, p in tried)
+            if not done and near < abs(f_peak - f_mode) <= _HOP_REACH[1] * f_peak:
+                return f_mode, f_peak
+    return None
+
+
+def _identified(model: PelvisModel, rec: FRFData) -> NDArray[np.float64]:
+    """Frequencies of the poles PolyMAX identifies in ``rec`` (ascending, Hz; empty when it identifies none)."""
+    try:
+        return np.sort(_identify(model, rec).frequency_hz)
+    except _HOP_ERRORS:
+        return np.zeros(0)
+
+
+def _identify(model: PelvisModel, rec: FRFData) -> Any:
+    """PolyMAX on ``rec`` in the FRF kind of the model file's noise (where it has one amplitude)."""
+    from bayespelvis.identify import polymax
+
+    kind = model.spec.noise_kind
+    return polymax(rec if kind == "receptance" else rec.band(*_positive(rec)).as_kind(kind))
+
+
 @dataclass(frozen=True)
 class _Run:
     """The rounds of one diagnosis from one baseline fit, and where they ended."""
@@ -620,8 +774,9 @@ def _rounds(
 ) -> _Run:
     """Screen-detect-select rounds from the baseline fit ``theta`` until nothing is detected or accepted.
 
-    ``second`` is the baseline's second search (:func:`_peak_fit`): run once, when the first round detects a
-    mismatch, before any candidate is refitted; when it finds a better fit the round is run again from it.
+    ``second`` is the baseline's second search (:func:`_peak_fit`, then :func:`_mode_hops`): run once, when the
+    first round detects a mismatch, before any candidate is refitted; when it finds a better fit the round is run
+    again from it.
     ``peak`` holds the lines of a refit's second chance (:func:`_select`).
     """
     rounds: list[Round] = []
@@ -740,12 +895,10 @@ def _positive(data: FRFData) -> tuple[float, float]:
 def _modes(model: PelvisModel, before: Baseline, after: Baseline, rec: FRFData, seed: int = 0) -> dict[str, Any]:
     """Per mode: the model's frequency and damping (with their SDs, :func:`_mode_sd`) before and after against
     the identified ones, with MAC."""
-    from bayespelvis.identify import polymax
     from bayespelvis.identify.evaluation import Truth, compare
 
     # identified where the noise has one amplitude, the file's g (MAC and poles do not depend on the kind)
-    kind = model.spec.noise_kind
-    ident = polymax(rec if kind == "receptance" else rec.band(*_positive(rec)).as_kind(kind))
+    ident = _identify(model, rec)
     out: dict[str, Any] = {"identified": int(ident.frequency_hz.size), "before": [], "after": []}
     for key, base in (("before", before), ("after", after)):
         poles, shapes = _model_modes(base)

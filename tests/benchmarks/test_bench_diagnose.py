@@ -45,3 +45,23 @@ def test_diagnose_at_the_cli_defaults(benchmark, concealed_sensor_mass):
     assert result.lines <= DiagnoseSettings().max_lines and result.rounds[0].detection.detected
     if benchmark.stats is not None:
         assert benchmark.stats.stats.max <= DIAGNOSE_TARGET_S
+
+
+@pytest.mark.benchmark(group="diagnose-mode-hop")
+def test_one_mode_hop_move(benchmark, concealed_sensor_mass):
+    """One hop's move of the second baseline search (``update.hops.move_modes``: 18 modes' frequencies by
+    finite differences over 20 parameters, 15 iterations at most), mode 14 moved 4 % with the others held."""
+    from bayespelvis.update.cost import UpdateCost
+    from bayespelvis.update.hops import mode_frequencies, move_modes
+    from bayespelvis.workflows.diagnose import select_lines
+
+    model = default_model()
+    data = select_lines(concealed_sensor_mass, DiagnoseSettings().max_lines)
+    theta = get_case(7).theta(model, draw_specimen(model, np.random.default_rng(3), DEFAULT_SPREAD))
+    cost = UpdateCost(model, data, model.free_parameters(), fixed=theta, weights=(1.0, 1.0), within_prior=True)
+    start = mode_frequencies(model, theta)
+    target = start.copy()
+    target[13] *= 1.04
+    x = benchmark(move_modes, cost, cost.x_of(theta), np.arange(target.size), target)
+    # moved most of the way (the accuracy where the priors allow it: tests/update/test_hops.py)
+    assert abs(mode_frequencies(model, cost.theta(x))[13] - target[13]) < 0.5 * abs(start[13] - target[13])

@@ -14,8 +14,11 @@ from bayespelvis.workflows.diagnose import (
     DiagnoseSettings,
     _at_prior_bound,
     _first_fit,
+    _mode_hops,
+    _next_move,
     _peak_data,
     _peak_fit,
+    _pool,
     select_lines,
 )
 from tests.conftest import specimen
@@ -25,6 +28,8 @@ NOISE_40X = 2e-4
 #: Eq. 6 at the baseline fit above the oracle's (relative): chi^2 ~160 of ~32000 on 579 lines at 40 x noise, under
 #: half the omnibus statistic's SD (~360).
 BASIN_COST_TOL = 5e-3
+#: A hopped fit against the oracle's, nats (the hops keep a fit that beats the start by more than 1 nat).
+HOP_NATS = 1.0
 
 
 def _sdof_data(peaks_hz, heights, f):
@@ -192,3 +197,70 @@ def test_a_fit_within_the_priors_stays_in_their_supports(model):
     lo, hi = cost.bounds
     assert np.allclose(np.maximum(lo * cost.scale, prior.lower), lo * cost.scale)
     assert np.all(hi * cost.scale <= prior.upper * (1 + 1e-12))
+
+
+@pytest.mark.parametrize(
+    ("modes", "peaks", "tried", "move"),
+    [
+        ([100.0, 200.0, 300.0], [210.0], [], (200.0, 210.0)),  # the nearer neighbour first
+        ([100.0, 200.0, 300.0], [290.0, 210.0], [], (300.0, 290.0)),  # peaks in the order given
+        ([100.0, 200.0, 300.0], [210.0], [(200.0, 210.0)], None),  # tried; 300 Hz is 43 % off: out of reach
+        ([100.0, 200.0, 220.0], [210.0], [(200.0, 210.0)], (220.0, 210.0)),  # then the neighbour on the other side
+        ([100.0, 200.0, 300.0], [200.1], [], None),  # within 4 lines of a mode: its local fit reaches it
+        ([4.93, 200.0], [4.95], [], None),  # a low mode's peak line, 0.4 % but one line off
+        ([100.0, 200.0, 300.0], [250.0], [], None),  # 20 % from both
+        ([], [250.0], [], None),
+        ([100.0], [], [], None),
+    ],
+)
+def test_the_next_hop_moves_a_neighbouring_mode_onto_an_untried_peak(modes, peaks, tried, move):
+    assert _next_move(np.array(modes), np.array(peaks), 0.05, list(tried)) == move
+
+
+def test_mode_hops_bring_a_fit_with_an_upper_mode_in_a_wrong_basin_back_to_the_oracle(model):
+    """40 x noise: the oracle's fit with mode 14 moved 5 % up and fitted again stays 95 nats above the oracle
+    (a wrong basin); the hops (PolyMAX's poles, then the residual peaks) end within 1 nat of it."""
+    from bayespelvis.update.hops import mode_frequencies, move_modes
+
+    truth = specimen(model, 7, seed=5)
+    rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(3), noise_factor=NOISE_40X)
+    data = select_lines(rec, 150)
+    names = model.free_parameters()
+    g = float(rec.noise_g)
+    cost = UpdateCost(model, data, names, weights=(1.0, 1.0), within_prior=True)
+    nats = (g * cost.noise_unit) ** 2
+    oracle = local_fit(cost, cost.clip(cost.x_of(truth)))
+    f = mode_frequencies(model, oracle.theta)
+    target = f.copy()
+    target[13] *= 1.05
+    wrong = local_fit(cost, move_modes(cost, oracle.x, np.arange(f.size), np.sort(target)))
+    said: list[str] = []
+    hopped = _mode_hops(model, _pool(model, rec), data, names, g, wrong.theta, said.append)
+    print(f"nats above the oracle: wrong basin {(wrong.cost - oracle.cost) / nats:.1f}, hopped", end=" ")
+    assert (wrong.cost - oracle.cost) / nats > 10  # the premise: a wrong basin
+    assert hopped is not None
+    print(f"{(cost.cost_theta(hopped) - oracle.cost) / nats:.3f}")
+    assert cost.cost_theta(hopped) < oracle.cost + HOP_NATS * nats
+    assert said == ["hopping the fit's modes to the recording's identified poles and residual peaks"]
+
+
+def test_mode_hops_that_cannot_be_computed_are_dropped_not_raised(model, monkeypatch):
+    """Overdamped modes (a ModelError) where the hops compute the modes or the residual peaks: no hop, no error."""
+    import bayespelvis.update.hops as hops
+    import bayespelvis.workflows.diagnose as workflow
+    from bayespelvis.errors import ModelError
+
+    truth = specimen(model, 7, seed=5)
+    rec = simulate(model, truth, "modal", noise=True, rng=np.random.default_rng(3))
+    data = select_lines(rec, 60)
+    names, g = model.free_parameters(), float(rec.noise_g)
+
+    def overdamped(*_args, **_kwargs):
+        raise ModelError("expected 18 poles in the upper half-plane, found 17 (overdamped modes?)")
+
+    with monkeypatch.context() as m:
+        m.setattr(hops, "mode_frequencies", overdamped)
+        assert _mode_hops(model, _pool(model, rec), data, names, g, truth) is None
+    monkeypatch.setattr(workflow, "_residual_peaks_hz", overdamped)
+    out = _mode_hops(model, _pool(model, rec), data, names, g, truth)
+    assert out is None or np.all(np.isfinite(out))

@@ -45,18 +45,27 @@ def _threshold(model, truth, family: str) -> tuple[object, float]:
     return subs[i], z_crit / float(scr.norm[i])
 
 
-def _record_second_searches(monkeypatch, better: bool = False) -> list:
+def _record_second_searches(monkeypatch, better: bool = False, hops: list | None = None) -> list:
     """Record the line sets of each call of the baseline's second search, replaced by one that finds nothing
-    better, or (``better``) one that returns the fit it was given as a better one (the round is then run again)."""
+    better, or (``better``) one that returns the fit it was given as a better one (the round is then run again).
+    The mode hops that follow it are replaced by none; ``hops`` receives ("found", the search's fit) and ("hopped from",
+    the fit each hop started from), in order."""
     import bayespelvis.workflows.diagnose as workflow
 
     calls: list = []
+    started = [] if hops is None else hops
 
     def second(model, peak, data, names, g, theta, say=None):
         calls.append(peak)
-        return theta.copy() if better else None
+        found = theta.copy() if better else None
+        started.append(("found", found))
+        return found
+
+    def no_hops(model, pool, data, names, g, theta, say=None):
+        started.append(("hopped from", theta))
 
     monkeypatch.setattr(workflow, "_peak_fit", second)
+    monkeypatch.setattr(workflow, "_mode_hops", no_hops)
     return calls
 
 
@@ -79,7 +88,8 @@ def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, 
     t = extended_theta(ext, truth, model, cand)
     t[ext.parameters.index("m_sensor")] = 3 * thr
     rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
-    second = _record_second_searches(monkeypatch, better=True)
+    hops: list = []
+    second = _record_second_searches(monkeypatch, better=True, hops=hops)
     import bayespelvis.workflows.diagnose as workflow
 
     chances: list = []
@@ -93,6 +103,8 @@ def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, 
     said: list[str] = []
     out = diagnose(model, rec, replace(FAST, peak_search=True), progress=said.append).to_json()
     assert len(second) == 1  # detected at the first fit: the baseline searched once more before any refit
+    # and hopped its modes once, from the fit the peak lines found
+    assert [k for k, _ in hops] == ["found", "hopped from"] and hops[1][1] is hops[0][1]
     alone, both = second[0]  # the peak lines alone, and with the diagnosis lines: the second chance's lines
     assert chances and all(c is both for c in chances)
     assert both.frequency_hz.size > alone.frequency_hz.size
