@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares, linear_sum_assignment
 
-from bayespelvis.errors import BayespelvisError, ConvergenceWarning, ModelError, ParameterError
+from bayespelvis.errors import ConvergenceWarning, ModelError, ParameterError
 from bayespelvis.model.assembly import PelvisModel
 from bayespelvis.update.cost import UpdateCost
 
@@ -98,7 +98,7 @@ def move_modes(
     def residuals(x: NDArray[np.float64]) -> NDArray[np.float64]:
         try:
             f = mode_frequencies(cost.model, cost.theta(np.clip(x, lo, hi)))
-        except (BayespelvisError, np.linalg.LinAlgError, ValueError, FloatingPointError):
+        except (ValueError, FloatingPointError):  # the package's errors and LinAlgError are ValueErrors
             return fail
         if f.size <= idx.max(initial=-1) or not np.all(np.isfinite(f) & (f > 0)):
             return fail

@@ -47,6 +47,7 @@ from bayespelvis.diagnose.select import (
 )
 from bayespelvis.errors import BayespelvisError, DataError
 from bayespelvis.frf.data import KIND_UNITS, FRFData, noise_line_scale
+from bayespelvis.identify.results import IdentifiedModes
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
@@ -675,9 +676,10 @@ def _mode_hops(
     spacing = float(np.median(np.diff(f_lines))) if f_lines.size > 1 else 0.0
     tried: list[tuple[float, float]] = []
     for _ in range(_MAX_HOPS):
+        th = cost.theta(x)
         try:
-            fm = mode_frequencies(model, cost.theta(x))
-            move = _next_move(fm, _residual_peaks_hz(model, pool, cost.theta(x), g), spacing, tried)
+            fm = mode_frequencies(model, th)
+            move = _next_move(fm, _residual_peaks_hz(model, pool, th, g), spacing, tried)
         except _HOP_ERRORS:
             break
         if move is None:
@@ -740,7 +742,7 @@ def _identified(model: PelvisModel, rec: FRFData) -> NDArray[np.float64]:
         return np.zeros(0)
 
 
-def _identify(model: PelvisModel, rec: FRFData) -> Any:
+def _identify(model: PelvisModel, rec: FRFData) -> IdentifiedModes:
     """PolyMAX on ``rec`` in the FRF kind of the model file's noise (where it has one amplitude)."""
     from bayespelvis.identify import polymax
 
