@@ -8,12 +8,14 @@ with the plain model file.
 
 Phases (one JSON per recording under ``OUT/runs``; a rerun skips what is there, so an interrupted run continues):
 
-1. *thresholds*: one clean recording per (case, noise level); its first round gives, per sub-candidate,
-   ``threshold = z_crit / Screen.norm`` (units of the tested parameter) with ``z_crit`` the family's critical
-   score (``NullDraws.critical_statistic``: its share of the level in the min-p over families). These recordings also
-   count as clean recordings.
-2. *concealed*: each family at 1x, 3x and 10x the threshold of one fixed sub-candidate (paper noise) and at 3x and
-   10x (40x noise); *clean*: the remaining clean recordings (>= 100 in all); *outside*: effects not in the
+1. *thresholds*: one clean recording per (case, noise level); its first round gives, per family, ``z_crit``, the
+   family's critical score (``NullDraws.critical_statistic``: its share of the level in the min-p over families),
+   and, for reference, ``z_crit / Screen.norm`` on that recording. These recordings also count as clean recordings.
+2. *concealed*: each family at 1x, 3x and 10x the threshold of one fixed sub-candidate (paper noise) and at 3x
+   (on two cases) and 10x (40x noise). The threshold is the concealed recording's own (:func:`own_threshold`:
+   ``z_crit`` of its case and noise level, the projected norm at its specimen, the Eq. 8 noise of the recording
+   with the effect); a level beyond the tested parameter's prior is recorded as such, not simulated.
+   *clean*: the remaining clean recordings (>= 100 in all); *outside*: effects not in the
    library (a rotated sensor on one channel, a delay on one channel only, a mass on one point only).
 3. *default*: a few recordings with the default settings (global search with its Latin-hypercube starts,
    ``DiagnoseSettings()``), to compare with the reduced settings of the bulk.
@@ -63,6 +65,9 @@ CONCEALED = {
 LEVELS = {"paper": (1.0, 3.0, 10.0), "40x": (3.0, 10.0)}
 OUTSIDE = ("rotated_sensor", "channel_delay", "single_point_mass")
 SEED = 20261216
+#: Version of the concealed recordings' design (2: each recording's own threshold, :func:`own_threshold`); a rerun
+#: into a directory holding records of another version makes them again.
+DESIGN = 2
 
 
 def _families() -> tuple[str, ...]:
@@ -98,6 +103,24 @@ def plan(n_clean: int, n_default: int) -> tuple[list[dict[str, Any]], list[dict[
                     }
                 )
                 k += 1
+    # a second case for each family at 3 x and 40 x noise: a family's threshold varies ~10 x between cases and
+    # specimens, and on some it lies beyond the family's prior (then that recording cannot be made)
+    main_case = {j["family"]: j["case"] for j in concealed if j["noise"] == "40x" and j["level"] == 3.0}
+    for j, fam in enumerate(CONCEALED):
+        case = 1 + (j + 3) % 7
+        case = 1 + case % 7 if case == main_case[fam] else case  # another case than the first recording's
+        concealed.append(
+            {
+                "id": f"conc_{fam}_3x_40x_b",
+                "kind": "concealed",
+                "family": fam,
+                "level": 3.0,
+                "case": case,
+                "noise": "40x",
+                "index": 1500 + j,
+                "replicate": 1,
+            }
+        )
     outside = [
         {
             "id": f"out_{eff}_{noise}",
@@ -174,6 +197,57 @@ def _truth_of(cand: Any, theta_base: Any, psi: float) -> tuple[Any, Any]:
             theta[truth.parameters.index(name)] = value
     theta[truth.parameters.index(cand.parameter)] = psi
     return truth, theta
+
+
+def _prior_support(cand: Any) -> tuple[float, float]:
+    """The support of the tested parameter's (uniform) prior in the candidate's fragment."""
+    prior = cand.fragment["parameters"][cand.parameter]["prior"]
+    return float(prior["lower"]), float(prior["upper"])
+
+
+def own_threshold(cand: Any, theta: Any, z_crit: float, level: float, factor: float, max_lines: int) -> dict[str, Any]:
+    """The concealed effect at ``level`` x the recording's own threshold, at its own specimen and noise.
+
+    The threshold is ``z_crit g / n_1``: ``n_1`` the projected norm of the candidate's signature per unit ``psi`` at
+    ``g = 1`` (``Screen.norm``, at the specimen, on the diagnosis lines), ``g = factor max|H|`` Eq. 8's amplitude of
+    the recording *with* the effect. ``max|H|`` is a sharp low mode's peak as sampled by the 0.05 Hz grid: it varies
+    ~7 x between specimens and an effect that moves that mode changes it (a 1.7 g sensor mass at 40 x: 4.4 x), so a
+    threshold taken from another recording, or from this one without the effect, is off by those factors. ``psi``
+    solves ``(psi - psi_0) n_1 / (z_crit g(psi)) = level``: the first sign change on a geometric scan (19 % steps,
+    past the prior's upper bound), then Brent's method; ``psi`` is NaN when the scan finds no root (beyond the prior).
+    When a sharp mode moves between grid lines ``g(psi)`` oscillates, and a step can hold more than one root.
+    """
+    from scipy.optimize import brentq
+
+    from bayespelvis.diagnose.baseline import baseline_state
+    from bayespelvis.diagnose.screen import screen
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.workflows.diagnose import select_lines
+
+    model = _model()
+    plain = simulate(model, theta, "modal")
+    lines = select_lines(plain, max_lines, model.spec.lines.band)
+    n1 = float(screen(baseline_state(model, lines, theta, model.free_parameters(), 1.0), [cand]).norm[0])
+    psi0 = float(cand.null_value)
+
+    def g_of(psi: float) -> float:
+        truth, th = _truth_of(cand, theta, psi)
+        return factor * float(np.abs(simulate(truth, th, "modal").H).max())
+
+    def excess(psi: float) -> float:
+        return (psi - psi0) * n1 / (z_crit * g_of(psi)) - level
+
+    g0 = factor * float(np.abs(plain.H).max())
+    step = level * z_crit * g0 / n1  # the effect at level x the threshold without the effect
+    reach = max(50.0, 1.01 * (_prior_support(cand)[1] - psi0) / step)  # beyond the prior's upper bound
+    grid = psi0 + step * np.geomspace(0.05, reach, 41 + int(4 * np.log(reach / 50.0)))
+    ex = np.array([excess(p) for p in grid])
+    if ex[0] >= 0 or not np.any(ex >= 0):  # no root on the scan (it reaches past the prior): beyond the prior
+        return {"psi": float("nan"), "threshold": float("nan"), "g_plain": g0, "g": float("nan"), "n1": n1}
+    k = int(np.argmax(ex >= 0))
+    psi = float(brentq(excess, grid[k - 1], grid[k], xtol=1e-4 * abs(grid[k] - psi0)))
+    g = g_of(psi)
+    return {"psi": psi, "threshold": (psi - psi0) / level, "g_plain": g0, "g": g, "n1": n1}
 
 
 def _noisy(data: Any, h: Any, factor: float, rng: np.random.Generator) -> Any:
@@ -296,7 +370,7 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
     model = _model()
     rng, theta = _specimen(job)
     factor = NOISE[job["noise"]]
-    rec: dict[str, Any] = dict(job)
+    rec: dict[str, Any] = dict(job, design=DESIGN) if job["kind"] == "concealed" else dict(job)
     if job["kind"] == "clean":
         data = simulate(model, theta, "modal", noise=True, rng=rng, noise_factor=factor)
     elif job["kind"] == "concealed":
@@ -305,13 +379,22 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
         if default:  # thresholds of the default settings are not measured: the reduced ones (a larger effect)
             rec["threshold_note"] = "reduced-settings threshold"
         cand = _subcandidate(job["family"])
-        psi = cand.null_value + job["level"] * thr["threshold"]
+        own = own_threshold(cand, theta, thr["z_crit"], job["level"], factor, max_lines)
+        psi = own["psi"]
+        lo, hi = _prior_support(cand)
+        if not lo <= psi <= hi:  # NaN or outside: the family cannot be detected at this level within its prior
+            rec.update(sub_candidate=cand.label, parameter=cand.parameter, psi=psi, threshold=own["threshold"])
+            rec.update(beyond_prior=[lo, hi], threshold_of_the_reference_recording=thr["threshold"])
+            _write(out / "runs" / f"{job['id']}.json", rec)
+            return rec
         truth, th = _truth_of(cand, theta, psi)
         data = simulate(truth, th, "modal", noise=True, rng=rng, noise_factor=factor)
         rec.update(
             sub_candidate=cand.label,
             parameter=cand.parameter,
-            threshold=thr["threshold"],
+            threshold=own["threshold"],
+            threshold_of_the_reference_recording=thr["threshold"],
+            noise_g_without_the_effect=own["g_plain"],
             psi=psi,
             truth_added={
                 n: float(th[truth.parameters.index(n)])
@@ -433,22 +516,41 @@ def summarize(out: Path) -> dict[str, Any]:
             )
     # detection and naming
     md.append("\n### Concealed effects (detected / named correctly / 99.7 % interval holds the truth)\n")
-    levels = sorted({(r["noise"], r["level"]) for r in runs if r["kind"] == "concealed" and not r.get("default")})
-    md.append("| family | " + " | ".join(f"{lv:g}x {n}" for n, lv in levels) + " |")
+    levels = sorted(
+        {
+            (r["noise"], r["level"], r.get("replicate", 0))
+            for r in runs
+            if r["kind"] == "concealed" and not r.get("default")
+        }
+    )
+    md.append("| family | " + " | ".join(f"{lv:g}x {n}" + (f" #{k + 1}" if k else "") for n, lv, k in levels) + " |")
     md.append("|---|" + "---|" * len(levels))
     s["concealed"] = {}
     conc = [r for r in runs if r["kind"] == "concealed" and not r.get("default")]
+    diagnosed = [r for r in conc if not r.get("beyond_prior")]
     for fam in fams:
         cells = []
-        for noise, lv in levels:
-            sel = [r for r in conc if r["family"] == fam and r["noise"] == noise and r["level"] == lv]
+        for noise, lv, rep in levels:
+            sel = [
+                r
+                for r in conc
+                if r["family"] == fam and r["noise"] == noise and r["level"] == lv and r.get("replicate", 0) == rep
+            ]
             if not sel:
                 cells.append("-")
                 continue
             r = sel[0]
+            if r.get("beyond_prior"):
+                s["concealed"][f"{fam}_{lv:g}x_{noise}" + ("_b" if rep else "")] = {
+                    "psi": r["psi"],
+                    "beyond_prior": r["beyond_prior"],
+                }
+                above = f"{r['psi']:.3g} > " if np.isfinite(r["psi"]) else "no root up to "
+                cells.append(f"beyond the prior ({above}{r['beyond_prior'][1]:.3g})")
+                continue
             d = r["diagnosis"]
             cov = _covered(r)
-            s["concealed"][f"{fam}_{lv:g}x_{noise}"] = {
+            s["concealed"][f"{fam}_{lv:g}x_{noise}" + ("_b" if rep else "")] = {
                 "detected": d["mismatch"]["detected"],
                 "verdict": d["missing_physics"],
                 "found": d["found"],
@@ -470,7 +572,7 @@ def summarize(out: Path) -> dict[str, Any]:
     cols = (*fams, "none", "unexplained")
     s["confusion"] = {}
     for lv in (3.0, 10.0):
-        sel = [r for r in conc if r["level"] == lv]
+        sel = [r for r in diagnosed if r["level"] == lv]
         mat = {f: Counter(r["diagnosis"]["missing_physics"] for r in sel if r["family"] == f) for f in fams}
         s["confusion"][f"{lv:g}x"] = {f: dict(c) for f, c in mat.items()}
         md.append(f"\n### Confusion at {lv:g}x (both noise levels; rows concealed, columns named)\n")
@@ -504,20 +606,29 @@ def summarize(out: Path) -> dict[str, Any]:
     md.append("|---|---|---|---|---|")
     for sett in ("reduced", "default"):
         for kind in ("clean", "concealed", "outside"):
-            sel = [r for r in runs if r["kind"] == kind and bool(r.get("default")) == (sett == "default")]
+            sel = [
+                r for r in runs if r["kind"] == kind and bool(r.get("default")) == (sett == "default") and "wall_s" in r
+            ]
             if sel:
                 w = float(np.median([r["wall_s"] for r in sel]))
                 c = float(np.median([r["cpu_s"] for r in sel]))
                 md.append(f"| {sett} | {kind} | {len(sel)} | {w:.0f} | {c:.0f} |")
-    s["total_wall_s"] = float(sum(r["wall_s"] for r in runs))
+    s["total_wall_s"] = float(sum(r.get("wall_s", 0.0) for r in runs))
     _write(out / "summary.json", s)
     (out / "summary.md").write_text("\n".join(md) + "\n")
     return s
 
 
 # --------------------------------------------------------------------------------------------- driver
+def _done(path: Path, job: dict[str, Any]) -> bool:
+    """Whether the job's record is on disk (a concealed one of this :data:`DESIGN`)."""
+    if not path.exists():
+        return False
+    return job["kind"] != "concealed" or json.loads(path.read_text()).get("design") == DESIGN
+
+
 def _run_all(jobs: list[dict[str, Any]], out: Path, workers: int, max_lines: int, n_boot: int, fit: str) -> None:
-    todo = [j for j in jobs if not (out / "runs" / f"{j['id']}.json").exists()]
+    todo = [j for j in jobs if not _done(out / "runs" / f"{j['id']}.json", j)]
     if not todo:
         return
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -526,6 +637,9 @@ def _run_all(jobs: list[dict[str, Any]], out: Path, workers: int, max_lines: int
             j = futs[f]
             try:
                 r = f.result()
+                if r.get("beyond_prior"):
+                    print(f"{time.strftime('%H:%M:%S')} {j['id']}: psi {r['psi']:.3g} beyond the prior", flush=True)
+                    continue
                 d = r["diagnosis"]
                 print(
                     f"{time.strftime('%H:%M:%S')} {j['id']}: {d['missing_physics']}"

@@ -50,6 +50,7 @@ __all__ = [
     "importance_check",
     "map_fit",
     "refit_candidate",
+    "refit_family",
     "searched_start",
     "with_importance",
 ]
@@ -65,6 +66,10 @@ LOG_BF_THRESHOLD = float(np.log(20.0))
 MIN_RELATIVE_ESS = 0.1
 #: Draws of the importance-sampling check (per model).
 N_IMPORTANCE = 2000
+#: Sub-candidates with distinct held values (a resonator's frequency, a power law's exponent) refitted per family:
+#: 1 by default, the one of largest score. 3 named a 21 g resonator at 40 x noise that 1 did not (docs/diagnose.md),
+#: but with them a 4 g sensor mass at 40 x took 10 min 33 s at the CLI defaults, over the 10 minutes allowed.
+N_HELD_REFITS = 1
 
 
 @dataclass(frozen=True)
@@ -155,18 +160,28 @@ def map_fit(
     return post, res, full
 
 
-def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float, search: FRFData | None = None) -> Refit:
+def refit_candidate(
+    base: Baseline,
+    scr: Screen,
+    index: int,
+    base_log_z: float,
+    search: FRFData | None = None,
+    start: NDArray[np.float64] | None = None,
+) -> Refit:
     """Fit sub-candidate ``index`` of the screen (its held parameters freed) and weigh it against the baseline.
 
     ``search``: lines on which the extended model's own search runs, and from whose optimum alone the refit then
     starts (a second chance; default: the best of every start, that search on the baseline's lines; the fit
-    itself is always on the baseline's lines).
+    itself is always on the baseline's lines). ``start``: the extended model's full vector to start from instead
+    (a refit's modes hopped, ``workflows.diagnose``).
     """
     cand: SubCandidate = scr.candidates[index]
     model = extended_model(base.model, cand)
     added = tuple(n for n in model.parameters.names if n not in base.model.parameters.names)
     names = (*base.names, *added)
-    post, res, full = map_fit(model, base.data, names, _start(base, scr, index, model, names, search), base.g)
+    if start is None:
+        start = _start(base, scr, index, model, names, search)
+    post, res, full = map_fit(model, base.data, names, start, base.g)
     try:
         log_z = laplace_log_evidence(post, res).log_z
     except ParameterError:  # a degenerate posterior (an added parameter with no information): no evidence for it
@@ -193,6 +208,28 @@ def refit_candidate(base: Baseline, scr: Screen, index: int, base_log_z: float, 
         at_bound,
         post,
     )
+
+
+def refit_family(base: Baseline, scr: Screen, family: str, base_log_z: float, n_held: int = N_HELD_REFITS) -> Refit:
+    """The best refit (by log posterior) of the family's sub-candidates of largest score with distinct held values.
+
+    A family screened on a grid of held values (a resonator's frequency, a power law's exponent) has a multimodal
+    refit: at 40 x noise a 21 g resonator at 121 Hz, refitted from its best-scoring sub-candidate (59.7 Hz), ended
+    at 55.9 Hz with ``log B = 132``, and a sensor mass (``log B = 282``) was named instead; from 246 Hz its refit
+    reached ``log B = 406`` (docs/diagnose.md). Up to ``n_held`` sub-candidates are refitted, each the best-scoring
+    of its held values; a family without held values has one.
+    """
+    idx = [i for i, c in enumerate(scr.candidates) if c.family == family]
+    order = sorted(idx, key=lambda i: -scr.statistic[i])
+    chosen: dict[tuple[tuple[str, float], ...], int] = {}
+    for i in order:
+        c = scr.candidates[i]
+        key = tuple(sorted((k, v) for k, v in c.held.items() if k in c.fragment["parameters"]))
+        chosen.setdefault(key, i)
+        if len(chosen) == n_held:
+            break
+    refits = [refit_candidate(base, scr, i, base_log_z) for i in chosen.values()]
+    return max(refits, key=lambda r: r.map.log_prob)
 
 
 def importance_check(post: Posterior, res: MapResult, rng: np.random.Generator, n: int = N_IMPORTANCE) -> Evidence:

@@ -20,7 +20,7 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -42,6 +42,7 @@ from bayespelvis.diagnose.select import (
     importance_check,
     map_fit,
     refit_candidate,
+    refit_family,
     searched_start,
     with_importance,
 )
@@ -77,6 +78,14 @@ _MODE_DRAWS = 200
 _N_CHECKED = 2
 #: Why a refit that passed the Bayes factor and its parameter's support was not accepted.
 _MISFIT_LEFT = "the misfit is not back to the noise with it"
+#: A named candidate's likelihood ratio against the baseline refitted from its basin must pass the chi-square of its
+#: added parameters at this level (2 SD of one Gaussian parameter); a rule against a basin credited to the
+#: candidate, not a test at that level (a resonator's frequency and damping are undefined at its null).
+_SUPPORT_LEVEL = 0.9544997361036416  # chi2(1).cdf(4)
+#: Refits per round whose modes are hopped before their verdict (:func:`_select`; 2 took a 4 g sensor mass at 40 x
+#: noise at the CLI defaults past 10 minutes, 10 min 29 s).
+_HOPPED_REFITS = 1
+_NOT_SUPPORTED = "its parameter is not away from its null (likelihood ratio) or is on a bound of its prior"
 #: Lines on each side of a resonance peak in the second baseline search (0.6 Hz on a 0.05 Hz recording).
 _PEAK_HALF_WIDTH = 12
 #: An estimated noise below this fraction of the largest FRF is round-off: the recording carries no noise to test with.
@@ -107,7 +116,8 @@ class DiagnoseSettings:
     peak_search : bool
         When the first round detects a mismatch, search the baseline fit a second time on the lines about the
         recording's resonance peaks, alone and with the diagnosis lines (:func:`_peak_fit`), then hop its modes to
-        the recording's identified poles and residual peaks (:func:`_mode_hops`), and give a refit
+        the recording's identified poles and residual peaks (:func:`_mode_hops`); in every round, hop the modes
+        of the first refit whose Bayes factor passes before its verdict, and give a refit
         that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
         (:func:`_select`).
     """
@@ -167,7 +177,7 @@ class Diagnosis:
                 {
                     "name": fam,
                     "score_p_value": first.family_p[fam],
-                    "where": first.screen.candidates[first.screen.best_of(fam)].label,
+                    "where": (first.screen.candidates[first.screen.best_of(fam)] if r is None else r.candidate).label,
                     "log_bayes_factor": None if r is None else _nan_none(r.log_bayes_factor),
                     "log_bayes_factor_2x_prior": None if r is None else _nan_none(r.log_bayes_factor_2x),
                     "log_bayes_factor_savage_dickey": None
@@ -320,28 +330,51 @@ def _explains(refit: Refit, data: FRFData, g: float, s: DiagnoseSettings, g2_sd:
     return p > s.alpha / 2, after
 
 
-def _better_baseline(
-    base: Baseline, refits: tuple[Refit, ...], log_prob: float, g: float
-) -> NDArray[np.float64] | None:
-    """A baseline fit better than the current one, found from a candidate's refit with its effect removed.
+@dataclass(frozen=True)
+class _NullFit:
+    """The baseline model refitted from a candidate's refit with the added physics removed."""
+
+    theta: NDArray[np.float64]
+    log_prob: float
+    log_likelihood: float
+
+
+def _null_fit(base: Baseline, r: Refit, g: float) -> _NullFit:
+    """The MAP of the baseline model started at the refit's values of its parameters (the added ones dropped)."""
+    start = r.theta[r.model.parameters.indices(base.model.parameters.names)]
+    post, res, full = map_fit(base.model, base.data, base.names, start, g)
+    return _NullFit(full, float(res.log_prob), float(post.likelihood(res.theta)))
+
+
+def _better_baseline(nulls: Sequence[_NullFit], log_prob: float) -> NDArray[np.float64] | None:
+    """A baseline fit better than the current one (log posterior ``log_prob``), found from a candidate's refit with
+    its effect removed (:func:`_null_fit`).
 
     A candidate's refit frees every parameter: when the baseline search had stopped in a worse basin, the refit
     escapes it and its Bayes factor would credit the candidate with the basin. Refitting the baseline model from the
     refit's values (the added parameters dropped) finds that basin for the baseline too.
     """
-    best, best_lp = None, log_prob + _BASIN_NATS
-    for r in refits:
-        start = r.theta[r.model.parameters.indices(base.model.parameters.names)]
-        _, res, full = map_fit(base.model, base.data, base.names, start, g)
-        if res.log_prob > best_lp:
-            best, best_lp = full, res.log_prob
-    return best
+    best = max(nulls, key=lambda n: n.log_prob, default=None)
+    return best.theta if best is not None and best.log_prob > log_prob + _BASIN_NATS else None
 
 
-def _supported(r: Refit) -> bool:
-    """The tested parameter is away from its null (over 2 SDs) and not on a prior bound."""
-    mean, sd = r.added[r.candidate.parameter]
-    return bool(abs(mean - r.candidate.null_value) > 2.0 * sd and r.candidate.parameter not in r.at_prior_bound)
+def _supported(r: Refit, null_log_likelihood: float) -> bool:
+    """The tested parameter is off its prior's bounds and away from its null by the likelihood ratio.
+
+    ``2 (log L_refit - log L_null) > chi2_k(_SUPPORT_LEVEL)``, ``k`` the added parameters, with ``L_null`` the better
+    of the baseline and the baseline refitted from the refit's basin (:func:`_null_fit`), so that a basin the refit
+    found is not credited to the candidate. Against the baseline alone a Bayes factor above ``LOG_BF_THRESHOLD``
+    implies the ratio (uniform priors, a posterior narrower than its prior): the rule's content is the basin.
+    The ratio does not depend on the parametrisation; the Laplace SD of a resonator's mass does (its mass and
+    damping trade along a ridge that ends at the damping's prior bound): the 2 SD rule this replaces refused a
+    resonator with ``log B = 80`` and named the loss factor instead (docs/diagnose.md).
+    """
+    from scipy.stats import chi2
+
+    if r.candidate.parameter in r.at_prior_bound or r.posterior is None:
+        return False
+    ratio = 2.0 * (float(r.posterior.likelihood(r.map.theta)) - null_log_likelihood)
+    return bool(ratio > chi2.ppf(_SUPPORT_LEVEL, max(r.n_added, 1)))
 
 
 def _checked(
@@ -369,8 +402,14 @@ def _select(
     g2_sd: float = 0.0,
     restart: bool = True,
     peak: FRFData | None = None,
+    hops: Callable[[Refit], NDArray[np.float64] | None] | None = None,
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
+
+    The first ``_HOPPED_REFITS`` refits judged whose Bayes factor passes have their modes hopped first (``hops``,
+    :func:`_mode_hops` on the extended model); a refit from a hop that fits better by more than ``_BASIN_NATS``
+    replaces the refit (a 2.1 g sensor mass at 40 x noise: the refit 1.34 +- 0.04 g, 132 nats below the hopped one,
+    2.02 g, docs/diagnose.md).
 
     A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more from
     the extended model's own search on ``peak`` (the second of :func:`_peak_data`: the peak lines with the
@@ -390,29 +429,60 @@ def _select(
     from bayespelvis.bayes.evidence import laplace_log_evidence
 
     log_z = laplace_log_evidence(post, res).log_z
-    refits = tuple(refit_candidate(base, rd.screen, rd.screen.best_of(f), log_z) for f in leading)
-    better = _better_baseline(base, refits, res.log_prob, g) if restart else None
+    base_log_lik = float(post.likelihood(res.theta))
+    refits = tuple(refit_family(base, rd.screen, f, log_z) for f in leading)
+    nulls = [_null_fit(base, r, g) for r in refits]
+    better = _better_baseline(nulls, res.log_prob) if restart else None
     if better is not None:
         return replace(rd, refits=refits, log_z=log_z), None, better
-    refits, base_ev = _checked(refits, post, res, s)
+    null_ll = {id(r): max(base_log_lik, n.log_likelihood) for r, n in zip(refits, nulls, strict=True)}
+    checked, base_ev = _checked(refits, post, res, s)
+    null_ll.update({id(c): null_ll[id(r)] for c, r in zip(checked, refits, strict=True)})
+    refits = checked
     why: dict[str, str] = {}
     retry = peak
+    n_hopped = 0
     for r in sorted(refits, key=lambda r: -r.log_bayes_factor_decision):
         fam = r.candidate.family
-        reason, after = _verdict(r, data, g, s, g2_sd)
+        index = next(i for i, c in enumerate(rd.screen.candidates) if c is r.candidate)
+
+        def adopt(again: Refit) -> NDArray[np.float64] | None:
+            """Take ``again`` for ``r`` when it fits better; a better baseline found from it is returned."""
+            nonlocal r, refits
+            if not again.map.log_prob > r.map.log_prob + _BASIN_NATS:
+                return None
+            null = _null_fit(base, again, g)
+            found = _better_baseline([null], res.log_prob) if restart else None
+            if found is not None:  # the baseline was stuck as well: the round is to be run again from it
+                return found
+            if r.importance is not None and base_ev is not None:  # checked as the refit it replaces was
+                again = with_importance(again, base_ev, np.random.default_rng(s.seed + 4))
+            refits = tuple(again if x is r else x for x in refits)
+            r = again
+            null_ll[id(r)] = max(base_log_lik, null.log_likelihood)
+            return None
+
+        if hops is not None and n_hopped < _HOPPED_REFITS and r.log_bayes_factor_decision > LOG_BF_THRESHOLD:
+            # the refit's own modes hopped: from the baseline's basin a large effect's refit can stay in a worse one
+            n_hopped += 1
+            try:
+                hopped = hops(r)
+            except _HOP_ERRORS:  # an extended model the hops cannot set up (its cost or modes): the refit as it is
+                hopped = None
+            if hopped is not None:
+                better = adopt(refit_candidate(base, rd.screen, index, log_z, start=hopped))
+                if better is not None:
+                    return replace(rd, refits=refits, log_z=log_z), None, better
+        reason, after = _verdict(r, data, g, s, g2_sd, null_ll[id(r)])
         if reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model):
             # its second chance: the refit from the extended model's own search on the lines about the peaks
-            again = refit_candidate(base, rd.screen, rd.screen.best_of(fam), log_z, search=retry)
+            judged = r
+            better = adopt(refit_candidate(base, rd.screen, index, log_z, search=retry))
             retry = None
-            if again.map.log_prob > r.map.log_prob + _BASIN_NATS:
-                better = _better_baseline(base, (again,), res.log_prob, g) if restart else None
-                if better is not None:  # the baseline was stuck as well: the round is to be run again from it
-                    return replace(rd, refits=refits, log_z=log_z), None, better
-                if r.importance is not None and base_ev is not None:  # checked as the refit it replaces was
-                    again = with_importance(again, base_ev, np.random.default_rng(s.seed + 4))
-                refits = tuple(again if x is r else x for x in refits)
-                r = again
-                reason, after = _verdict(r, data, g, s, g2_sd)
+            if better is not None:
+                return replace(rd, refits=refits, log_z=log_z), None, better
+            if r is not judged:
+                reason, after = _verdict(r, data, g, s, g2_sd, null_ll[id(r)])
         if reason is None:
             return replace(rd, refits=refits, accepted=r, log_z=log_z, rejected=why), after, None
         why[fam] = reason
@@ -420,13 +490,13 @@ def _select(
 
 
 def _verdict(
-    r: Refit, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float
+    r: Refit, data: FRFData, g: float, s: DiagnoseSettings, g2_sd: float, null_log_likelihood: float
 ) -> tuple[str | None, Baseline | None]:
     """Why the refit is not accepted (None: accepted), and its fit's state when its misfit was tested."""
     if r.log_bayes_factor_decision <= LOG_BF_THRESHOLD:
         return f"log B {r.log_bayes_factor_decision:.3g} not above the threshold {LOG_BF_THRESHOLD:.2f}", None
-    if not _supported(r):
-        return "its parameter is within 2 SD of its null or on a bound of its prior", None
+    if not _supported(r, null_log_likelihood):
+        return _NOT_SUPPORTED, None
     ok, after = _explains(r, data, g, s, g2_sd)
     return (None if ok else _MISFIT_LEFT), after
 
@@ -465,15 +535,27 @@ def diagnose(
 
     peak = _peak_data(model, rec, data, g) if s.peak_search else None
 
+    poles: list[NDArray[np.float64]] = []  # PolyMAX's poles of the recording, identified once
+
+    def identified() -> NDArray[np.float64]:
+        if not poles:
+            poles.append(_identified(model, _pool(model, rec)))
+        return poles[0]
+
     def second(at: NDArray[np.float64]) -> NDArray[np.float64] | None:
         assert peak is not None
         better = _peak_fit(model, peak, data, names, g, at, say)
-        hopped = _mode_hops(model, _pool(model, rec), data, names, g, at if better is None else better, say)
+        start = at if better is None else better
+        hopped = _mode_hops(model, _pool(model, rec), data, names, g, start, say, identified=identified())
         return better if hopped is None else hopped
 
+    def refit_hops(r: Refit) -> NDArray[np.float64] | None:
+        return _mode_hops(r.model, _pool(r.model, rec), data, r.names, g, r.theta, say, identified=identified())
+
+    hops = refit_hops if s.peak_search else None
     for attempt in range(_MAX_RESTARTS + 1):
         first = second if attempt == 0 and peak is not None else None
-        run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, None if peak is None else peak[1])
+        run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, None if peak is None else peak[1], hops)
         better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
         if better is None:
             break
@@ -624,6 +706,7 @@ def _mode_hops(
     g: float,
     theta: NDArray[np.float64],
     say: Callable[[str], None] | None = None,
+    identified: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64] | None:
     """Hops of the fit's modes to frequencies the recording shows (:mod:`bayespelvis.update.hops`).
 
@@ -637,7 +720,8 @@ def _mode_hops(
       (:func:`_next_move`).
 
     At 40 x the paper's noise, fits with sharp upper modes 1-10 % off (24-255 nats above the optimum next to the
-    truth) reached it this way (docs/diagnose.md).
+    truth) reached it this way (docs/diagnose.md). ``identified``: the poles' frequencies when they are known
+    already (:func:`_identified` of ``pool``; PolyMAX takes seconds).
 
     Returns
     -------
@@ -668,7 +752,7 @@ def _mode_hops(
         return None
     if say is not None:
         say("hopping the fit's modes to the recording's identified poles and residual peaks")
-    fid = _identified(model, pool)
+    fid = _identified(model, pool) if identified is None else identified
     mi, ii = pair_frequencies(fm, fid, max_log_ratio=_HOP_REACH[1])
     if np.any(np.abs(np.log(fm[mi] / fid[ii])) > _HOP_REACH[0]):
         hop(mi, fid[ii])
@@ -773,13 +857,14 @@ def _rounds(
     say: Callable[[str], None],
     second: Callable[[NDArray[np.float64]], NDArray[np.float64] | None] | None = None,
     peak: FRFData | None = None,
+    hops: Callable[[Refit], NDArray[np.float64] | None] | None = None,
 ) -> _Run:
     """Screen-detect-select rounds from the baseline fit ``theta`` until nothing is detected or accepted.
 
     ``second`` is the baseline's second search (:func:`_peak_fit`, then :func:`_mode_hops`): run once, when the
     first round detects a mismatch, before any candidate is refitted; when it finds a better fit the round is run
     again from it.
-    ``peak`` holds the lines of a refit's second chance (:func:`_select`).
+    ``peak`` holds the lines of a refit's second chance and ``hops`` the refits' mode hops (:func:`_select`).
     """
     rounds: list[Round] = []
     found: list[str] = []
@@ -800,7 +885,7 @@ def _rounds(
                 theta = better_fit
                 continue
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
-        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restarts < _MAX_RESTARTS, peak=peak)
+        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restarts < _MAX_RESTARTS, peak=peak, hops=hops)
         if better is not None:  # the fit had stopped in a worse basin: test again
             say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
             theta, restarts = better, restarts + 1

@@ -179,8 +179,8 @@ def _candidate_table(result: Diagnosis) -> str:
         refits = {r.candidate.family: r for r in rd.refits}
         rows = []
         for fam in _ranked(rd):
-            best = rd.screen.candidates[rd.screen.best_of(fam)]
             r = refits.get(fam)
+            best = rd.screen.candidates[rd.screen.best_of(fam)] if r is None else r.candidate  # the refitted one
             mark = " (accepted)" if rd.accepted is not None and rd.accepted.candidate.family == fam else ""
             rows.append(
                 f"<tr><td class='l'>{_e(fam + mark)}</td><td class='l'>{_e(best.label)}</td>"

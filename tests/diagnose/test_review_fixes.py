@@ -203,3 +203,144 @@ def test_a_second_chance_that_fits_better_replaces_the_refit_and_can_be_accepted
     assert len(again) == 1 and better is None and accepted is rd.baseline
     assert out.accepted is not None and out.accepted.map.log_prob == again[0] and out.accepted in out.refits
     assert out.accepted.candidate.family not in out.rejected
+
+
+def test_a_refit_whose_modes_hop_to_a_better_fit_is_replaced_by_it(monkeypatch, sensor_round):
+    """A refit judged with a passing Bayes factor has its modes hopped first; a refit from the hop that fits better by
+    more than a nat (here, forced: 10 nats) replaces it and is the one accepted; at most ``_HOPPED_REFITS`` hop."""
+    from dataclasses import replace
+
+    import bayespelvis.workflows.diagnose as workflow
+
+    rd, data, peak, s = sensor_round
+    real = workflow.refit_candidate
+    hopped_from: list[str] = []
+    better: list[float] = []
+
+    def refit(base, scr, index, log_z, search=None, start=None):
+        r = real(base, scr, index, log_z, search=search, start=start)
+        if start is None:
+            return r
+        better.append(r.map.log_prob + 10.0)
+        return replace(r, map=replace(r.map, log_prob=better[-1]))
+
+    def hops(r):  # a hop ends where the refit is: the refit from it is the forced better one
+        hopped_from.append(r.candidate.family)
+        return r.theta
+
+    monkeypatch.setattr(workflow, "refit_candidate", refit)
+    monkeypatch.setattr(workflow, "_explains", lambda r, *args: (True, rd.baseline))
+    out, accepted, found = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=peak, hops=hops)
+    assert found is None and accepted is rd.baseline
+    assert 1 <= len(hopped_from) <= workflow._HOPPED_REFITS
+    assert out.accepted is not None and out.accepted.map.log_prob == better[0] and out.accepted in out.refits
+    assert out.accepted.candidate.family == hopped_from[0]
+
+
+def test_refits_that_leave_misfit_are_hopped_at_most_hopped_refits(monkeypatch, sensor_round):
+    """With no refit explaining the misfit, the refits whose Bayes factor passes are hopped, at most
+    ``_HOPPED_REFITS``."""
+    import bayespelvis.workflows.diagnose as workflow
+
+    rd, data, _peak, s = sensor_round
+    hopped_from: list[str] = []
+
+    def hops(r):
+        hopped_from.append(r.candidate.family)
+
+    monkeypatch.setattr(workflow, "_explains", lambda r, *args: (False, None))
+    out, _accepted, _ = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=None, hops=hops)
+    passing = [r for r in out.refits if r.log_bayes_factor_decision > workflow.LOG_BF_THRESHOLD]
+    assert out.accepted is None and passing
+    assert len(hopped_from) == min(workflow._HOPPED_REFITS, len(passing))
+
+
+def test_a_basin_credited_to_the_candidate_is_not_named(monkeypatch, sensor_round):
+    """When the baseline refitted from the refit's basin fits as well as the refit (forced here), the candidate is
+    refused by its likelihood ratio even with the restarts spent (``restart=False``) and its misfit explained."""
+    import bayespelvis.workflows.diagnose as workflow
+
+    rd, data, _peak, s = sensor_round
+
+    def null_as_good(base, r, g):
+        ll = float(r.posterior.likelihood(r.map.theta))
+        return workflow._NullFit(base.theta, float(r.map.log_prob), ll)
+
+    monkeypatch.setattr(workflow, "_null_fit", null_as_good)
+    monkeypatch.setattr(workflow, "_explains", lambda r, *args: (True, rd.baseline))
+    out, accepted, found = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=None)
+    assert out.accepted is None and accepted is None and found is None
+    assert workflow._NOT_SUPPORTED in out.rejected.values()
+
+
+@pytest.mark.parametrize(
+    ("gain_nats", "n_added", "at_bound", "supported"),
+    [
+        (2.1, 1, False, True),  # 2 x 2.1 = 4.2 > chi2_1(0.9545) = 4.0: the 2 SD of one Gaussian parameter
+        (1.9, 1, False, False),
+        (4.1, 3, False, True),  # 8.2 > chi2_3(0.9545) = 8.03 (a resonator's mass, frequency and damping)
+        (3.5, 3, False, False),
+        (50.0, 1, True, False),  # on a bound of its prior: no interval, never named
+    ],
+)
+def test_support_is_the_likelihood_ratio_against_the_null_fit(model, gain_nats, n_added, at_bound, supported):
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from bayespelvis.diagnose.select import Refit
+    from bayespelvis.workflows.diagnose import _supported
+
+    cand = next(c for c in library(model) if c.family == "sensor_mass")
+    null_ll = -100.0
+    post = SimpleNamespace(likelihood=lambda theta: null_ll + gain_nats)
+    r = Refit(
+        cand,
+        model,
+        (),
+        SimpleNamespace(theta=np.zeros(1)),
+        np.zeros(1),
+        0.0,
+        0.0,
+        {cand.parameter: (1e-3, 1.0)},  # a Laplace SD far larger than the value: the ratio decides, not the SD
+        n_added,
+        at_prior_bound=(cand.parameter,) if at_bound else (),
+        posterior=post,
+    )
+    assert _supported(r, null_ll) is supported
+    assert _supported(replace(r, posterior=None), null_ll) is False  # no posterior: nothing to weigh
+
+
+def test_a_held_grid_family_is_refitted_from_its_best_sub_candidates_of_distinct_held_values(monkeypatch, model):
+    """The resonator with ``n_held=3``: the three best-scoring frequencies (each at its best point), the best refit
+    kept; a family without held values (the loss factor) is refitted once."""
+    from types import SimpleNamespace
+
+    from bayespelvis.diagnose.screen import Screen
+
+    cands = tuple(c for c in library(model) if c.family in ("attached_resonator", "structural_damping"))
+    stat = np.random.default_rng(5).uniform(0.0, 50.0, len(cands))
+    n = len(cands)
+    scr = Screen(cands, np.sqrt(stat), stat, np.zeros((1, n)), np.ones(n), np.zeros(n))
+    fitted: list[int] = []
+
+    def fake_refit(base, screen_, i, log_z):
+        fitted.append(i)
+        return SimpleNamespace(map=SimpleNamespace(log_prob=float(-abs(i - 40))), candidate=cands[i])
+
+    monkeypatch.setattr(select, "refit_candidate", fake_refit)
+    best = select.refit_family(None, scr, "attached_resonator", 0.0, n_held=3)
+    res = [i for i, c in enumerate(cands) if c.family == "attached_resonator"]
+    freqs = [cands[i].held["f_res"] for i in fitted]
+    assert len(fitted) == 3 and len(set(freqs)) == 3
+    by_score = sorted(res, key=lambda i: -stat[i])
+    first_of = {}
+    for i in by_score:  # the best-scoring sub-candidate of each frequency, in score order
+        first_of.setdefault(cands[i].held["f_res"], i)
+    assert fitted == list(first_of.values())[:3]
+    assert best.map.log_prob == max(-abs(i - 40) for i in fitted)
+    fitted.clear()
+    select.refit_family(None, scr, "structural_damping", 0.0, n_held=3)
+    assert len(fitted) == 1
+    fitted.clear()
+    select.refit_family(None, scr, "attached_resonator", 0.0)  # the default: the best-scoring one alone
+    assert fitted == [by_score[0]]

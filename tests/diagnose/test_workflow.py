@@ -48,8 +48,8 @@ def _threshold(model, truth, family: str) -> tuple[object, float]:
 def _record_second_searches(monkeypatch, better: bool = False, hops: list | None = None) -> list:
     """Record the line sets of each call of the baseline's second search, replaced by one that finds nothing
     better, or (``better``) one that returns the fit it was given as a better one (the round is then run again).
-    The mode hops that follow it are replaced by none; ``hops`` receives ("found", the search's fit) and ("hopped from",
-    the fit each hop started from), in order."""
+    The mode hops that follow it (and those of the refits) are replaced by none; ``hops`` receives ("found", the
+    search's fit) and ("hopped from", the fit each hop started from, its model's name), in order."""
     import bayespelvis.workflows.diagnose as workflow
 
     calls: list = []
@@ -61,8 +61,8 @@ def _record_second_searches(monkeypatch, better: bool = False, hops: list | None
         started.append(("found", found))
         return found
 
-    def no_hops(model, pool, data, names, g, theta, say=None):
-        started.append(("hopped from", theta))
+    def no_hops(model, pool, data, names, g, theta, say=None, identified=None):
+        started.append(("hopped from", theta, model.spec.name))
 
     monkeypatch.setattr(workflow, "_peak_fit", second)
     monkeypatch.setattr(workflow, "_mode_hops", no_hops)
@@ -103,8 +103,12 @@ def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, 
     said: list[str] = []
     out = diagnose(model, rec, replace(FAST, peak_search=True), progress=said.append).to_json()
     assert len(second) == 1  # detected at the first fit: the baseline searched once more before any refit
-    # and hopped its modes once, from the fit the peak lines found
-    assert [k for k, _ in hops] == ["found", "hopped from"] and hops[1][1] is hops[0][1]
+    # and hopped its modes once, from the fit the peak lines found; then the refits' modes, of extended models
+    assert [h[0] for h in hops[:2]] == ["found", "hopped from"] and hops[1][1] is hops[0][1]
+    assert hops[1][2] == model.spec.name
+    refit_hops = hops[2:]
+    assert 1 <= len(refit_hops) <= workflow._HOPPED_REFITS * FAST.max_rounds
+    assert all(h[0] == "hopped from" and h[2] != model.spec.name for h in refit_hops)
     alone, both = second[0]  # the peak lines alone, and with the diagnosis lines: the second chance's lines
     assert chances and all(c is both for c in chances)
     assert both.frequency_hz.size > alone.frequency_hz.size
