@@ -705,7 +705,8 @@ class ModalEvaluator:
         wti = wv[:, :, None] * cc[:, None, :]  # Wt = j wti, (B, r, F)
         d = lam[:, :, None] * ck[:, None, :]
         d += cm[:, None, :]  # D, (B, n, F)
-        dd = np.reciprocal(d, out=d)
+        with np.errstate(divide="ignore"):  # a line exactly on a natural frequency: inf, caught by the guard below
+            dd = np.reciprocal(d, out=d)
         if guard:
             # one scalar test for the block (a line with |D| <= margin somewhere?), then per vector
             cm_max = self._cm_absmax if self._cm_absmax is not None else float(np.abs(cm).max())

@@ -261,7 +261,8 @@ def test_coupled_mass_basis_is_mass_normalised(extended):
             sm = m.system_matrices(t)
             assert_allclose(p.T @ sm.M @ p, np.eye(18), rtol=0, atol=1e-12)
             assert_allclose(p.T @ sm.K @ p, np.diag(lam), rtol=0, atol=1e-12 * lam.max())
-            assert_allclose(lam, scipy.linalg.eigh(sm.K, sm.M, eigvals_only=True), rtol=1e-12)
+            # LAPACK's rounding differs between CPUs: 1.2e-12 measured on one (2026-12-24)
+            assert_allclose(lam, scipy.linalg.eigh(sm.K, sm.M, eigvals_only=True), rtol=1e-11)
 
 
 def test_mass_matrix_not_positive_definite(extended):

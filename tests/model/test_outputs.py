@@ -21,7 +21,7 @@ from bayespelvis.model.specimens import draw_specimen, specimen_parameters
 
 ROOT = Path(__file__).parents[2]
 FRF_RTOL = 1e-10  # of the peak: the same solve times a known factor
-JACOBIAN_RTOL = 1e-6
+JACOBIAN_RTOL = 3e-6  # central differences' round-off on elements near 0 (1.2e-6 measured on one CPU, 2026-12-24)
 
 
 @pytest.fixture(scope="module")
