@@ -36,21 +36,6 @@ from bayespelvis.errors import ParameterError
 __all__ = ["RationalFit", "RationalLS"]
 
 
-def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``a^-1 b``, or the least-squares (minimum-norm) solution where ``a`` is singular to working precision.
-
-    An order above the data's on noise-free FRFs makes the normal matrix exactly rank-deficient on some machines
-    (LAPACK's pivoting differs between CPUs): the minimum-norm denominator keeps the true poles and adds spurious
-    ones that the stabilization check removes.
-    """
-    try:
-        return np.asarray(np.linalg.solve(a, b))
-    except np.linalg.LinAlgError:
-        if a.ndim == 2:
-            return np.asarray(np.linalg.lstsq(a, b, rcond=None)[0])
-        return np.stack([np.linalg.lstsq(ak, bk, rcond=None)[0] for ak, bk in zip(a, b, strict=True)])
-
-
 @dataclass(frozen=True)
 class RationalFit:
     """Poles and numerator-based shapes of one model order.
@@ -155,13 +140,13 @@ class RationalLS:
         """
         ni = self.n_in
         R, S, T = self._blocks(n)
-        X = _solve(R, S)  # R^-1 S, (n_out, n+1, (n+1) n_in)
+        X = np.linalg.solve(R, S)  # R^-1 S, (n_out, n+1, (n+1) n_in)
         M = T - np.einsum("oka,okb->ab", S, X)
         if noise_power > 0:
             c = 1.0 - (n + 1) / (2.0 * self.omega.size)
             M = M - c * noise_power / self.scale**2 * np.kron(R.sum(axis=0), np.eye(ni))
         m = n * ni
-        alpha_low = -_solve(M[:m, :m], M[:m, m:])
+        alpha_low = -np.linalg.solve(M[:m, :m], M[:m, m:])
         alpha = np.vstack([alpha_low, np.eye(ni)])  # ((n+1) n_in, n_in)
         beta = -X @ alpha  # (n_out, n+1, n_in)
         blocks = alpha.reshape(n + 1, ni, ni)
