@@ -13,8 +13,9 @@ Phases (one JSON per recording under ``OUT/runs``; a rerun skips what is there, 
    and, for reference, ``z_crit / Screen.norm`` on that recording. These recordings also count as clean recordings.
 2. *concealed*: each family at 1x, 3x and 10x the threshold of one fixed sub-candidate (paper noise) and at 3x
    (on two cases) and 10x (40x noise). The threshold is the concealed recording's own (:func:`own_threshold`:
-   ``z_crit`` of its case and noise level, the projected norm at its specimen, the Eq. 8 noise of the recording
-   with the effect); a level beyond the tested parameter's prior is recorded as such, not simulated.
+   ``z_crit`` of its case and noise level; the expected score of the effect's exact change of the FRFs at its
+   specimen, along the candidate's projected signature ``Screen.unit``; the Eq. 8 noise of the recording with the
+   effect); a level beyond the tested parameter's prior is recorded as such, not simulated.
    *clean*: the remaining clean recordings (>= 100 in all); *outside*: effects not in the
    library (a rotated sensor on one channel, a delay on one channel only, a mass on one point only).
 3. *default*: a few recordings with the default settings (global search with its Latin-hypercube starts,
@@ -65,9 +66,10 @@ CONCEALED = {
 LEVELS = {"paper": (1.0, 3.0, 10.0), "40x": (3.0, 10.0)}
 OUTSIDE = ("rotated_sensor", "channel_delay", "single_point_mass")
 SEED = 20261216
-#: Version of the concealed recordings' design (2: each recording's own threshold, :func:`own_threshold`); a rerun
+#: Version of the concealed recordings' design (2: each recording's own threshold, :func:`own_threshold`; 3: that
+#: threshold from the effect's exact change of the FRFs, not its first-order term); a rerun
 #: into a directory holding records of another version makes them again.
-DESIGN = 2
+DESIGN = 3
 
 
 def _families() -> tuple[str, ...]:
@@ -208,18 +210,28 @@ def _prior_support(cand: Any) -> tuple[float, float]:
 def own_threshold(cand: Any, theta: Any, z_crit: float, level: float, factor: float, max_lines: int) -> dict[str, Any]:
     """The concealed effect at ``level`` x the recording's own threshold, at its own specimen and noise.
 
-    The threshold is ``z_crit g / n_1``: ``n_1`` the projected norm of the candidate's signature per unit ``psi`` at
-    ``g = 1`` (``Screen.norm``, at the specimen, on the diagnosis lines), ``g = factor max|H|`` Eq. 8's amplitude of
-    the recording *with* the effect. ``max|H|`` is a sharp low mode's peak as sampled by the 0.05 Hz grid: it varies
-    ~7 x between specimens and an effect that moves that mode changes it (a 1.7 g sensor mass at 40 x: 4.4 x), so a
-    threshold taken from another recording, or from this one without the effect, is off by those factors. ``psi``
-    solves ``(psi - psi_0) n_1 / (z_crit g(psi)) = level``: the first sign change on a geometric scan (19 % steps,
-    past the prior's upper bound), then Brent's method; ``psi`` is NaN when the scan finds no root (beyond the prior).
-    When a sharp mode moves between grid lines ``g(psi)`` oscillates, and a step can hold more than one root.
+    The threshold is the effect whose expected score reaches ``z_crit``: ``z(psi) = u^T w(H_psi - H_0) / g(psi)``,
+    ``u`` the candidate's projected unit signature at the specimen (``Screen.unit``, on the diagnosis lines), ``w``
+    the whitening at ``g = 1``, ``H_psi - H_0`` the effect's *exact* change of the noise-free FRFs and ``g(psi) =
+    factor max|H_psi|`` Eq. 8's amplitude of the recording *with* the effect. That is the score of the noise-free
+    recording at the specimen with the baseline re-fitted to first order (the mean of the screen's ``z`` over
+    noise draws, to first order in the fit's error). ``psi`` solves ``z(psi) = level z_crit``.
+
+    Both factors are the recording's own. ``max|H|`` is a sharp low mode's peak as sampled by the 0.05 Hz grid: it
+    varies ~7 x between specimens, and an effect that moves that mode changes it (a 1.7 g sensor mass at 40 x:
+    4.4 x). And the effect's change is not its first-order term ``(psi - psi_0) s``: adding damping to a mode of
+    0.01 % damping (case 1) caps a peak that ``s`` extrapolates without bound (a loss factor at "3 x" of the first
+    order had ``z = 2.4``, not ``9``, at the truth). ``threshold_linear`` is the first-order threshold
+    ``z_crit g / ||(I - P) s||`` at the same ``g`` (that of the exact root). ``threshold`` is ``(psi - psi_0) /
+    level``: for a nonlinear effect it depends on the level.
+
+    ``psi``: the first sign change on a geometric scan (19 % steps, past the prior's upper bound), then Brent's
+    method; NaN when the scan finds no root (beyond the prior). When a sharp mode moves between grid lines ``g(psi)``
+    oscillates, and a step can hold more than one root.
     """
     from scipy.optimize import brentq
 
-    from bayespelvis.diagnose.baseline import baseline_state
+    from bayespelvis.diagnose.baseline import baseline_state, whiten
     from bayespelvis.diagnose.screen import screen
     from bayespelvis.frf.data import simulate
     from bayespelvis.workflows.diagnose import select_lines
@@ -227,27 +239,34 @@ def own_threshold(cand: Any, theta: Any, z_crit: float, level: float, factor: fl
     model = _model()
     plain = simulate(model, theta, "modal")
     lines = select_lines(plain, max_lines, model.spec.lines.band)
-    n1 = float(screen(baseline_state(model, lines, theta, model.free_parameters(), 1.0), [cand]).norm[0])
+    base = baseline_state(model, lines, theta, model.free_parameters(), 1.0)
+    scr = screen(base, [cand])
+    n1, unit = float(scr.norm[0]), scr.unit[:, 0]
+    used = np.isin(plain.frequency_hz, lines.frequency_hz)
     psi0 = float(cand.null_value)
 
-    def g_of(psi: float) -> float:
+    def expected(psi: float) -> tuple[float, float]:
+        """``(z(psi), g(psi))``."""
         truth, th = _truth_of(cand, theta, psi)
-        return factor * float(np.abs(simulate(truth, th, "modal").H).max())
+        h = simulate(truth, th, "modal").H
+        g = factor * float(np.abs(h).max())
+        return float(unit @ whiten(h[base.rows][:, used] - base.h_model, base.sigma)) / g, g
 
     def excess(psi: float) -> float:
-        return (psi - psi0) * n1 / (z_crit * g_of(psi)) - level
+        return expected(psi)[0] - level * z_crit
 
     g0 = factor * float(np.abs(plain.H).max())
-    step = level * z_crit * g0 / n1  # the effect at level x the threshold without the effect
+    step = level * z_crit * g0 / n1  # the first-order effect at level x the threshold without the effect
     reach = max(50.0, 1.01 * (_prior_support(cand)[1] - psi0) / step)  # beyond the prior's upper bound
     grid = psi0 + step * np.geomspace(0.05, reach, 41 + int(4 * np.log(reach / 50.0)))
     ex = np.array([excess(p) for p in grid])
+    out = {"g_plain": g0, "n1": n1}
     if ex[0] >= 0 or not np.any(ex >= 0):  # no root on the scan (it reaches past the prior): beyond the prior
-        return {"psi": float("nan"), "threshold": float("nan"), "g_plain": g0, "g": float("nan"), "n1": n1}
+        return dict(out, psi=float("nan"), threshold=float("nan"), threshold_linear=float("nan"), g=float("nan"))
     k = int(np.argmax(ex >= 0))
     psi = float(brentq(excess, grid[k - 1], grid[k], xtol=1e-4 * abs(grid[k] - psi0)))
-    g = g_of(psi)
-    return {"psi": psi, "threshold": (psi - psi0) / level, "g_plain": g0, "g": g, "n1": n1}
+    g = expected(psi)[1]
+    return dict(out, psi=psi, threshold=(psi - psi0) / level, threshold_linear=z_crit * g / n1, g=g)
 
 
 def _noisy(data: Any, h: Any, factor: float, rng: np.random.Generator) -> Any:
@@ -393,6 +412,7 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
             sub_candidate=cand.label,
             parameter=cand.parameter,
             threshold=own["threshold"],
+            threshold_linear=own["threshold_linear"],
             threshold_of_the_reference_recording=thr["threshold"],
             noise_g_without_the_effect=own["g_plain"],
             psi=psi,

@@ -82,9 +82,16 @@ _MISFIT_LEFT = "the misfit is not back to the noise with it"
 #: added parameters at this level (2 SD of one Gaussian parameter); a rule against a basin credited to the
 #: candidate, not a test at that level (a resonator's frequency and damping are undefined at its null).
 _SUPPORT_LEVEL = 0.9544997361036416  # chi2(1).cdf(4)
-#: Refits per round whose modes are hopped before their verdict (:func:`_select`; 2 took a 4 g sensor mass at 40 x
-#: noise at the CLI defaults past 10 minutes, 10 min 29 s).
-_HOPPED_REFITS = 1
+#: A refit whose log-likelihood gain over the baseline falls this many nats short of half its score statistic (the
+#: gain the score test predicts to first order) has its modes hopped, as the first refit whose Bayes factor passes
+#: does (:func:`_hop_refits`): a 0.9 g sensor mass at 40 x noise gained 7 nats from the baseline's basin, where half
+#: its score statistic is 17 nats, and 40 from its hops; a resonator had been named instead (docs/diagnose.md).
+_SHORTFALL_NATS = 3.0
+#: Two candidates whose Bayes factors differ by less than this (nats; "not worth more than a bare mention",
+#: Kass-Raftery) are not told apart by the data: the one with fewer added parameters is named. A 0.38 N/m support
+#: stiffness at 3 x, paper noise: a resonator at its prior's 5 Hz bound, a spring to ground within the band,
+#: ``log B = 7.2`` against the support's 6.9 (docs/diagnose.md).
+_TIE_NATS = 1.0
 _NOT_SUPPORTED = "its parameter is not away from its null (likelihood ratio) or is on a bound of its prior"
 #: Lines on each side of a resonance peak in the second baseline search (0.6 Hz on a 0.05 Hz recording).
 _PEAK_HALF_WIDTH = 12
@@ -378,20 +385,96 @@ def _supported(r: Refit, null_log_likelihood: float) -> bool:
 
 
 def _checked(
-    refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings
+    refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings, base: Evidence | None = None
 ) -> tuple[tuple[Refit, ...], Evidence | None]:
-    """The two refits of largest positive Laplace ``log B`` checked by importance sampling against the
-    baseline's importance-sampling evidence (returned too; None: not computed)."""
+    """The two refits of largest positive Laplace ``log B`` checked by importance sampling (those not checked yet)
+    against the baseline's importance-sampling evidence ``base`` (computed when None; returned too, None: not
+    computed)."""
     contenders = sorted((r for r in refits if r.log_bayes_factor > 0.0), key=lambda r: -r.log_bayes_factor)[:_N_CHECKED]
+    contenders = [r for r in contenders if r.importance is None]
     if not contenders:
-        return refits, None
+        return refits, base
     rng = np.random.default_rng(s.seed + 3)
-    try:
-        base = importance_check(post, res, rng)
-    except (BayespelvisError, np.linalg.LinAlgError, ValueError):  # no proposal for the baseline: Laplace alone
-        return refits, None
+    if base is None:
+        try:
+            base = importance_check(post, res, rng)
+        except (BayespelvisError, np.linalg.LinAlgError, ValueError):  # no proposal for the baseline: Laplace alone
+            return refits, None
     done = {id(r): with_importance(r, base, rng) for r in contenders}
     return tuple(done.get(id(r), r) for r in refits), base
+
+
+@dataclass
+class _Refits:
+    """The refits of one :func:`_select`, a refit replaced when a hop or a second chance finds a better fit of it.
+
+    ``null_ll``: per refit (by ``id``), the log-likelihood of the better of the baseline and the baseline refitted
+    from the refit's basin (:func:`_supported`).
+    """
+
+    base: Baseline
+    res: MapResult
+    g: float
+    seed: int
+    restart: bool
+    base_ev: Evidence | None
+    base_log_lik: float
+    refits: tuple[Refit, ...]
+    null_ll: dict[int, float]
+
+    def adopt(self, r: Refit, again: Refit) -> tuple[Refit, NDArray[np.float64] | None]:
+        """``again`` in place of ``r`` when it fits better by more than ``_BASIN_NATS`` (the refit kept is returned),
+        and a better baseline when one is found from it (then nothing is replaced: the round is to be run again)."""
+        if not again.map.log_prob > r.map.log_prob + _BASIN_NATS:
+            return r, None
+        null = _null_fit(self.base, again, self.g)
+        found = _better_baseline([null], self.res.log_prob) if self.restart else None
+        if found is not None:
+            return r, found
+        if r.importance is not None and self.base_ev is not None:  # checked as the refit it replaces was
+            again = with_importance(again, self.base_ev, np.random.default_rng(self.seed + 4))
+        self.refits = tuple(again if x is r else x for x in self.refits)
+        self.null_ll[id(again)] = max(self.base_log_lik, null.log_likelihood)
+        return again, None
+
+    def short_of_its_score(self, r: Refit, scr: Screen) -> bool:
+        """The refit's log-likelihood gain is ``_SHORTFALL_NATS`` short of half its sub-candidate's score statistic."""
+        if r.posterior is None:
+            return False
+        gain = float(r.posterior.likelihood(r.map.theta)) - self.base_log_lik
+        return gain < 0.5 * float(scr.statistic[_index(scr, r)]) - _SHORTFALL_NATS
+
+
+def _index(scr: Screen, r: Refit) -> int:
+    """The screen's index of the refit's sub-candidate."""
+    return next(i for i, c in enumerate(scr.candidates) if c is r.candidate)
+
+
+def _hop_refits(
+    pool: _Refits, scr: Screen, log_z: float, hops: Callable[[Refit], NDArray[np.float64] | None]
+) -> NDArray[np.float64] | None:
+    """Hop the modes of the first refit whose Bayes factor passes and of every refit short of its score's gain
+    (:meth:`_Refits.short_of_its_score`); a refit from a hop replaces the refit when better (:meth:`_Refits.adopt`).
+
+    From the baseline's basin a large effect's refit can stay in a worse one (a 2.1 g sensor mass at 40 x noise:
+    1.34 +- 0.04 g, 132 nats below the hopped 2.02 g; a 0.9 g one 34 nats below, and a resonator named instead;
+    docs/diagnose.md). Returns a better baseline when one is found from a hopped refit (nothing is accepted then).
+    """
+    passing_hopped = False
+    for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):
+        passes = r.log_bayes_factor_decision > LOG_BF_THRESHOLD
+        if not ((passes and not passing_hopped) or pool.short_of_its_score(r, scr)):
+            continue
+        passing_hopped |= passes
+        try:
+            hopped = hops(r)
+        except _HOP_ERRORS:  # an extended model the hops cannot set up (its cost or modes): the refit as it is
+            hopped = None
+        if hopped is not None:
+            _, better = pool.adopt(r, refit_candidate(pool.base, scr, _index(scr, r), log_z, start=hopped))
+            if better is not None:
+                return better
+    return None
 
 
 def _select(
@@ -406,10 +489,8 @@ def _select(
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
 
-    The first ``_HOPPED_REFITS`` refits judged whose Bayes factor passes have their modes hopped first (``hops``,
-    :func:`_mode_hops` on the extended model); a refit from a hop that fits better by more than ``_BASIN_NATS``
-    replaces the refit (a 2.1 g sensor mass at 40 x noise: the refit 1.34 +- 0.04 g, 132 nats below the hopped one,
-    2.02 g, docs/diagnose.md).
+    Before the verdicts, refits have their modes hopped (``hops``, :func:`_mode_hops` on the extended model;
+    :func:`_hop_refits`), and they are judged by their Bayes factors after the hops.
 
     A refit that passes the Bayes factor and its parameter's support but leaves misfit is refitted once more from
     the extended model's own search on ``peak`` (the second of :func:`_peak_data`: the peak lines with the
@@ -418,6 +499,10 @@ def _select(
     baseline had absorbed the effect (a delay at 40 x noise, the baseline's damping on its prior's bounds: 202
     nats below the refit from the truth, docs/diagnose.md). The new refit replaces the
     old one when it is better by more than ``_BASIN_NATS``, and is checked by importance sampling when that was.
+
+    The first refit (by Bayes factor) that passes its verdict is accepted, unless a refit with fewer added
+    parameters, its Bayes factor within ``_TIE_NATS``, passes too (:func:`_simpler_tie`): the data do not tell them
+    apart, and the simpler physics is named.
 
     Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was
     found and ``restart`` allows it (then nothing is accepted: the round is to be run again from it).
@@ -438,55 +523,65 @@ def _select(
     null_ll = {id(r): max(base_log_lik, n.log_likelihood) for r, n in zip(refits, nulls, strict=True)}
     checked, base_ev = _checked(refits, post, res, s)
     null_ll.update({id(c): null_ll[id(r)] for c, r in zip(checked, refits, strict=True)})
-    refits = checked
+    pool = _Refits(base, res, g, s.seed, restart, base_ev, base_log_lik, checked, null_ll)
+    better = _hop_refits(pool, rd.screen, log_z, hops) if hops is not None else None
+    if better is not None:
+        return replace(rd, refits=pool.refits, log_z=log_z), None, better
+    if hops is not None:  # a refit a hop lifted into the leading two is checked as they were
+        rechecked, pool.base_ev = _checked(pool.refits, post, res, s, pool.base_ev)
+        pool.null_ll.update({id(c): pool.null_ll[id(r)] for c, r in zip(rechecked, pool.refits, strict=True)})
+        pool.refits = rechecked
     why: dict[str, str] = {}
     retry = peak
-    n_hopped = 0
-    for r in sorted(refits, key=lambda r: -r.log_bayes_factor_decision):
-        fam = r.candidate.family
-        index = next(i for i, c in enumerate(rd.screen.candidates) if c is r.candidate)
-
-        def adopt(again: Refit) -> NDArray[np.float64] | None:
-            """Take ``again`` for ``r`` when it fits better; a better baseline found from it is returned."""
-            nonlocal r, refits
-            if not again.map.log_prob > r.map.log_prob + _BASIN_NATS:
-                return None
-            null = _null_fit(base, again, g)
-            found = _better_baseline([null], res.log_prob) if restart else None
-            if found is not None:  # the baseline was stuck as well: the round is to be run again from it
-                return found
-            if r.importance is not None and base_ev is not None:  # checked as the refit it replaces was
-                again = with_importance(again, base_ev, np.random.default_rng(s.seed + 4))
-            refits = tuple(again if x is r else x for x in refits)
-            r = again
-            null_ll[id(r)] = max(base_log_lik, null.log_likelihood)
-            return None
-
-        if hops is not None and n_hopped < _HOPPED_REFITS and r.log_bayes_factor_decision > LOG_BF_THRESHOLD:
-            # the refit's own modes hopped: from the baseline's basin a large effect's refit can stay in a worse one
-            n_hopped += 1
-            try:
-                hopped = hops(r)
-            except _HOP_ERRORS:  # an extended model the hops cannot set up (its cost or modes): the refit as it is
-                hopped = None
-            if hopped is not None:
-                better = adopt(refit_candidate(base, rd.screen, index, log_z, start=hopped))
-                if better is not None:
-                    return replace(rd, refits=refits, log_z=log_z), None, better
-        reason, after = _verdict(r, data, g, s, g2_sd, null_ll[id(r)])
+    for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):
+        reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[id(r)])
         if reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model):
             # its second chance: the refit from the extended model's own search on the lines about the peaks
             judged = r
-            better = adopt(refit_candidate(base, rd.screen, index, log_z, search=retry))
+            again = refit_candidate(base, rd.screen, _index(rd.screen, r), log_z, search=retry)
+            r, better = pool.adopt(r, again)
             retry = None
             if better is not None:
-                return replace(rd, refits=refits, log_z=log_z), None, better
+                return replace(rd, refits=pool.refits, log_z=log_z), None, better
             if r is not judged:
-                reason, after = _verdict(r, data, g, s, g2_sd, null_ll[id(r)])
+                reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[id(r)])
         if reason is None:
-            return replace(rd, refits=refits, accepted=r, log_z=log_z, rejected=why), after, None
-        why[fam] = reason
-    return replace(rd, refits=refits, log_z=log_z, rejected=why), None, None
+            simpler = _simpler_tie(r, pool.refits, lambda x: _verdict(x, data, g, s, g2_sd, pool.null_ll[id(x)]), why)
+            if simpler is not None:
+                why[r.candidate.family] = (
+                    f"{simpler[0].candidate.family} adds fewer parameters and its log B is within {_TIE_NATS:g} nat"
+                )
+                r, after = simpler
+            return replace(rd, refits=pool.refits, accepted=r, log_z=log_z, rejected=why), after, None
+        why[r.candidate.family] = reason
+    return replace(rd, refits=pool.refits, log_z=log_z, rejected=why), None, None
+
+
+def _simpler_tie(
+    r: Refit,
+    refits: Sequence[Refit],
+    judge: Callable[[Refit], tuple[str | None, Baseline | None]],
+    why: dict[str, str],
+) -> tuple[Refit, Baseline | None] | None:
+    """A refit with fewer added parameters than the accepted ``r``, its Bayes factor within ``_TIE_NATS`` of r's,
+    that passes its verdict (``judge``): the fewest added parameters first, then the largest Bayes factor.
+
+    Refits of a family in ``why`` (judged already, and not accepted) are left out; those judged here and not
+    accepted are entered in it with their reason.
+    """
+    ties = [
+        x
+        for x in refits
+        if x.candidate.family not in why
+        and x.n_added < r.n_added
+        and x.log_bayes_factor_decision > r.log_bayes_factor_decision - _TIE_NATS
+    ]
+    for x in sorted(ties, key=lambda x: (x.n_added, -x.log_bayes_factor_decision)):
+        reason, after = judge(x)
+        if reason is None:
+            return x, after
+        why[x.candidate.family] = reason
+    return None
 
 
 def _verdict(

@@ -1,8 +1,8 @@
 """The concealed-effect benchmark's thresholds (``analysis/diagnose_benchmark.py``): each recording's own.
 
 Ground truth: the definition itself. At ``level`` x its threshold a concealed effect has the expected score
-``level x z_crit`` on its own recording (its specimen, its Eq. 8 noise with the effect in ``max|H|``), which is
-checked by screening the noise-free recording at the specimen.
+``level x z_crit`` on its own recording (its specimen, its Eq. 8 noise with the effect in ``max|H|``, the effect's
+exact change of the FRFs), which is checked by screening the noise-free recording at the specimen.
 """
 
 from __future__ import annotations
@@ -34,36 +34,52 @@ def _specimen(index: int, case: int) -> np.ndarray:
     return bench._specimen({"index": index, "case": case})[1]
 
 
-@pytest.mark.parametrize(("family", "noise", "level"), [("channel_gain", "paper", 1.0), ("sensor_mass", "40x", 3.0)])
-def test_own_threshold_is_level_times_z_crit_over_the_recordings_own_information(
-    family: str, noise: str, level: float
-) -> None:
-    """``(psi - psi_0) ||(I - P) s||`` at the recording's own ``g`` (computed here from the noisy recording and the
-    screen at the specimen, not from the function's outputs) is ``level x z_crit``."""
-    cand = bench._subcandidate(family)
-    theta = _specimen(1021, 1)
+def _expected_score(cand, theta, psi: float, g: float) -> float:
+    """The screen's ``z`` of the noise-free recording with the effect ``psi``, at the specimen, noise ``g``."""
     model = bench._model()
+    truth, th = bench._truth_of(cand, theta, psi)
+    data = select_lines(simulate(truth, th, "modal"), LINES, model.spec.lines.band)
+    return float(screen(baseline_state(model, data, theta, model.free_parameters(), g), [cand]).z[0])
+
+
+@pytest.mark.parametrize(
+    ("family", "noise", "level", "index", "case"),
+    [
+        ("channel_gain", "paper", 1.0, 1021, 1),
+        ("sensor_mass", "40x", 3.0, 1021, 1),
+        ("structural_damping", "40x", 3.0, 1503, 1),
+    ],
+)
+def test_own_threshold_gives_level_times_z_crit_on_the_recordings_own_noise(
+    family: str, noise: str, level: float, index: int, case: int
+) -> None:
+    """The screened score of the noise-free recording at the recording's own ``g`` (from the noisy recording, not
+    from the function's outputs) is ``level x z_crit``."""
+    cand = bench._subcandidate(family)
+    theta = _specimen(index, case)
     factor = bench.NOISE[noise]
     own = bench.own_threshold(cand, theta, Z_CRIT, level, factor, LINES)
     truth, th = bench._truth_of(cand, theta, own["psi"])
     rec = simulate(truth, th, "modal", noise=True, rng=np.random.default_rng(0), noise_factor=factor)
-    lines = select_lines(simulate(model, theta, "modal"), LINES, model.spec.lines.band)
-    norm = float(screen(baseline_state(model, lines, theta, model.free_parameters(), rec.noise_g), [cand]).norm[0])
-    assert (own["psi"] - cand.null_value) * norm == pytest.approx(level * Z_CRIT, rel=LEVEL_RTOL)
+    assert _expected_score(cand, theta, own["psi"], rec.noise_g) == pytest.approx(level * Z_CRIT, rel=LEVEL_RTOL)
     if family == "sensor_mass":  # the effect moves the sharpest peak: the recording's g is not the plain one
-        assert rec.noise_g > 1.05 * own["g_plain"]
+        assert abs(np.log(rec.noise_g / own["g_plain"])) > np.log(1.05)
 
 
-def test_a_small_effect_at_its_own_threshold_has_the_expected_score() -> None:
+def test_a_loss_factor_on_a_lightly_damped_case_needs_more_than_its_first_order_threshold() -> None:
+    """Case 1 (0.01 % damping): a loss factor caps the peaks that its first-order signature extrapolates, so the
+    effect of expected score 3 z_crit is several times the first-order one (2.4 instead of 9 at the first-order
+    3 x, docs/diagnose.md)."""
+    cand = bench._subcandidate("structural_damping")
+    own = bench.own_threshold(cand, _specimen(1503, 1), Z_CRIT, 3.0, bench.NOISE["40x"], LINES)
+    assert own["threshold"] > 2.0 * own["threshold_linear"]
+
+
+def test_a_small_effect_has_its_first_order_threshold() -> None:
+    """A gain error of ~1e-4 is linear: the exact effect's threshold is the first-order ``z_crit g / ||(I - P) s||``."""
     cand = bench._subcandidate("channel_gain")
-    theta = _specimen(1018, 5)
-    model = bench._model()
-    own = bench.own_threshold(cand, theta, Z_CRIT, 1.0, bench.NOISE["paper"], LINES)
-    truth, th = bench._truth_of(cand, theta, own["psi"])
-    data = select_lines(simulate(truth, th, "modal"), LINES, model.spec.lines.band)
-    base = baseline_state(model, data, theta, model.free_parameters(), own["g"])
-    # r = H(theta) - D = -(psi - psi_0) s: the projected score is +(psi - psi_0) ||(I - P) s|| / 1 = z_crit
-    assert float(screen(base, [cand]).z[0]) == pytest.approx(Z_CRIT, rel=SCORE_RTOL)
+    own = bench.own_threshold(cand, _specimen(1018, 5), Z_CRIT, 1.0, bench.NOISE["paper"], LINES)
+    assert own["threshold"] == pytest.approx(own["threshold_linear"], rel=SCORE_RTOL)
 
 
 def test_a_level_beyond_the_prior_is_reported_not_simulated(tmp_path) -> None:

@@ -207,7 +207,7 @@ def test_a_second_chance_that_fits_better_replaces_the_refit_and_can_be_accepted
 
 def test_a_refit_whose_modes_hop_to_a_better_fit_is_replaced_by_it(monkeypatch, sensor_round):
     """A refit judged with a passing Bayes factor has its modes hopped first; a refit from the hop that fits better by
-    more than a nat (here, forced: 10 nats) replaces it and is the one accepted; at most ``_HOPPED_REFITS`` hop."""
+    more than a nat (here, forced: 10 nats) replaces it and is the one accepted."""
     from dataclasses import replace
 
     import bayespelvis.workflows.diagnose as workflow
@@ -232,27 +232,78 @@ def test_a_refit_whose_modes_hop_to_a_better_fit_is_replaced_by_it(monkeypatch, 
     monkeypatch.setattr(workflow, "_explains", lambda r, *args: (True, rd.baseline))
     out, accepted, found = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=peak, hops=hops)
     assert found is None and accepted is rd.baseline
-    assert 1 <= len(hopped_from) <= workflow._HOPPED_REFITS
+    assert 1 <= len(hopped_from) <= len(out.refits)
     assert out.accepted is not None and out.accepted.map.log_prob == better[0] and out.accepted in out.refits
     assert out.accepted.candidate.family == hopped_from[0]
 
 
-def test_refits_that_leave_misfit_are_hopped_at_most_hopped_refits(monkeypatch, sensor_round):
-    """With no refit explaining the misfit, the refits whose Bayes factor passes are hopped, at most
-    ``_HOPPED_REFITS``."""
+def test_the_first_passing_refit_and_those_short_of_their_score_are_hopped(monkeypatch, sensor_round):
+    """With no refit explaining the misfit, the hops go to the first refit whose Bayes factor passes and to every
+    refit whose likelihood gain falls ``_SHORTFALL_NATS`` short of half its score statistic, once each."""
     import bayespelvis.workflows.diagnose as workflow
 
     rd, data, _peak, s = sensor_round
     hopped_from: list[str] = []
 
     def hops(r):
-        hopped_from.append(r.candidate.family)
+        hopped_from.append(r.candidate.label)
 
     monkeypatch.setattr(workflow, "_explains", lambda r, *args: (False, None))
     out, _accepted, _ = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=None, hops=hops)
-    passing = [r for r in out.refits if r.log_bayes_factor_decision > workflow.LOG_BF_THRESHOLD]
+    ranked = sorted(out.refits, key=lambda r: -r.log_bayes_factor_decision)
+    passing = [r for r in ranked if r.log_bayes_factor_decision > workflow.LOG_BF_THRESHOLD]
     assert out.accepted is None and passing
-    assert len(hopped_from) == min(workflow._HOPPED_REFITS, len(passing))
+    base = rd.baseline
+    post, res, _ = workflow.map_fit(base.model, base.data, base.names, base.theta, base.g)
+    base_ll = float(post.likelihood(res.theta))
+    expected = []
+    for r in ranked:  # the gain against the score's promise, computed here from the refit and the screen
+        i = next(i for i, c in enumerate(rd.screen.candidates) if c is r.candidate)
+        gain = float(r.posterior.likelihood(r.map.theta)) - base_ll
+        if r is passing[0] or gain < 0.5 * rd.screen.statistic[i] - workflow._SHORTFALL_NATS:
+            expected.append(r.candidate.label)
+    assert hopped_from == expected
+
+
+def test_a_refit_short_of_its_score_is_hopped_even_when_its_bayes_factor_fails(monkeypatch, sensor_round):
+    """A refit far below its score's gain (forced: its fit lowered by 1e9 nats, far below the refit's real
+    gain) is hopped whatever its Bayes factor, and replaced by the refit from its hop when that fits better."""
+    from dataclasses import replace
+
+    import bayespelvis.workflows.diagnose as workflow
+
+    forced_nats = 1e9
+    rd, data, _peak, s = sensor_round
+    real = workflow.refit_family
+    starts: list = []
+    real_refit = workflow.refit_candidate
+
+    class Worse:  # the posterior of a refit whose likelihood is forced_nats below the real one
+        def __init__(self, post):
+            self.post = post
+
+        def likelihood(self, theta):
+            return self.post.likelihood(theta) - forced_nats
+
+    def refit_family(base, scr, family, log_z, **kwargs):
+        r = real(base, scr, family, log_z, **kwargs)
+        if family != "sensor_mass":
+            return r
+        worse = replace(r.map, log_prob=r.map.log_prob - forced_nats)
+        return replace(r, posterior=Worse(r.posterior), map=worse, log_bayes_factor=-50.0)
+
+    def refit(base, scr, index, log_z, search=None, start=None):
+        if start is not None:
+            starts.append(scr.candidates[index].family)
+        return real_refit(base, scr, index, log_z, search=search, start=start)
+
+    monkeypatch.setattr(workflow, "refit_family", refit_family)
+    monkeypatch.setattr(workflow, "refit_candidate", refit)
+    monkeypatch.setattr(workflow, "_explains", lambda r, *args: (False, None))
+    out, _, _ = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=None, hops=lambda r: r.theta)
+    assert "sensor_mass" in starts
+    sensor = next(r for r in out.refits if r.candidate.family == "sensor_mass")
+    assert sensor.log_bayes_factor > -50.0  # the refit from the hop (the real fit) replaced the forced one
 
 
 def test_a_basin_credited_to_the_candidate_is_not_named(monkeypatch, sensor_round):
@@ -344,3 +395,50 @@ def test_a_held_grid_family_is_refitted_from_its_best_sub_candidates_of_distinct
     fitted.clear()
     select.refit_family(None, scr, "attached_resonator", 0.0)  # the default: the best-scoring one alone
     assert fitted == [by_score[0]]
+
+
+@pytest.mark.parametrize(
+    ("refits", "passing", "named"),
+    [
+        # (family, added parameters, log B): the accepted resonator within a nat of a support -> the support
+        ([("attached_resonator", 3, 7.23), ("support_stiffness", 1, 6.71)], {"support_stiffness"}, "support_stiffness"),
+        # more than a nat apart: the Bayes factor decides
+        ([("attached_resonator", 3, 8.0), ("support_stiffness", 1, 6.71)], {"support_stiffness"}, None),
+        # within a nat but the simpler one fails its verdict
+        ([("attached_resonator", 3, 7.23), ("support_stiffness", 1, 6.71)], set(), None),
+        # two simpler ones within a nat: the fewest added parameters, then the larger Bayes factor
+        (
+            [("attached_resonator", 3, 7.0), ("stiffness_frequency_law", 2, 6.9), ("sensor_mass", 1, 6.2)],
+            {"stiffness_frequency_law", "sensor_mass"},
+            "sensor_mass",
+        ),
+        # as many added parameters: no tie-break
+        ([("sensor_mass", 1, 7.0), ("support_stiffness", 1, 6.9)], {"support_stiffness"}, None),
+        # a simpler one judged already and refused (in ``why``) is not judged again
+        ([("attached_resonator", 3, 7.23), ("channel_gain", 1, 6.8)], {"channel_gain"}, None),
+    ],
+)
+def test_a_simpler_candidate_within_a_nat_is_named(refits, passing, named) -> None:
+    """``_simpler_tie``: a refit with fewer added parameters whose Bayes factor is within ``_TIE_NATS`` of the
+    accepted one's, and that passes its own verdict, is named instead; a refused one enters ``why``."""
+    from types import SimpleNamespace
+
+    import bayespelvis.workflows.diagnose as workflow
+
+    fake = [
+        SimpleNamespace(candidate=SimpleNamespace(family=f), n_added=k, log_bayes_factor_decision=b)
+        for f, k, b in refits
+    ]
+    judged: list[str] = []
+
+    def judge(x):
+        judged.append(x.candidate.family)
+        return (None if x.candidate.family in passing else "fails", None)
+
+    why = {"channel_gain": "judged before"}
+    out = workflow._simpler_tie(fake[0], fake, judge, why)
+    assert (out[0].candidate.family if out else None) == named
+    assert fake[0].candidate.family not in judged and "channel_gain" not in judged
+    refused = {x.candidate.family for x in fake[1:]} - passing - {"channel_gain"}
+    tied = {f for f, k, b in refits[1:] if k < refits[0][1] and b > refits[0][2] - workflow._TIE_NATS}
+    assert {f for f in why if f != "channel_gain"} == refused & tied

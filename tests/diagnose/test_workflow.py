@@ -107,7 +107,7 @@ def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, 
     assert [h[0] for h in hops[:2]] == ["found", "hopped from"] and hops[1][1] is hops[0][1]
     assert hops[1][2] == model.spec.name
     refit_hops = hops[2:]
-    assert 1 <= len(refit_hops) <= workflow._HOPPED_REFITS * FAST.max_rounds
+    assert 1 <= len(refit_hops) <= FAST.n_refit * FAST.max_rounds
     assert all(h[0] == "hopped from" and h[2] != model.spec.name for h in refit_hops)
     alone, both = second[0]  # the peak lines alone, and with the diagnosis lines: the second chance's lines
     assert chances and all(c is both for c in chances)
