@@ -560,8 +560,9 @@ def summarize(out: Path) -> dict[str, Any]:
                 cells.append("-")
                 continue
             r = sel[0]
+            key = f"{fam}_{lv:g}x_{noise}" + ("_b" if rep else "")
             if r.get("beyond_prior"):
-                s["concealed"][f"{fam}_{lv:g}x_{noise}" + ("_b" if rep else "")] = {
+                s["concealed"][key] = {
                     "psi": r["psi"],
                     "beyond_prior": r["beyond_prior"],
                 }
@@ -570,7 +571,7 @@ def summarize(out: Path) -> dict[str, Any]:
                 continue
             d = r["diagnosis"]
             cov = _covered(r)
-            s["concealed"][f"{fam}_{lv:g}x_{noise}" + ("_b" if rep else "")] = {
+            s["concealed"][key] = {
                 "detected": d["mismatch"]["detected"],
                 "verdict": d["missing_physics"],
                 "found": d["found"],

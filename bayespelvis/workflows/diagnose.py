@@ -31,7 +31,7 @@ from bayespelvis.bayes.evidence import Evidence
 from bayespelvis.bayes.likelihood import match_outputs
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.diagnose.baseline import Baseline, baseline_state
-from bayespelvis.diagnose.candidates import FAMILIES, library
+from bayespelvis.diagnose.candidates import FAMILIES, SubCandidate, library
 from bayespelvis.diagnose.consistency import Consistency, consistency_test
 from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws, omnibus_p_value
 from bayespelvis.diagnose.localize import Bands, ResidualMap, cell_index, modal_bands, residual_map
@@ -124,7 +124,8 @@ class DiagnoseSettings:
         When the first round detects a mismatch, search the baseline fit a second time on the lines about the
         recording's resonance peaks, alone and with the diagnosis lines (:func:`_peak_fit`), then hop its modes to
         the recording's identified poles and residual peaks (:func:`_mode_hops`); in every round, hop the modes
-        of the first refit whose Bayes factor passes before its verdict, and give a refit
+        of the first refit whose Bayes factor passes and of the refits short of their score's gain before the
+        verdicts (:func:`_hop_refits`), and give a refit
         that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
         (:func:`_select`).
     """
@@ -155,6 +156,11 @@ class Round:
     log_z: float = float("nan")
     rejected: dict[str, str] = field(default_factory=dict)  # family -> why its refit was not accepted
 
+    def where(self, family: str) -> SubCandidate:
+        """The family's refitted sub-candidate, or its best-scoring one when it was not refitted."""
+        r = next((r for r in self.refits if r.candidate.family == family), None)
+        return self.screen.candidates[self.screen.best_of(family)] if r is None else r.candidate
+
 
 @dataclass(frozen=True)
 class Diagnosis:
@@ -184,7 +190,7 @@ class Diagnosis:
                 {
                     "name": fam,
                     "score_p_value": first.family_p[fam],
-                    "where": (first.screen.candidates[first.screen.best_of(fam)] if r is None else r.candidate).label,
+                    "where": first.where(fam).label,
                     "log_bayes_factor": None if r is None else _nan_none(r.log_bayes_factor),
                     "log_bayes_factor_2x_prior": None if r is None else _nan_none(r.log_bayes_factor_2x),
                     "log_bayes_factor_savage_dickey": None
@@ -408,8 +414,8 @@ def _checked(
 class _Refits:
     """The refits of one :func:`_select`, a refit replaced when a hop or a second chance finds a better fit of it.
 
-    ``null_ll``: per refit (by ``id``), the log-likelihood of the better of the baseline and the baseline refitted
-    from the refit's basin (:func:`_supported`).
+    ``null_ll``: per family (one refit each), the log-likelihood of the better of the baseline and the baseline
+    refitted from the refit's basin (:func:`_supported`).
     """
 
     base: Baseline
@@ -420,7 +426,7 @@ class _Refits:
     base_ev: Evidence | None
     base_log_lik: float
     refits: tuple[Refit, ...]
-    null_ll: dict[int, float]
+    null_ll: dict[str, float]
 
     def adopt(self, r: Refit, again: Refit) -> tuple[Refit, NDArray[np.float64] | None]:
         """``again`` in place of ``r`` when it fits better by more than ``_BASIN_NATS`` (the refit kept is returned),
@@ -434,7 +440,7 @@ class _Refits:
         if r.importance is not None and self.base_ev is not None:  # checked as the refit it replaces was
             again = with_importance(again, self.base_ev, np.random.default_rng(self.seed + 4))
         self.refits = tuple(again if x is r else x for x in self.refits)
-        self.null_ll[id(again)] = max(self.base_log_lik, null.log_likelihood)
+        self.null_ll[again.candidate.family] = max(self.base_log_lik, null.log_likelihood)
         return again, None
 
     def short_of_its_score(self, r: Refit, scr: Screen) -> bool:
@@ -520,21 +526,18 @@ def _select(
     better = _better_baseline(nulls, res.log_prob) if restart else None
     if better is not None:
         return replace(rd, refits=refits, log_z=log_z), None, better
-    null_ll = {id(r): max(base_log_lik, n.log_likelihood) for r, n in zip(refits, nulls, strict=True)}
+    null_ll = {r.candidate.family: max(base_log_lik, n.log_likelihood) for r, n in zip(refits, nulls, strict=True)}
     checked, base_ev = _checked(refits, post, res, s)
-    null_ll.update({id(c): null_ll[id(r)] for c, r in zip(checked, refits, strict=True)})
     pool = _Refits(base, res, g, s.seed, restart, base_ev, base_log_lik, checked, null_ll)
     better = _hop_refits(pool, rd.screen, log_z, hops) if hops is not None else None
     if better is not None:
         return replace(rd, refits=pool.refits, log_z=log_z), None, better
     if hops is not None:  # a refit a hop lifted into the leading two is checked as they were
-        rechecked, pool.base_ev = _checked(pool.refits, post, res, s, pool.base_ev)
-        pool.null_ll.update({id(c): pool.null_ll[id(r)] for c, r in zip(rechecked, pool.refits, strict=True)})
-        pool.refits = rechecked
+        pool.refits, pool.base_ev = _checked(pool.refits, post, res, s, pool.base_ev)
     why: dict[str, str] = {}
     retry = peak
     for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):
-        reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[id(r)])
+        reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[r.candidate.family])
         if reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model):
             # its second chance: the refit from the extended model's own search on the lines about the peaks
             judged = r
@@ -544,9 +547,11 @@ def _select(
             if better is not None:
                 return replace(rd, refits=pool.refits, log_z=log_z), None, better
             if r is not judged:
-                reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[id(r)])
+                reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[r.candidate.family])
         if reason is None:
-            simpler = _simpler_tie(r, pool.refits, lambda x: _verdict(x, data, g, s, g2_sd, pool.null_ll[id(x)]), why)
+            simpler = _simpler_tie(
+                r, pool.refits, lambda x: _verdict(x, data, g, s, g2_sd, pool.null_ll[x.candidate.family]), why
+            )
             if simpler is not None:
                 why[r.candidate.family] = (
                     f"{simpler[0].candidate.family} adds fewer parameters and its log B is within {_TIE_NATS:g} nat"

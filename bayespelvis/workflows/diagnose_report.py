@@ -180,7 +180,7 @@ def _candidate_table(result: Diagnosis) -> str:
         rows = []
         for fam in _ranked(rd):
             r = refits.get(fam)
-            best = rd.screen.candidates[rd.screen.best_of(fam)] if r is None else r.candidate  # the refitted one
+            best = rd.where(fam)
             mark = " (accepted)" if rd.accepted is not None and rd.accepted.candidate.family == fam else ""
             rows.append(
                 f"<tr><td class='l'>{_e(fam + mark)}</td><td class='l'>{_e(best.label)}</td>"
