@@ -27,12 +27,16 @@ walker lines and can cross between separated modes. On case 7 this gives an
 autocorrelation time of about 55 steps against about 95 for emcee's default
 stretch move (measured). ``moves="stretch"`` selects emcee's default.
 
-Checkpoints: each ensemble writes every step to its group ``ensemble_<k>`` of
+Checkpoints: each ensemble writes its steps to its group ``ensemble_<k>`` of
 an HDF5 file (emcee's ``HDFBackend``, which stores the random state with each
-step). A run whose file exists resumes where it stopped and, with the same
-seed and settings, continues exactly the chain an uninterrupted run would have
-made. SIGINT/SIGTERM stop the run between two steps, so the file is always
-consistent. The checkpoint records a fingerprint of the posterior's data (the
+step), in batches: at least every second, and before anything reads the file.
+A run whose file exists resumes where it stopped and, with the same seed and
+settings, continues exactly the chain an uninterrupted run would have made.
+SIGINT/SIGTERM stop the run between two steps and write every step taken, so
+the file is always consistent; a run killed outright loses at most its last
+second of steps. An interruption before every ensemble has a step leaves no
+result to summarise: the run raises ``KeyboardInterrupt`` (the CLI exits 130)
+and the same command resumes it. The checkpoint records a fingerprint of the posterior's data (the
 FRFs and lines, the noise model and ``g``, the held values, the prior): a run
 on other data (another file, other ``--band``/``--stride`` lines) refuses to
 continue it.
@@ -311,17 +315,87 @@ def _open_h5(path: str | Path, mode: str, opener: Callable[[], Any] | None = Non
     raise AssertionError("unreachable")
 
 
+# A checkpoint's pending steps are written at least this often (s), and at every read of the file.
+_FLUSH_S = 1.0
+_FLUSH_STEPS = 200
+
+
 class _PatientHDFBackend(emcee.backends.HDFBackend):
-    """emcee's HDF5 backend, opening its file through :func:`_open_h5`."""
+    """emcee's HDF5 backend, opening its file through :func:`_open_h5`, writing its steps in batches.
+
+    emcee's backend opens the file three times per step (its shape, its blobs flag, the row): ~2 ms a
+    step, as much as the 64 walkers' likelihoods on the compiled kernel. Here a step is kept in memory
+    and the pending steps are written in one open when ``_FLUSH_S`` seconds or ``_FLUSH_STEPS`` steps
+    have passed, and before any read of the file (every read goes through :meth:`open`), so a reader
+    always sees every step taken. A run stopped by SIGINT/SIGTERM writes them before it returns
+    (:func:`_sample`); one killed outright loses at most the last second of steps and resumes from the
+    last written one, its random state stored with it, so the continued chain is the same.
+    """
+
+    def __init__(self, filename: str, name: str) -> None:
+        super().__init__(filename, name=name)
+        self._pending: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], Any]] = []
+        self._written = time.monotonic()
+        self._shape: tuple[int, int] | None = None
+        self._writing = False
 
     def open(self, mode: str = "r") -> Any:
+        if self._pending and not self._writing:
+            self.flush()
         return _open_h5(self.filename, mode, opener=lambda: super(_PatientHDFBackend, self).open(mode))
+
+    def reset(self, nwalkers: int, ndim: int) -> None:
+        self._pending = []
+        self._shape = (int(nwalkers), int(ndim))
+        super().reset(nwalkers, ndim)
+
+    def save_step(self, state: emcee.State, accepted: NDArray[np.bool_]) -> None:
+        if state.blobs is not None:  # not used by this package's posteriors: emcee's own path
+            self.flush()
+            super().save_step(state, accepted)
+            return
+        if self._shape is None:
+            nwalkers, ndim = self.shape
+            self._shape = (int(nwalkers), int(ndim))
+        nw, nd = self._shape
+        if state.coords.shape != (nw, nd) or state.log_prob.shape != (nw,) or accepted.shape != (nw,):
+            raise ValueError(f"a step of shape {state.coords.shape} does not fit the checkpoint's {(nw, nd)}")
+        self._pending.append((np.array(state.coords), np.array(state.log_prob), np.array(accepted), state.random_state))
+        if len(self._pending) >= _FLUSH_STEPS or time.monotonic() - self._written >= _FLUSH_S:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the pending steps (one open of the file)."""
+        self._written = time.monotonic()
+        if not self._pending:
+            return
+        pending, self._writing = self._pending, True
+        try:
+            with self.open("a") as f:
+                g = f[self.name]
+                it, n = int(g.attrs["iteration"]), len(pending)
+                g["chain"][it : it + n] = np.stack([p[0] for p in pending])
+                g["log_prob"][it : it + n] = np.stack([p[1] for p in pending])
+                g["accepted"][:] += np.sum([p[2] for p in pending], axis=0)
+                for i, v in enumerate(pending[-1][3]):
+                    g.attrs[f"random_state_{i}"] = v
+                g.attrs["iteration"] = it + n
+            self._pending = []
+        finally:
+            self._writing = False
 
 
 def _backend(path: Path | None, k: int) -> emcee.backends.Backend:
     if path is None:
         return emcee.backends.Backend()
     return _PatientHDFBackend(str(path), name=f"ensemble_{k}")
+
+
+def _flush(samplers: list[emcee.EnsembleSampler]) -> None:
+    """Write the checkpoint's pending steps of every ensemble (nothing for in-memory runs)."""
+    for s in samplers:
+        if isinstance(s.backend, _PatientHDFBackend):
+            s.backend.flush()
 
 
 def _lock_path(path: Path) -> Path:
@@ -576,9 +650,12 @@ def _sample(
                 state = starts[k] if sampler.iteration == 0 else None
                 if state is None:
                     state = sampler.get_last_sample()
-                for _ in sampler.sample(state, iterations=n, progress=progress, store=True):
-                    if stop.requested:
-                        break
+                try:
+                    for _ in sampler.sample(state, iterations=n, progress=progress, store=True):
+                        if stop.requested:
+                            break
+                finally:
+                    _flush([sampler])
                 starts[k] = None
                 if stop.requested:
                     break
@@ -599,6 +676,8 @@ def _sample(
             if n_steps >= settings.max_steps:
                 break
     n_steps = min(s.iteration for s in samplers)
+    if interrupted and n_steps == 0:  # an ensemble has no step yet: nothing to summarise; the checkpoint resumes
+        raise KeyboardInterrupt
     if diag is None or interrupted:
         diag, _ = _round(samplers, settings, posterior.names, tau_prev)
     draws, lp, ens = _kept(samplers, diag.burn, diag.thin, n_steps)

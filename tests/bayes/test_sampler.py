@@ -307,3 +307,62 @@ def test_resume_on_other_data_is_refused(tmp_path, model, posterior7, map7, case
         sample_posterior(other, map7, short, path=tmp_path / "r.h5")
     again = sample_posterior(posterior7, map7, short, path=tmp_path / "r.h5")  # the same data: resumed
     assert again.resumed_at == 10
+
+
+def test_the_checkpoint_writes_its_steps_in_batches_and_every_read_sees_them(tmp_path, monkeypatch):
+    """emcee's backend opened the file three times a step (~2 ms, as much as 64 compiled likelihoods)."""
+    from bayespelvis.bayes import sampler as sampler_module
+
+    opens = []
+    real_open = sampler_module._open_h5
+    monkeypatch.setattr(sampler_module, "_open_h5", lambda *a, **k: opens.append(a[1]) or real_open(*a, **k))
+    monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
+    monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 40)
+    path = tmp_path / "batched.h5"
+    backend = sampler_module._backend(path, 0)
+    backend.reset(6, 3)
+    backend.grow(100, None)
+    rng = np.random.default_rng(0)
+    steps = [emcee.State(rng.normal(size=(6, 3)), log_prob=rng.normal(size=6), random_state=(i,)) for i in range(100)]
+    opens.clear()
+    for i, s in enumerate(steps):
+        backend.save_step(s, np.arange(6) % 2 == i % 2)
+    assert opens == ["a", "a"]  # steps 40 and 80, one open each
+    on_disk = emcee.backends.HDFBackend(str(path), name="ensemble_0", read_only=True)
+    assert on_disk.iteration == 80  # another process sees the written steps
+    assert backend.iteration == 100  # a read through the backend writes the pending ones first
+    assert on_disk.iteration == 100
+    assert_array_equal(backend.get_chain(), np.stack([s.coords for s in steps]))
+    assert_array_equal(backend.get_log_prob(), np.stack([s.log_prob for s in steps]))
+    assert_array_equal(backend.accepted, np.full(6, 50))
+    assert backend.random_state == [99]
+    with pytest.raises(ValueError, match="does not fit"):
+        backend.save_step(emcee.State(np.zeros((5, 3)), log_prob=np.zeros(5)), np.zeros(5, dtype=bool))
+
+
+def test_an_interrupted_run_writes_its_pending_steps(tmp_path, posterior7, map7, monkeypatch):
+    """SIGINT in the middle of a round, no write due by time or count: the steps taken are on disk."""
+    from bayespelvis.bayes import sampler as sampler_module
+
+    monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
+    monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 10**9)
+    calls = {"n": 0}
+    log_prob = Posterior.log_prob
+
+    def interrupting(self, x):
+        calls["n"] += 1
+        if calls["n"] == 60:  # ~30 steps into the first ensemble (two half-ensemble moves a step)
+            os.kill(os.getpid(), signal.SIGINT)
+        return log_prob(self, x)
+
+    monkeypatch.setattr(Posterior, "log_prob", interrupting)
+    path = tmp_path / "int.h5"
+    with pytest.raises(KeyboardInterrupt):  # the second ensemble has no step: no result (the CLI exits 130)
+        sample_posterior(posterior7, map7, FAST, path=path)
+    on_disk = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True) for k in (0, 1)]
+    assert 20 < on_disk[0].iteration < 50 and on_disk[1].iteration == 0  # no write was due: the stop wrote them
+    monkeypatch.setattr(Posterior, "log_prob", log_prob)
+    again = sample_posterior(posterior7, map7, FAST, path=path)
+    assert again.resumed_at == 0 and again.n_steps == 150
+    whole = sample_posterior(posterior7, map7, FAST)
+    assert_array_equal(again.draws, whole.draws)

@@ -3,8 +3,8 @@
 Issue 13's target: ``sample`` of case 7, version B, to its convergence rule, at >= 3x the NumPy path's ESS
 per second. A full run takes minutes; this runs both backends on the same posterior, start and seed (so the
 same chains, up to rounding) for a fixed number of steps and reports each one's min bulk ESS per wall and
-per CPU second, and their ratio, in ``extra_info``. With benchmarks disabled (the default suite) the runs
-are a few steps long and only check that they work.
+per CPU second, and their ratio, in ``extra_info``; both write the checkpoint, as the CLI does. With
+benchmarks disabled (the default suite) the runs are a few steps long and only check that they work.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def post7(model):
 
 
 @pytest.mark.benchmark(group="sample-case7-B")
-def test_ess_per_second_kernel_vs_numpy(benchmark, post7, monkeypatch):
+def test_ess_per_second_kernel_vs_numpy(benchmark, post7, monkeypatch, tmp_path):
     post, start = post7
     steps = 100 if benchmark.disabled else 1000
     settings = SamplerSettings(n_walkers=40 if benchmark.disabled else 64, chunk=50, min_steps=steps, max_steps=steps)
@@ -42,7 +42,7 @@ def test_ess_per_second_kernel_vs_numpy(benchmark, post7, monkeypatch):
         for name in ("numba", "numpy"):
             monkeypatch.setenv(KERNEL_VARIABLE, name)
             wall, cpu = time.perf_counter(), time.process_time()
-            runs[name] = res = sample_posterior(post, start, settings)
+            runs[name] = res = sample_posterior(post, start, settings, path=tmp_path / f"{name}.h5")  # as the CLI
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
             ess = res.diagnostics.min_ess_bulk
             benchmark.extra_info[name] = {
