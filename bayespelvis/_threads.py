@@ -27,6 +27,7 @@ workers of ``bayespelvis study``, run one kernel thread each).
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 
@@ -42,6 +43,7 @@ __all__ = [
     "blas_policy",
     "blas_threads",
     "kernel_threads",
+    "one_kernel_thread",
 ]
 
 #: BLAS threads of the policy (small matrices: one).
@@ -60,6 +62,8 @@ _EXPORTED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
 _POLICY_EXPORTS: dict[str, str] = {}
 # a forked child inherits the parent's exports as its environment: there they are the limits it was started with
 os.register_at_fork(after_in_child=_POLICY_EXPORTS.clear)
+# threads that already run in parallel with others (one_kernel_thread): their kernel calls stay in the thread
+_ONE_THREAD = threading.local()
 
 
 def blas_policy(environ: Mapping[str, str] | None = None) -> int | None:
@@ -176,13 +180,16 @@ def kernel_threads(environ: Mapping[str, str] | None = None) -> int:
     int
         ``BAYESPELVIS_KERNEL_THREADS`` when set; else the smallest of the user's
         ``OMP_NUM_THREADS`` and ``NUMBA_NUM_THREADS`` (a value this policy exported
-        excepted); else the cores this process may run on.
+        excepted); else the cores this process may run on. 1 in a thread inside
+        :func:`one_kernel_thread`.
 
     Raises
     ------
     ParameterError
         If one of those variables is not a positive integer.
     """
+    if environ is None and getattr(_ONE_THREAD, "on", False):
+        return 1
     env = os.environ if environ is None else environ
     value = env.get(KERNEL_THREADS_VARIABLE, "").strip()
     if value:
@@ -198,3 +205,18 @@ def kernel_threads(environ: Mapping[str, str] | None = None) -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+@contextmanager
+def one_kernel_thread() -> Iterator[None]:
+    """Within the block, this thread's kernel calls run in the thread itself (:func:`kernel_threads` is 1).
+
+    For work that is already split over threads (the sampler's ensembles): a kernel call that split
+    its batch again would start more threads than cores.
+    """
+    before = getattr(_ONE_THREAD, "on", False)
+    _ONE_THREAD.on = True
+    try:
+        yield
+    finally:
+        _ONE_THREAD.on = before

@@ -58,9 +58,11 @@ import logging
 import os
 import signal
 import socket
+import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -70,6 +72,7 @@ import emcee
 import numpy as np
 from numpy.typing import NDArray
 
+from bayespelvis._threads import kernel_threads, one_kernel_thread
 from bayespelvis.bayes.diagnostics import Diagnostics, diagnose
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.errors import ParameterError
@@ -293,26 +296,35 @@ def _settings_json(settings: SamplerSettings, names: tuple[str, ...]) -> str:
 _LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all
 
 
-def _open_h5(path: str | Path, mode: str, opener: Callable[[], Any] | None = None) -> Any:
-    """``h5py.File(path, mode)`` (or ``opener()``), waiting while another process holds the file's lock.
+# One open checkpoint at a time in this process: the ensembles' threads write to the same file.
+_H5_LOCK = threading.RLock()
+
+
+@contextmanager
+def _open_h5(path: str | Path, mode: str, opener: Callable[[], Any] | None = None) -> Iterator[Any]:
+    """``with h5py.File(path, mode)`` (or ``opener()``), waiting while another process holds the file's lock.
 
     HDF5 locks a file while it is open; a reader in another process (a user
     looking at the checkpoint with h5py) would otherwise crash a running
-    sampler with ``BlockingIOError`` at its next checkpoint.
+    sampler with ``BlockingIOError`` at its next checkpoint. Within this
+    process the file is open in one thread at a time (``_H5_LOCK``).
     """
     import h5py
 
-    for wait in (*_LOCK_WAIT_S, None):
-        try:
-            return opener() if opener is not None else h5py.File(path, mode)
-        except BlockingIOError:
-            if wait is None:
-                raise ParameterError(
-                    f"checkpoint file {str(path)!r} stays locked by another process (an open reader?); "
-                    f"close it and run the same command again to resume"
-                ) from None
-            time.sleep(wait)
-    raise AssertionError("unreachable")
+    with _H5_LOCK:
+        for wait in (*_LOCK_WAIT_S, None):
+            try:
+                f = opener() if opener is not None else h5py.File(path, mode)
+                break
+            except BlockingIOError:
+                if wait is None:
+                    raise ParameterError(
+                        f"checkpoint file {str(path)!r} stays locked by another process (an open reader?); "
+                        f"close it and run the same command again to resume"
+                    ) from None
+                time.sleep(wait)
+        with f:
+            yield f
 
 
 # A checkpoint's pending steps are written at least this often (s), and at every read of the file.
@@ -642,23 +654,7 @@ def _sample(
             boundary = (
                 it if (it % settings.chunk == 0 and it > recorded) else (it // settings.chunk + 1) * settings.chunk
             )
-            target = min(settings.max_steps, boundary)
-            for k, sampler in enumerate(samplers):
-                n = target - sampler.iteration
-                if n <= 0:
-                    continue
-                state = starts[k] if sampler.iteration == 0 else None
-                if state is None:
-                    state = sampler.get_last_sample()
-                try:
-                    for _ in sampler.sample(state, iterations=n, progress=progress, store=True):
-                        if stop.requested:
-                            break
-                finally:
-                    _flush([sampler])
-                starts[k] = None
-                if stop.requested:
-                    break
+            _advance(samplers, starts, min(settings.max_steps, boundary), progress, stop)
             if stop.requested:
                 interrupted = True
                 break
@@ -699,6 +695,51 @@ def _sample(
         history=history,
         resumed_at=resumed_at,
     )
+
+
+def _advance(
+    samplers: list[emcee.EnsembleSampler],
+    starts: list[NDArray[np.float64] | None],
+    target: int,
+    progress: bool,
+    stop: _Stop,
+) -> None:
+    """Every ensemble to step ``target`` (or to ``stop.requested``), the ensembles in parallel threads.
+
+    The ensembles are independent chains (each its own random state), so running them side by side gives
+    the chains of running them one after the other; the compiled likelihood releases the GIL, and each
+    thread's kernel calls stay in that thread (:func:`~bayespelvis._threads.one_kernel_thread`). One thread
+    per ensemble up to :func:`~bayespelvis._threads.kernel_threads`; with one, in this thread.
+    """
+    todo = [k for k, s in enumerate(samplers) if target - s.iteration > 0]
+    # the initial walkers, or the stored last state (read here: the checkpoint is read in one thread)
+    states = {k: starts[k] if samplers[k].iteration == 0 else samplers[k].get_last_sample() for k in todo}
+
+    def run(k: int, threaded: bool) -> None:
+        sampler = samplers[k]
+        bar = {"desc": f"ensemble {k}", "position": todo.index(k)} if threaded else None
+        try:
+            with one_kernel_thread() if threaded else nullcontext():
+                steps = sampler.sample(
+                    states[k], iterations=target - sampler.iteration, progress=progress, progress_kwargs=bar, store=True
+                )
+                for _ in steps:
+                    if stop.requested:
+                        break
+        finally:
+            _flush([sampler])
+        starts[k] = None
+
+    workers = min(len(todo), kernel_threads())
+    if workers <= 1:
+        for k in todo:
+            run(k, False)
+            if stop.requested:
+                return
+        return
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="bayespelvis-ensemble") as pool:
+        for job in [pool.submit(run, k, True) for k in todo]:
+            job.result()
 
 
 def _kept(

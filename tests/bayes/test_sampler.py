@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from bayespelvis._threads import KERNEL_THREADS_VARIABLE
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import Posterior, find_map
 from bayespelvis.bayes.sampler import SamplerSettings, ensure_checkpoint_free, sample_posterior
@@ -186,6 +187,7 @@ def test_too_few_walkers(posterior7, map7):
 _CHILD = """
 import logging, sys
 import numpy as np
+from bayespelvis._threads import KERNEL_THREADS_VARIABLE
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import Posterior, find_map
 from bayespelvis.bayes.sampler import SamplerSettings, ensure_checkpoint_free, sample_posterior
@@ -344,6 +346,7 @@ def test_an_interrupted_run_writes_its_pending_steps(tmp_path, posterior7, map7,
     """SIGINT in the middle of a round, no write due by time or count: the steps taken are on disk."""
     from bayespelvis.bayes import sampler as sampler_module
 
+    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "1")  # the ensembles one after the other
     monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
     monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 10**9)
     calls = {"n": 0}
@@ -366,3 +369,39 @@ def test_an_interrupted_run_writes_its_pending_steps(tmp_path, posterior7, map7,
     assert again.resumed_at == 0 and again.n_steps == 150
     whole = sample_posterior(posterior7, map7, FAST)
     assert_array_equal(again.draws, whole.draws)
+
+
+def test_ensembles_in_parallel_threads_make_the_chains_of_one_after_the_other(tmp_path, posterior7, map7, monkeypatch):
+    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "2")
+    parallel = sample_posterior(posterior7, map7, FAST, path=tmp_path / "two.h5")
+    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "1")
+    serial = sample_posterior(posterior7, map7, FAST, path=tmp_path / "one.h5")
+    assert_array_equal(parallel.draws, serial.draws)
+    assert_array_equal(parallel.log_prob, serial.log_prob)
+    for a, b in zip(_chains(tmp_path / "two.h5", 2), _chains(tmp_path / "one.h5", 2), strict=True):
+        assert_array_equal(a, b)
+
+
+def test_an_interrupt_stops_both_parallel_ensembles_and_the_run_resumes_to_the_same_chain(
+    tmp_path, posterior7, map7, monkeypatch
+):
+    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "2")
+    calls = {"n": 0}
+    log_prob = Posterior.log_prob
+
+    def interrupting(self, x):
+        calls["n"] += 1
+        if calls["n"] == 120:  # ~30 steps into both ensembles, in the first round
+            os.kill(os.getpid(), signal.SIGINT)
+        return log_prob(self, x)
+
+    monkeypatch.setattr(Posterior, "log_prob", interrupting)
+    path = tmp_path / "par.h5"
+    first = sample_posterior(posterior7, map7, FAST, path=path)
+    assert first.interrupted and 0 < first.n_steps < 50
+    on_disk = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).iteration for k in (0, 1)]
+    assert min(on_disk) == first.n_steps and max(on_disk) < 50
+    monkeypatch.setattr(Posterior, "log_prob", log_prob)
+    again = sample_posterior(posterior7, map7, FAST, path=path)
+    assert again.n_steps == 150
+    assert_array_equal(again.draws, sample_posterior(posterior7, map7, FAST).draws)
