@@ -42,8 +42,8 @@ __all__ = [
     "apply_blas_policy",
     "blas_policy",
     "blas_threads",
+    "kernel_thread_budget",
     "kernel_threads",
-    "one_kernel_thread",
 ]
 
 #: BLAS threads of the policy (small matrices: one).
@@ -62,8 +62,8 @@ _EXPORTED = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
 _POLICY_EXPORTS: dict[str, str] = {}
 # a forked child inherits the parent's exports as its environment: there they are the limits it was started with
 os.register_at_fork(after_in_child=_POLICY_EXPORTS.clear)
-# threads that already run in parallel with others (one_kernel_thread): their kernel calls stay in the thread
-_ONE_THREAD = threading.local()
+# threads that already run in parallel with others (kernel_thread_budget): their kernel calls' share of the threads
+_BUDGET = threading.local()
 
 
 def blas_policy(environ: Mapping[str, str] | None = None) -> int | None:
@@ -180,16 +180,17 @@ def kernel_threads(environ: Mapping[str, str] | None = None) -> int:
     int
         ``BAYESPELVIS_KERNEL_THREADS`` when set; else the smallest of the user's
         ``OMP_NUM_THREADS`` and ``NUMBA_NUM_THREADS`` (a value this policy exported
-        excepted); else the cores this process may run on. 1 in a thread inside
-        :func:`one_kernel_thread`.
+        excepted); else the cores this process may run on. In a thread inside
+        :func:`kernel_thread_budget`, that thread's budget.
 
     Raises
     ------
     ParameterError
         If one of those variables is not a positive integer.
     """
-    if environ is None and getattr(_ONE_THREAD, "on", False):
-        return 1
+    budget = getattr(_BUDGET, "threads", None) if environ is None else None
+    if budget is not None:
+        return int(budget)
     env = os.environ if environ is None else environ
     value = env.get(KERNEL_THREADS_VARIABLE, "").strip()
     if value:
@@ -208,15 +209,15 @@ def kernel_threads(environ: Mapping[str, str] | None = None) -> int:
 
 
 @contextmanager
-def one_kernel_thread() -> Iterator[None]:
-    """Within the block, this thread's kernel calls run in the thread itself (:func:`kernel_threads` is 1).
+def kernel_thread_budget(threads: int) -> Iterator[None]:
+    """Within the block, this thread's kernel calls split their work over at most ``threads`` threads.
 
-    For work that is already split over threads (the sampler's ensembles): a kernel call that split
-    its batch again would start more threads than cores.
+    For work that is already split over threads (the sampler's ensembles): each of ``w`` such threads
+    gets ``max(1, kernel_threads() // w)``, so that together they do not start more threads than cores.
     """
-    before = getattr(_ONE_THREAD, "on", False)
-    _ONE_THREAD.on = True
+    before = getattr(_BUDGET, "threads", None)
+    _BUDGET.threads = max(1, int(threads))
     try:
         yield
     finally:
-        _ONE_THREAD.on = before
+        _BUDGET.threads = before

@@ -61,7 +61,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -72,10 +72,11 @@ import emcee
 import numpy as np
 from numpy.typing import NDArray
 
-from bayespelvis._threads import kernel_threads, one_kernel_thread
+from bayespelvis._threads import kernel_thread_budget, kernel_threads
 from bayespelvis.bayes.diagnostics import Diagnostics, diagnose
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.errors import ParameterError
+from bayespelvis.frf._kernel import backend as kernel_backend
 
 __all__ = [
     "MOVES",
@@ -300,6 +301,18 @@ _LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all
 _H5_LOCK = threading.RLock()
 
 
+def _new_h5_lock() -> None:
+    global _H5_LOCK
+    _H5_LOCK = threading.RLock()
+
+
+os.register_at_fork(after_in_child=_new_h5_lock)  # a child forked while a thread held it
+
+
+class _CheckpointLocked(ParameterError):
+    """The checkpoint stays locked by another process."""
+
+
 @contextmanager
 def _open_h5(path: str | Path, mode: str, opener: Callable[[], Any] | None = None) -> Iterator[Any]:
     """``with h5py.File(path, mode)`` (or ``opener()``), waiting while another process holds the file's lock.
@@ -307,24 +320,27 @@ def _open_h5(path: str | Path, mode: str, opener: Callable[[], Any] | None = Non
     HDF5 locks a file while it is open; a reader in another process (a user
     looking at the checkpoint with h5py) would otherwise crash a running
     sampler with ``BlockingIOError`` at its next checkpoint. Within this
-    process the file is open in one thread at a time (``_H5_LOCK``).
+    process the file is open in one thread at a time (``_H5_LOCK``, released
+    while waiting).
     """
     import h5py
 
-    with _H5_LOCK:
-        for wait in (*_LOCK_WAIT_S, None):
+    for wait_s in (*_LOCK_WAIT_S, None):
+        with _H5_LOCK:
             try:
                 f = opener() if opener is not None else h5py.File(path, mode)
-                break
             except BlockingIOError:
-                if wait is None:
-                    raise ParameterError(
-                        f"checkpoint file {str(path)!r} stays locked by another process (an open reader?); "
-                        f"close it and run the same command again to resume"
-                    ) from None
-                time.sleep(wait)
-        with f:
-            yield f
+                f = None
+            if f is not None:
+                with f:
+                    yield f
+                return
+        if wait_s is None:
+            raise _CheckpointLocked(
+                f"checkpoint file {str(path)!r} stays locked by another process (an open reader?); "
+                f"close it and run the same command again to resume"
+            )
+        time.sleep(wait_s)
 
 
 # A checkpoint's pending steps are written at least this often (s), and at every read of the file.
@@ -338,10 +354,11 @@ class _PatientHDFBackend(emcee.backends.HDFBackend):
     emcee's backend opens the file three times per step (its shape, its blobs flag, the row): ~2 ms a
     step, as much as the 64 walkers' likelihoods on the compiled kernel. Here a step is kept in memory
     and the pending steps are written in one open when ``_FLUSH_S`` seconds or ``_FLUSH_STEPS`` steps
-    have passed, and before any read of the file (every read goes through :meth:`open`), so a reader
-    always sees every step taken. A run stopped by SIGINT/SIGTERM writes them before it returns
-    (:func:`_sample`); one killed outright loses at most the last second of steps and resumes from the
-    last written one, its random state stored with it, so the continued chain is the same.
+    have passed, and before any read through the backend (every read goes through :meth:`open`), so it
+    always sees every step taken (another process sees them at most a second late). A run stopped by
+    SIGINT/SIGTERM or an exception writes them before it returns (:func:`_advance`); one killed outright
+    loses at most the last second of steps and resumes from the last written one, its random state
+    stored with it, so the continued chain is the same.
     """
 
     def __init__(self, filename: str, name: str) -> None:
@@ -707,38 +724,50 @@ def _advance(
     """Every ensemble to step ``target`` (or to ``stop.requested``), the ensembles in parallel threads.
 
     The ensembles are independent chains (each its own random state), so running them side by side gives
-    the chains of running them one after the other; the compiled likelihood releases the GIL, and each
-    thread's kernel calls stay in that thread (:func:`~bayespelvis._threads.one_kernel_thread`). One thread
-    per ensemble up to :func:`~bayespelvis._threads.kernel_threads`; with one, in this thread.
+    the chains of running them one after the other. On the compiled kernel (which releases the GIL) one
+    thread per ensemble up to :func:`~bayespelvis._threads.kernel_threads`, each with its share of those
+    threads for its kernel calls (:func:`~bayespelvis._threads.kernel_thread_budget`); else in this thread.
+    An exception in one ensemble stops the others at their next step and is raised here.
     """
     todo = [k for k, s in enumerate(samplers) if target - s.iteration > 0]
     # the initial walkers, or the stored last state (read here: the checkpoint is read in one thread)
     states = {k: starts[k] if samplers[k].iteration == 0 else samplers[k].get_last_sample() for k in todo}
+    threads = kernel_threads() if kernel_backend() == "numba" else 1
+    workers = min(len(todo), threads)
+    failed = threading.Event()
 
-    def run(k: int, threaded: bool) -> None:
+    def run(k: int) -> None:
+        if stop.requested or failed.is_set():
+            return
         sampler = samplers[k]
-        bar = {"desc": f"ensemble {k}", "position": todo.index(k)} if threaded else None
+        bar = {"desc": f"ensemble {k}", "position": todo.index(k)} if workers > 1 else None
         try:
-            with one_kernel_thread() if threaded else nullcontext():
+            with kernel_thread_budget(max(1, threads // workers)) if workers > 1 else nullcontext():
                 steps = sampler.sample(
                     states[k], iterations=target - sampler.iteration, progress=progress, progress_kwargs=bar, store=True
                 )
                 for _ in steps:
-                    if stop.requested:
+                    if stop.requested or failed.is_set():
                         break
-        finally:
+        except _CheckpointLocked:  # writing the pending steps would wait for the file again
+            failed.set()
+            raise
+        except BaseException:
+            failed.set()
             _flush([sampler])
+            raise
+        _flush([sampler])
         starts[k] = None
 
-    workers = min(len(todo), kernel_threads())
     if workers <= 1:
         for k in todo:
-            run(k, False)
-            if stop.requested:
-                return
+            run(k)
         return
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="bayespelvis-ensemble") as pool:
-        for job in [pool.submit(run, k, True) for k in todo]:
+        jobs = [pool.submit(run, k) for k in todo]
+        while not all(j.done() for j in jobs):  # polled: a signal can reach the main thread while it waits
+            wait(jobs, timeout=0.25, return_when=FIRST_EXCEPTION)
+        for job in jobs:
             job.result()
 
 

@@ -84,10 +84,15 @@ def backend() -> str:
 
 
 def _executor(threads: int) -> ThreadPoolExecutor:
-    """The thread pool of this process (a forked child makes its own)."""
+    """A thread pool of this process with at least ``threads`` workers (a forked child makes its own).
+
+    The pool only grows (a call asks for its share of the threads, :func:`~bayespelvis._threads.kernel_threads`,
+    and splits its work into that many jobs), so threads that call the kernel side by side with equal shares
+    never replace the pool another one is submitting to.
+    """
     global _pool
     pid = os.getpid()
-    if _pool is None or _pool[0] != pid or _pool[1] != threads:
+    if _pool is None or _pool[0] != pid or _pool[1] < threads:
         if _pool is not None and _pool[0] == pid:
             _pool[2].shutdown(wait=False)
         _pool = (pid, threads, ThreadPoolExecutor(max_workers=threads, thread_name_prefix="bayespelvis-kernel"))

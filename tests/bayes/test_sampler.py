@@ -371,11 +371,37 @@ def test_an_interrupted_run_writes_its_pending_steps(tmp_path, posterior7, map7,
     assert_array_equal(again.draws, whole.draws)
 
 
-def test_ensembles_in_parallel_threads_make_the_chains_of_one_after_the_other(tmp_path, posterior7, map7, monkeypatch):
-    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "2")
+def _recording_log_prob(monkeypatch):
+    """Posterior.log_prob patched to record the calling thread's name and kernel thread count."""
+    import threading
+
+    from bayespelvis._threads import kernel_threads
+
+    seen = []
+    log_prob = Posterior.log_prob
+
+    def recording(self, x):
+        seen.append((threading.current_thread().name, kernel_threads()))
+        return log_prob(self, x)
+
+    monkeypatch.setattr(Posterior, "log_prob", recording)
+    return seen
+
+
+@pytest.mark.parametrize(("threads", "budget"), [("2", 1), ("4", 2)])
+def test_ensembles_in_parallel_threads_make_the_chains_of_one_after_the_other(
+    tmp_path, posterior7, map7, monkeypatch, threads, budget
+):
+    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, threads)
+    seen = _recording_log_prob(monkeypatch)
     parallel = sample_posterior(posterior7, map7, FAST, path=tmp_path / "two.h5")
+    in_threads = {name for name, _ in seen if name.startswith("bayespelvis-ensemble")}
+    assert len(in_threads) == 2  # each ensemble in a thread of its own
+    assert {n for name, n in seen if name in in_threads} == {budget}  # with its share of the kernel's threads
     monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "1")
+    seen.clear()
     serial = sample_posterior(posterior7, map7, FAST, path=tmp_path / "one.h5")
+    assert {name for name, _ in seen} == {"MainThread"}
     assert_array_equal(parallel.draws, serial.draws)
     assert_array_equal(parallel.log_prob, serial.log_prob)
     for a, b in zip(_chains(tmp_path / "two.h5", 2), _chains(tmp_path / "one.h5", 2), strict=True):
@@ -405,3 +431,47 @@ def test_an_interrupt_stops_both_parallel_ensembles_and_the_run_resumes_to_the_s
     again = sample_posterior(posterior7, map7, FAST, path=path)
     assert again.n_steps == 150
     assert_array_equal(again.draws, sample_posterior(posterior7, map7, FAST).draws)
+
+
+def test_an_exception_in_one_parallel_ensemble_stops_the_other_and_their_steps_are_written(
+    tmp_path, posterior7, map7, monkeypatch
+):
+    from bayespelvis.bayes import sampler as sampler_module
+
+    monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "2")
+    monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
+    monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 10**9)
+    calls = {"n": 0}
+    log_prob = Posterior.log_prob
+
+    def failing(self, x):
+        calls["n"] += 1
+        if calls["n"] == 40:  # ~10 steps into both ensembles
+            raise RuntimeError("a likelihood failed")
+        return log_prob(self, x)
+
+    monkeypatch.setattr(Posterior, "log_prob", failing)
+    path = tmp_path / "fail.h5"
+    with pytest.raises(RuntimeError, match="a likelihood failed"):
+        sample_posterior(posterior7, map7, FAST, path=path)
+    assert calls["n"] < 60  # the other ensemble stopped at its next step, not at the round's 50
+    on_disk = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).iteration for k in (0, 1)]
+    assert min(on_disk) > 5 and max(on_disk) < 20  # no write was due: the exit wrote each one's steps
+
+
+@pytest.mark.parametrize(("flush_s", "opens"), [(1e9, 2), (0.0, 100)])
+def test_the_checkpoint_is_written_when_its_time_is_due(tmp_path, monkeypatch, flush_s, opens):
+    from bayespelvis.bayes import sampler as sampler_module
+
+    counted = []
+    real_open = sampler_module._open_h5
+    monkeypatch.setattr(sampler_module, "_open_h5", lambda *a, **k: counted.append(a[1]) or real_open(*a, **k))
+    monkeypatch.setattr(sampler_module, "_FLUSH_S", flush_s)
+    monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 50)
+    backend = sampler_module._backend(tmp_path / "timed.h5", 0)
+    backend.reset(6, 3)
+    backend.grow(100, None)
+    counted.clear()
+    for i in range(100):
+        backend.save_step(emcee.State(np.full((6, 3), float(i)), log_prob=np.zeros(6), random_state=(i,)), np.ones(6))
+    assert len(counted) == opens
