@@ -132,22 +132,8 @@ def posterior_start(
     if fixed and set(fixed) & set(names):
         raise ParameterError(f"fixed names free parameters: {sorted(set(fixed) & set(names))}")
     if start is None:
-        from bayespelvis.update.search import fit
-
-        upd = fit(
-            model,
-            data.thinned(_START_LINES),
-            names,
-            n_starts=_START_SEARCHES,
-            rng=np.random.default_rng(seed),
-            fixed=held,
-            weights=(1.0, EQ6_IMAG_WEIGHT) if noise == "eq6" else (1.0, 1.0),
-        )
-        base = upd.theta.copy()
-        info.setdefault(
-            "start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)"
-        )
-        candidates = [o.theta for o in upd.optima[:_START_OPTIMA]] or [base]
+        candidates = _start_candidates(model, data, names, held, noise, seed, info)
+        base = candidates[0].copy()
     else:
         base = model.parameters.check(start).copy()
         info.setdefault("start", "given")
@@ -159,6 +145,45 @@ def posterior_start(
     if start is not None:
         return post, find_map(post, base[free])
     return post, _best_map(post, [c[free] for c in candidates], info)
+
+
+def _start_candidates(
+    model: PelvisModel,
+    data: FRFData,
+    names: tuple[str, ...],
+    held: NDArray[np.float64],
+    noise: str,
+    seed: int | None,
+    info: dict[str, Any],
+) -> list[NDArray[np.float64]]:
+    """Full vectors the MAP searches start from: the best updating optima (best first).
+
+    The global search weighs the data as the likelihood does; when the model file's Eq. 6 weights
+    differ (the paper's files: the imaginary parts 10 x), the equation-error start and its refinements
+    under those weights add their optima. On lightly damped data the two weightings end in different
+    basins: case 1 of the coverage study (0.01 % damping), 16 starts under (1, 1) all ended 2658 nats
+    of log posterior below the truth's basin, which the (1, 10) search reached from its first start.
+    """
+    from bayespelvis.errors import BayespelvisError
+    from bayespelvis.update.search import fit
+
+    lines = data.thinned(_START_LINES)
+    weights = (1.0, EQ6_IMAG_WEIGHT) if noise == "eq6" else (1.0, 1.0)
+    upd = fit(
+        model, lines, names, n_starts=_START_SEARCHES, rng=np.random.default_rng(seed), fixed=held, weights=weights
+    )
+    info.setdefault("start", f"updating optimum (global search, cost {upd.cost:.4g}, {upd.n_local_fits} local fits)")
+    candidates = [o.theta for o in upd.optima[:_START_OPTIMA]] or [upd.theta]
+    file_weights = tuple(float(v) for v in model.spec.cost_weights)
+    if file_weights != weights:
+        try:
+            other = fit(model, lines, names, n_starts=0, fixed=held, weights=file_weights)
+        except BayespelvisError as exc:  # the first search stands
+            info["start_file_weights_failed"] = first_line(exc)
+        else:
+            candidates += [o.theta for o in other.optima[:_START_OPTIMA]] or [other.theta]
+            info["start"] += f"; and under the model file's weights {file_weights} ({other.n_local_fits} local fits)"
+    return candidates
 
 
 def _best_map(post: Posterior, starts: Sequence[NDArray[np.float64]], info: dict[str, Any]) -> MapResult:

@@ -52,3 +52,29 @@ def test_report_draws_the_prior_predictive_bands(runs, tmp_path):
     index = write_report(load_run(b.path), tmp_path / "report", prior_check=b.prior_check)
     assert (tmp_path / "report" / "prior_predictive.png").stat().st_size > 0
     assert "prior_predictive.png" in index.read_text()
+
+
+def test_the_start_reaches_the_truths_basin_on_lightly_damped_data(model):
+    """Case 1 of the coverage study (0.01 % damping): the likelihood-weighted search alone ended 2658 nats low.
+
+    The model file's Eq. 6 weights (1, 10) add the optima of their equation-error start; the posterior decides.
+    """
+    import numpy as np
+
+    from bayespelvis.bayes.posterior import find_map
+    from bayespelvis.bayes.workflow import posterior_start
+    from bayespelvis.frf.data import simulate
+    from bayespelvis.model.cases import get_case
+    from bayespelvis.model.specimens import draw_specimen
+
+    rng = np.random.default_rng(1001)  # coverage_study's case 1
+    truth = get_case(1).theta(model, draw_specimen(model, rng))
+    data = simulate(model, truth, "updating", noise=True, rng=rng)
+    names = model.free_parameters("B")
+    info = {}
+    post, found = posterior_start(model, data, names, seed=1001, info=info)
+    at_truth = find_map(post, truth[model.parameters.indices(names)])
+    assert "model file's weights (1.0, 10.0)" in info["start"]
+    assert found.log_prob > at_truth.log_prob - 1.0  # nats
+    z = (found.x - at_truth.x) / np.sqrt(np.diag(at_truth.covariance))
+    assert np.max(np.abs(z)) < 1.0  # the same mode, within a Laplace SD
