@@ -36,10 +36,10 @@ SIGINT/SIGTERM stop the run between two steps and write every step taken, so
 the file is always consistent; a run killed outright loses at most its last
 second of steps. An interruption before every ensemble has a step leaves no
 result to summarise: the run raises ``KeyboardInterrupt`` (the CLI exits 130)
-and the same command resumes it. The checkpoint records a fingerprint of the posterior's data (the
-FRFs and lines, the noise model and ``g``, the held values, the prior): a run
-on other data (another file, other ``--band``/``--stride`` lines) refuses to
-continue it.
+and the same command resumes it. The checkpoint records a fingerprint of the
+posterior's data (the FRFs and lines, the noise model and ``g``, the held
+values, the prior): a run on other data (another file, other
+``--band``/``--stride`` lines) refuses to continue it.
 
 A checkpoint belongs to one run at a time: the run holds an exclusive lock
 (``flock``) on a sidecar file ``<checkpoint>.lock`` from its first look at the
@@ -420,11 +420,10 @@ def _backend(path: Path | None, k: int) -> emcee.backends.Backend:
     return _PatientHDFBackend(str(path), name=f"ensemble_{k}")
 
 
-def _flush(samplers: list[emcee.EnsembleSampler]) -> None:
-    """Write the checkpoint's pending steps of every ensemble (nothing for in-memory runs)."""
-    for s in samplers:
-        if isinstance(s.backend, _PatientHDFBackend):
-            s.backend.flush()
+def _flush(sampler: emcee.EnsembleSampler) -> None:
+    """Write the checkpoint's pending steps of an ensemble (nothing for an in-memory run)."""
+    if isinstance(sampler.backend, _PatientHDFBackend):
+        sampler.backend.flush()
 
 
 def _lock_path(path: Path) -> Path:
@@ -754,9 +753,9 @@ def _advance(
             raise
         except BaseException:
             failed.set()
-            _flush([sampler])
+            _flush(sampler)
             raise
-        _flush([sampler])
+        _flush(sampler)
         starts[k] = None
 
     if workers <= 1:

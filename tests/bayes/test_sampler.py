@@ -311,13 +311,43 @@ def test_resume_on_other_data_is_refused(tmp_path, model, posterior7, map7, case
     assert again.resumed_at == 10
 
 
+def _hook_log_prob(monkeypatch, hook):
+    """``Posterior.log_prob`` patched to call ``hook(n)`` before its n-th call; the call count and the original."""
+    calls = {"n": 0}
+    log_prob = Posterior.log_prob
+
+    def hooked(self, x):
+        calls["n"] += 1
+        hook(calls["n"])
+        return log_prob(self, x)
+
+    monkeypatch.setattr(Posterior, "log_prob", hooked)
+    return calls, log_prob
+
+
+def _sigint_at(n_call):
+    """A hook sending SIGINT to this process at the ``n_call``-th log-posterior call."""
+    return lambda n: os.kill(os.getpid(), signal.SIGINT) if n == n_call else None
+
+
+def _count_opens(monkeypatch, sampler_module):
+    """The modes of every opening of a checkpoint file from now on (a list that fills)."""
+    opens = []
+    real_open = sampler_module._open_h5
+    monkeypatch.setattr(sampler_module, "_open_h5", lambda *a, **k: opens.append(a[1]) or real_open(*a, **k))
+    return opens
+
+
+def _iterations_on_disk(path):
+    """Steps of each ensemble that another reader sees in the file."""
+    return [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).iteration for k in (0, 1)]
+
+
 def test_the_checkpoint_writes_its_steps_in_batches_and_every_read_sees_them(tmp_path, monkeypatch):
     """emcee's backend opened the file three times a step (~2 ms, as much as 64 compiled likelihoods)."""
     from bayespelvis.bayes import sampler as sampler_module
 
-    opens = []
-    real_open = sampler_module._open_h5
-    monkeypatch.setattr(sampler_module, "_open_h5", lambda *a, **k: opens.append(a[1]) or real_open(*a, **k))
+    opens = _count_opens(monkeypatch, sampler_module)
     monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
     monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 40)
     path = tmp_path / "batched.h5"
@@ -349,21 +379,12 @@ def test_an_interrupted_run_writes_its_pending_steps(tmp_path, posterior7, map7,
     monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "1")  # the ensembles one after the other
     monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
     monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 10**9)
-    calls = {"n": 0}
-    log_prob = Posterior.log_prob
-
-    def interrupting(self, x):
-        calls["n"] += 1
-        if calls["n"] == 60:  # ~30 steps into the first ensemble (two half-ensemble moves a step)
-            os.kill(os.getpid(), signal.SIGINT)
-        return log_prob(self, x)
-
-    monkeypatch.setattr(Posterior, "log_prob", interrupting)
+    _, log_prob = _hook_log_prob(monkeypatch, _sigint_at(60))  # ~30 steps in (two half-ensemble moves a step)
     path = tmp_path / "int.h5"
     with pytest.raises(KeyboardInterrupt):  # the second ensemble has no step: no result (the CLI exits 130)
         sample_posterior(posterior7, map7, FAST, path=path)
-    on_disk = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True) for k in (0, 1)]
-    assert 20 < on_disk[0].iteration < 50 and on_disk[1].iteration == 0  # no write was due: the stop wrote them
+    on_disk = _iterations_on_disk(path)
+    assert 20 < on_disk[0] < 50 and on_disk[1] == 0  # no write was due: the stop wrote them
     monkeypatch.setattr(Posterior, "log_prob", log_prob)
     again = sample_posterior(posterior7, map7, FAST, path=path)
     assert again.resumed_at == 0 and again.n_steps == 150
@@ -378,13 +399,7 @@ def _recording_log_prob(monkeypatch):
     from bayespelvis._threads import kernel_threads
 
     seen = []
-    log_prob = Posterior.log_prob
-
-    def recording(self, x):
-        seen.append((threading.current_thread().name, kernel_threads()))
-        return log_prob(self, x)
-
-    monkeypatch.setattr(Posterior, "log_prob", recording)
+    _hook_log_prob(monkeypatch, lambda n: seen.append((threading.current_thread().name, kernel_threads())))
     return seen
 
 
@@ -412,20 +427,11 @@ def test_an_interrupt_stops_both_parallel_ensembles_and_the_run_resumes_to_the_s
     tmp_path, posterior7, map7, monkeypatch
 ):
     monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "2")
-    calls = {"n": 0}
-    log_prob = Posterior.log_prob
-
-    def interrupting(self, x):
-        calls["n"] += 1
-        if calls["n"] == 120:  # ~30 steps into both ensembles, in the first round
-            os.kill(os.getpid(), signal.SIGINT)
-        return log_prob(self, x)
-
-    monkeypatch.setattr(Posterior, "log_prob", interrupting)
+    _, log_prob = _hook_log_prob(monkeypatch, _sigint_at(120))  # ~30 steps into both ensembles, in the first round
     path = tmp_path / "par.h5"
     first = sample_posterior(posterior7, map7, FAST, path=path)
     assert first.interrupted and 0 < first.n_steps < 50
-    on_disk = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).iteration for k in (0, 1)]
+    on_disk = _iterations_on_disk(path)
     assert min(on_disk) == first.n_steps and max(on_disk) < 50
     monkeypatch.setattr(Posterior, "log_prob", log_prob)
     again = sample_posterior(posterior7, map7, FAST, path=path)
@@ -441,21 +447,17 @@ def test_an_exception_in_one_parallel_ensemble_stops_the_other_and_their_steps_a
     monkeypatch.setenv(KERNEL_THREADS_VARIABLE, "2")
     monkeypatch.setattr(sampler_module, "_FLUSH_S", 1e9)
     monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 10**9)
-    calls = {"n": 0}
-    log_prob = Posterior.log_prob
 
-    def failing(self, x):
-        calls["n"] += 1
-        if calls["n"] == 40:  # ~10 steps into both ensembles
+    def failing(n):
+        if n == 40:  # ~10 steps into both ensembles
             raise RuntimeError("a likelihood failed")
-        return log_prob(self, x)
 
-    monkeypatch.setattr(Posterior, "log_prob", failing)
+    calls, _ = _hook_log_prob(monkeypatch, failing)
     path = tmp_path / "fail.h5"
     with pytest.raises(RuntimeError, match="a likelihood failed"):
         sample_posterior(posterior7, map7, FAST, path=path)
     assert calls["n"] < 60  # the other ensemble stopped at its next step, not at the round's 50
-    on_disk = [emcee.backends.HDFBackend(str(path), name=f"ensemble_{k}", read_only=True).iteration for k in (0, 1)]
+    on_disk = _iterations_on_disk(path)
     assert min(on_disk) > 5 and max(on_disk) < 20  # no write was due: the exit wrote each one's steps
 
 
@@ -463,9 +465,7 @@ def test_an_exception_in_one_parallel_ensemble_stops_the_other_and_their_steps_a
 def test_the_checkpoint_is_written_when_its_time_is_due(tmp_path, monkeypatch, flush_s, opens):
     from bayespelvis.bayes import sampler as sampler_module
 
-    counted = []
-    real_open = sampler_module._open_h5
-    monkeypatch.setattr(sampler_module, "_open_h5", lambda *a, **k: counted.append(a[1]) or real_open(*a, **k))
+    counted = _count_opens(monkeypatch, sampler_module)
     monkeypatch.setattr(sampler_module, "_FLUSH_S", flush_s)
     monkeypatch.setattr(sampler_module, "_FLUSH_STEPS", 50)
     backend = sampler_module._backend(tmp_path / "timed.h5", 0)
