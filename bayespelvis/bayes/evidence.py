@@ -12,7 +12,13 @@ Three estimators, from cheap to reference:
 * :func:`nested_log_evidence` -- dynesty's nested sampling with the model
   file's prior as prior transform: the reference, affordable when the
   posterior is not too much narrower than the prior (at high noise). It is
-  used to validate the other two (``analysis/bayes_evidence.py``).
+  used to validate the other two (``analysis/bayes_evidence.py``);
+* :func:`nested_log_evidence_box` -- nested sampling over the prior
+  restricted to a box of ``+-half_width`` Laplace SDs about the MAP (within
+  the support), the box's prior mass added back: nothing assumed Gaussian
+  inside the box, and affordable however narrow the posterior is against the
+  prior; the posterior mass near the box's faces says whether the box held
+  the posterior (else it is widened).
 """
 
 from __future__ import annotations
@@ -26,7 +32,13 @@ from scipy import special, stats
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.errors import ParameterError
 
-__all__ = ["Evidence", "importance_log_evidence", "laplace_log_evidence", "nested_log_evidence"]
+__all__ = [
+    "Evidence",
+    "importance_log_evidence",
+    "laplace_log_evidence",
+    "nested_log_evidence",
+    "nested_log_evidence_box",
+]
 
 
 @dataclass(frozen=True)
@@ -44,6 +56,12 @@ class Evidence:
         Relative ESS of the weights (importance sampling), information H in
         nats (nested sampling), number of parameters at a bound (Laplace).
     n_evaluations : int
+    edge_mass : float
+        :func:`nested_log_evidence_box`: the posterior mass within one Laplace
+        SD of the box's faces inside the support (NaN for the others).
+    half_width : float
+        :func:`nested_log_evidence_box`: the box's half-width, Laplace SDs (NaN
+        for the others).
     """
 
     log_z: float
@@ -51,6 +69,8 @@ class Evidence:
     method: str
     diagnostic: float
     n_evaluations: int
+    edge_mass: float = float("nan")
+    half_width: float = float("nan")
 
 
 def _at(theta: NDArray[np.float64], bound: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -144,3 +164,107 @@ def nested_log_evidence(
     return Evidence(
         float(res.logz[-1]), float(res.logzerr[-1]), "nested", float(res.information[-1]), int(np.sum(res.ncall))
     )
+
+
+#: Posterior mass within one Laplace SD of the box's faces above which :func:`nested_log_evidence_box` widens it
+#: (the mass outside, the error of ``log Z`` in nats, is smaller; against 0.05-0.5 nats of statistical error).
+EDGE_MASS_LIMIT = 0.01
+
+
+def nested_log_evidence_box(
+    posterior: Posterior,
+    map_result: MapResult,
+    rng: np.random.Generator,
+    half_width: float = 8.0,
+    nlive: int = 100,
+    dlogz: float = 0.5,
+    widenings: int = 1,
+    maxcall: int = 2_000_000,
+) -> Evidence:
+    """Nested sampling (dynesty) of the prior restricted to a box about the MAP, the box's prior mass added back.
+
+    The box is ``theta_MAP +- w sd`` per parameter (``sd`` the Laplace SD), cut to the prior's support. With
+    ``P`` its prior mass (the product over the parameters of the prior's distribution function's rise across
+    it), ``Z = P Z_box``, and nested sampling with the prior restricted to the box (its quantile function over
+    ``[F(a), F(b)]``) gives ``Z_box``. The integrand is the exact likelihood: unlike the Laplace and importance
+    estimates nothing is assumed Gaussian inside the box, and a bound of the prior is a face of the box. The
+    likelihood mass outside the box is the error: when the nested samples put more than ``EDGE_MASS_LIMIT`` of
+    the posterior within one SD of a face that is not a bound of the prior, the box is doubled (at most
+    ``widenings`` times) and the run made again.
+
+    Parameters
+    ----------
+    posterior : Posterior
+    map_result : MapResult
+        The MAP and its Laplace covariance (scaled coordinates).
+    rng : numpy.random.Generator
+    half_width : float
+        Half-width ``w`` of the box, Laplace SDs.
+    nlive : int
+        Live points (multi-ellipsoid bounds, random slices within them). The statistical error of ``log Z`` is
+        about ``sqrt(H / nlive)``: 0.55 nats for 20 parameters (H ~ 30) and 100 live points.
+    dlogz : float
+        dynesty's stopping criterion on the evidence left, nats.
+    widenings : int
+        Doublings of the box allowed.
+    maxcall : int
+        Budget of likelihood evaluations of each run.
+
+    Returns
+    -------
+    Evidence
+        ``method="nested (box)"``; ``diagnostic`` the information H (nats) of the last run, ``edge_mass`` and
+        ``half_width`` its own, ``n_evaluations`` those of every run.
+    """
+    import dynesty
+
+    if not (np.isfinite(half_width) and half_width > 1.0):
+        raise ParameterError(f"half_width must be a number > 1 (Laplace SDs), got {half_width}")
+    if not (isinstance(widenings, int) and widenings >= 0):
+        raise ParameterError(f"widenings must be an integer >= 0, got {widenings!r}")
+    assert posterior.prior is not None
+    prior, lik = posterior.prior, posterior.likelihood
+    centre, sd = map_result.theta, map_result.sd * posterior.scale
+    calls = 0
+    for attempt in range(widenings + 1):
+        w = half_width * 2.0**attempt
+        lo, hi = np.maximum(centre - w * sd, prior.lower), np.minimum(centre + w * sd, prior.upper)
+        c_lo, c_hi = prior.cdf(lo), prior.cdf(hi)
+        if not np.all(c_hi > c_lo):
+            raise ParameterError("the box about the MAP holds no prior mass: the MAP lies outside the prior")
+
+        def transform(u: NDArray[np.float64], c_lo: NDArray[np.float64] = c_lo, c_hi: NDArray[np.float64] = c_hi):
+            return prior.ppf(c_lo + (c_hi - c_lo) * u)
+
+        def loglike(theta: NDArray[np.float64]) -> float:
+            return float(lik(theta))
+
+        sampler = dynesty.NestedSampler(
+            loglike, transform, posterior.ndim, nlive=nlive, bound="multi", sample="rslice", rstate=rng
+        )
+        sampler.run_nested(dlogz=dlogz, maxcall=maxcall, print_progress=False)
+        res = sampler.results
+        calls += int(np.sum(res.ncall))
+        edge = _edge_mass(res, lo, hi, sd, prior.lower, prior.upper)
+        if edge <= EDGE_MASS_LIMIT:
+            break
+    log_z = float(res.logz[-1] + np.sum(np.log(c_hi - c_lo)))
+    return Evidence(
+        log_z, float(res.logzerr[-1]), "nested (box)", float(res.information[-1]), calls, edge_mass=edge, half_width=w
+    )
+
+
+def _edge_mass(
+    res: object,
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    sd: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+) -> float:
+    """Posterior mass of dynesty's samples within one ``sd`` of a face of the box ``[lo, hi]`` that is not a bound
+    of the support ``[lower, upper]``."""
+    samples = np.asarray(res.samples)  # type: ignore[attr-defined]
+    weights = np.exp(np.asarray(res.logwt) - res.logz[-1])  # type: ignore[attr-defined]
+    near = ((samples - lo < sd) & (lo > lower)) | ((hi - samples < sd) & (hi < upper))
+    return float(np.sum(weights[np.any(near, axis=1)]) / np.sum(weights))

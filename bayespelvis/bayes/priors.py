@@ -125,6 +125,32 @@ class IndependentPrior:
                 out[..., k] = a + b * _SQRT2 * special.erfinv(2 * (lo + (hi - lo) * x) - 1)
         return out
 
+    def cdf(self, theta: ArrayLike) -> NDArray[np.float64]:
+        """Distribution function per parameter, the inverse of :meth:`ppf` (0 below the support, 1 above it).
+
+        Parameters
+        ----------
+        theta : (..., n) array_like, SI units
+        """
+        t = self._check(theta)
+        out = np.empty_like(t)
+        kinds = np.array(self.kinds)
+        for kind in ("uniform", "lognormal", "normal"):
+            k = kinds == kind
+            if not np.any(k):
+                continue
+            a, b, x = self.a[k], self.b[k], np.clip(t[..., k], self.lower[k], self.upper[k])
+            if kind == "uniform":
+                out[..., k] = (x - a) / (b - a)
+            elif kind == "lognormal":
+                with np.errstate(divide="ignore"):
+                    out[..., k] = _normal_cdf((np.log(x) - a) / b)
+            else:
+                lo = _normal_cdf((self.lower[k] - a) / b)
+                hi = _normal_cdf((self.upper[k] - a) / b)
+                out[..., k] = (_normal_cdf((x - a) / b) - lo) / (hi - lo)
+        return np.asarray(np.clip(out, 0.0, 1.0))
+
     def contains(self, theta: ArrayLike) -> NDArray[np.bool_]:
         """Whether points lie inside the support."""
         return np.asarray(np.isfinite(self.log_pdf(theta)))

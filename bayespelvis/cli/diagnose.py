@@ -77,6 +77,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap and of the search (default 0)")
     p.add_argument("--no-identify", action="store_true", help="skip the identified-modes comparison (faster)")
+    p.add_argument(
+        "--nested",
+        action="store_true",
+        help="weigh the final two refits and the baseline by nested sampling too, and decide by it (slower: about"
+        " 3 minutes a model at 600 lines)",
+    )
     shown = p.add_mutually_exclusive_group()
     shown.add_argument(
         "--progress",
@@ -199,7 +205,11 @@ def run(args: argparse.Namespace) -> int:
     raw = read_uff(args.data)
     data = check_recording(model, raw, str(args.data))
     settings = DiagnoseSettings(
-        max_lines=args.max_lines, n_boot=args.bootstrap, seed=args.seed, identify=not args.no_identify
+        max_lines=args.max_lines,
+        n_boot=args.bootstrap,
+        seed=args.seed,
+        identify=not args.no_identify,
+        nested=args.nested,
     )
     # as the workflow says: the fit, the rounds (two messages each), the final map, identification, the report
     steps = 1 + 2 * settings.max_rounds + 1 + settings.identify + (args.out is not None)

@@ -33,7 +33,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from bayespelvis.bayes.evidence import Evidence, importance_log_evidence, laplace_log_evidence
+from bayespelvis.bayes.evidence import (
+    EDGE_MASS_LIMIT,
+    Evidence,
+    importance_log_evidence,
+    laplace_log_evidence,
+    nested_log_evidence_box,
+)
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import MapResult, Posterior, find_map
 from bayespelvis.diagnose.baseline import Baseline
@@ -49,10 +55,12 @@ __all__ = [
     "Refit",
     "importance_check",
     "map_fit",
+    "nested_check",
     "refit_candidate",
     "refit_family",
     "searched_start",
     "with_importance",
+    "with_nested",
 ]
 
 #: Added law or output-law parameters up to which a refit also starts from the extended model's global search
@@ -107,7 +115,12 @@ class Refit:
         ``log B`` by importance sampling (NaN: not checked).
     importance_reliable : bool
         Both importance-sampling evidences had a relative ESS of at least ``MIN_RELATIVE_ESS``: the decision
-        takes ``log_bayes_factor_importance``.
+        takes ``log_bayes_factor_importance`` (unless nested sampling was run).
+    nested : Evidence or None
+        Nested sampling in a box about the MAP (:func:`with_nested`; None: not run).
+    log_bayes_factor_nested : float
+        ``log B`` by nested sampling, the baseline's evidence by nested sampling too (NaN: not run, or either
+        box held too little of its posterior): the decision takes it when it is there.
     """
 
     candidate: SubCandidate
@@ -125,10 +138,15 @@ class Refit:
     importance: Evidence | None = None
     log_bayes_factor_importance: float = float("nan")
     importance_reliable: bool = False
+    nested: Evidence | None = None
+    log_bayes_factor_nested: float = float("nan")
 
     @property
     def log_bayes_factor_decision(self) -> float:
-        """The Bayes factor the decision takes: importance sampling where it was checked reliable, else Laplace."""
+        """The Bayes factor the decision takes: nested sampling where it ran, importance sampling where it was
+        checked reliable, else Laplace."""
+        if np.isfinite(self.log_bayes_factor_nested):
+            return self.log_bayes_factor_nested
         return self.log_bayes_factor_importance if self.importance_reliable else self.log_bayes_factor
 
     @property
@@ -265,6 +283,28 @@ def with_importance(refit: Refit, base: Evidence, rng: np.random.Generator) -> R
     lbf = float(ev.log_z - base.log_z) if np.isfinite(ev.log_z + base.log_z) else float("nan")
     reliable = bool(min(ev.diagnostic, base.diagnostic) >= MIN_RELATIVE_ESS and np.isfinite(lbf))
     return replace(refit, importance=ev, log_bayes_factor_importance=lbf, importance_reliable=reliable)
+
+
+def nested_check(post: Posterior, res: MapResult, rng: np.random.Generator) -> Evidence:
+    """Nested-sampling evidence of ``post`` over a box about the MAP ``res`` (:func:`nested_log_evidence_box`)."""
+    return nested_log_evidence_box(post, res, rng)
+
+
+def with_nested(refit: Refit, base: Evidence, rng: np.random.Generator) -> Refit:
+    """``refit`` with its nested-sampling evidence and its Bayes factor by it against the baseline's ``base``.
+
+    The Bayes factor is NaN (the decision keeps the other estimates) when either box held too little of its
+    posterior (``edge_mass`` above ``EDGE_MASS_LIMIT`` after the widenings).
+    """
+    if refit.posterior is None:
+        return refit
+    try:
+        ev = nested_check(refit.posterior, refit.map, rng)
+    except (BayespelvisError, np.linalg.LinAlgError, ValueError):
+        return refit
+    held = max(ev.edge_mass, base.edge_mass) <= EDGE_MASS_LIMIT
+    lbf = float(ev.log_z - base.log_z) if held and np.isfinite(ev.log_z + base.log_z) else float("nan")
+    return replace(refit, nested=ev, log_bayes_factor_nested=lbf)
 
 
 def _start(

@@ -41,10 +41,12 @@ from bayespelvis.diagnose.select import (
     Refit,
     importance_check,
     map_fit,
+    nested_check,
     refit_candidate,
     refit_family,
     searched_start,
     with_importance,
+    with_nested,
 )
 from bayespelvis.errors import BayespelvisError, DataError
 from bayespelvis.frf.data import KIND_UNITS, FRFData, noise_line_scale
@@ -128,6 +130,12 @@ class DiagnoseSettings:
         verdicts (:func:`_hop_refits`), and give a refit
         that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
         (:func:`_select`).
+    nested : bool
+        Weigh the final two refits (the two of largest positive Bayes factor after the hops) and the baseline by
+        nested sampling as well (dynesty in a box of +-8 Laplace SDs about each MAP,
+        :func:`~bayespelvis.bayes.evidence.nested_log_evidence_box`); the decision then takes the nested-sampling
+        Bayes factor. About a minute a model on 200 lines with 20 parameters, three times that on 600: off by
+        default.
     """
 
     max_lines: int = 600
@@ -139,6 +147,7 @@ class DiagnoseSettings:
     seed: int = 0
     identify: bool = True
     peak_search: bool = True
+    nested: bool = False
 
 
 @dataclass(frozen=True)
@@ -201,6 +210,9 @@ class Diagnosis:
                     "importance_relative_ess": None
                     if r is None or r.importance is None
                     else _nan_none(r.importance.diagnostic),
+                    "log_bayes_factor_nested": None if r is None else _nan_none(r.log_bayes_factor_nested),
+                    "nested_log_z_err": None if r is None or r.nested is None else _nan_none(r.nested.log_z_err),
+                    "nested_edge_mass": None if r is None or r.nested is None else _nan_none(r.nested.edge_mass),
                     "parameters": {}
                     if r is None
                     else {
@@ -410,6 +422,25 @@ def _checked(
     return tuple(done.get(id(r), r) for r in refits), base
 
 
+def _nested(
+    refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings
+) -> tuple[tuple[Refit, ...], Evidence | None]:
+    """The final two refits (largest positive Bayes factors) weighed by nested sampling against the baseline's
+    nested-sampling evidence (``post``, ``res``; :func:`~bayespelvis.diagnose.select.with_nested`), and that
+    evidence (None: not computed)."""
+    final = sorted((r for r in refits if r.log_bayes_factor_decision > 0.0), key=lambda r: -r.log_bayes_factor_decision)
+    final = final[:_N_CHECKED]
+    if not final:
+        return refits, None
+    rng = np.random.default_rng(s.seed + 5)
+    try:
+        base = nested_check(post, res, rng)
+    except (BayespelvisError, np.linalg.LinAlgError, ValueError):  # no box for the baseline: the other estimates
+        return refits, None
+    done = {id(r): with_nested(r, base, rng) for r in final}
+    return tuple(done.get(id(r), r) for r in refits), base
+
+
 @dataclass
 class _Refits:
     """The refits of one :func:`_select`, a refit replaced when a hop or a second chance finds a better fit of it.
@@ -427,6 +458,7 @@ class _Refits:
     base_log_lik: float
     refits: tuple[Refit, ...]
     null_ll: dict[str, float]
+    base_nested: Evidence | None = None
 
     def adopt(self, r: Refit, again: Refit) -> tuple[Refit, NDArray[np.float64] | None]:
         """``again`` in place of ``r`` when it fits better by more than ``_BASIN_NATS`` (the refit kept is returned),
@@ -439,6 +471,8 @@ class _Refits:
             return r, found
         if r.importance is not None and self.base_ev is not None:  # checked as the refit it replaces was
             again = with_importance(again, self.base_ev, np.random.default_rng(self.seed + 4))
+        if r.nested is not None and self.base_nested is not None:
+            again = with_nested(again, self.base_nested, np.random.default_rng(self.seed + 6))
         self.refits = tuple(again if x is r else x for x in self.refits)
         self.null_ll[again.candidate.family] = max(self.base_log_lik, null.log_likelihood)
         return again, None
@@ -534,6 +568,8 @@ def _select(
         return replace(rd, refits=pool.refits, log_z=log_z), None, better
     if hops is not None:  # a refit a hop lifted into the leading two is checked as they were
         pool.refits, pool.base_ev = _checked(pool.refits, post, res, s, pool.base_ev)
+    if s.nested:
+        pool.refits, pool.base_nested = _nested(pool.refits, post, res, s)
     why: dict[str, str] = {}
     retry = peak
     for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):

@@ -187,6 +187,7 @@ def _candidate_table(result: Diagnosis) -> str:
                 f"<td>{_g(rd.family_p[fam])}</td>"
                 f"<td>{_g(None if r is None else r.log_bayes_factor, '.2f')}</td>"
                 f"<td>{_g(None if r is None else r.log_bayes_factor_importance, '.2f')}</td>"
+                f"<td>{_g(None if r is None else r.log_bayes_factor_nested, '.2f')}</td>"
                 f"<td>{_g(None if r is None else r.log_bayes_factor_2x, '.2f')}</td>"
                 f"<td class='l'>{_e(_added_text(r)) if r is not None else 'not refitted'}</td>"
                 f"<td class='l'>{_e(rd.rejected.get(fam, ''))}</td></tr>"
@@ -194,7 +195,7 @@ def _candidate_table(result: Diagnosis) -> str:
         out.append(
             f"<h3>Round {k} ({_e(rd.baseline.model.spec.name)})</h3><table><tr><th class='l'>candidate</th>"
             "<th class='l'>where (strongest sub-candidate)</th><th>score p (family-wise)</th><th>log B (Laplace)</th>"
-            "<th>log B (importance sampling)</th><th>log B, prior width x 2</th>"
+            "<th>log B (importance sampling)</th><th>log B (nested sampling)</th><th>log B, prior width x 2</th>"
             "<th class='l'>added parameters (MAP +- Laplace SD, SI)</th><th class='l'>not accepted because</th></tr>"
             + "".join(rows)
             + "</table>"

@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 from scipy import special
 
-from bayespelvis.bayes.evidence import importance_log_evidence, laplace_log_evidence, nested_log_evidence
+from bayespelvis.bayes.evidence import (
+    EDGE_MASS_LIMIT,
+    importance_log_evidence,
+    laplace_log_evidence,
+    nested_log_evidence,
+    nested_log_evidence_box,
+)
 from bayespelvis.bayes.likelihood import FRFLikelihood
 from bayespelvis.bayes.posterior import Posterior, find_map
+from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.noise import eq8_noise
 from tests.conftest import specimen
@@ -59,3 +66,27 @@ def test_evidence_estimators_match_the_integral(small_posterior):
     # this posterior is far from Gaussian (Laplace off by 2.7 nats): importance sampling from a Student-t fitted
     # to Laplace draws is then either right or says it is unreliable (relative ESS below 0.1)
     assert abs(imp.log_z - reference) < 3 * imp.log_z_err + 0.02 or imp.diagnostic < 0.1
+
+
+def test_nested_sampling_in_a_box_about_the_map_matches_the_integral(small_posterior):
+    """This posterior is far from Gaussian: +-8 Laplace SDs cut it, and the box is doubled."""
+    post, truth = small_posterior
+    reference = _brute_force_log_evidence(post)
+    nest = nested_log_evidence_box(post, find_map(post, truth), np.random.default_rng(4), nlive=200)
+    print(f"log Z: grid {reference:.3f}, nested in the box {nest.log_z:.3f} +- {nest.log_z_err:.3f}, "
+          f"+-{nest.half_width:g} SD, edge mass {nest.edge_mass:.2g}, {nest.n_evaluations} calls")  # fmt: skip
+    assert nest.half_width == 16.0 and nest.edge_mass <= EDGE_MASS_LIMIT
+    assert abs(nest.log_z - reference) < 3 * nest.log_z_err + 0.05
+
+
+def test_nested_sampling_in_a_box_too_small_says_so(small_posterior):
+    post, truth = small_posterior
+    nest = nested_log_evidence_box(post, find_map(post, truth), np.random.default_rng(4), half_width=2.0, widenings=0)
+    assert nest.half_width == 2.0 and nest.edge_mass > EDGE_MASS_LIMIT
+
+
+@pytest.mark.parametrize(("option", "value"), [("half_width", 0.5), ("half_width", np.nan), ("widenings", -1)])
+def test_nested_sampling_in_a_box_rejects_bad_options(small_posterior, option, value):
+    post, truth = small_posterior
+    with pytest.raises(ParameterError, match=option):
+        nested_log_evidence_box(post, find_map(post, truth), np.random.default_rng(0), **{option: value})

@@ -29,6 +29,9 @@ def test_density_and_quantiles_match_scipy(prior, reference):
     assert_allclose(prior.log_pdf(x[:, None]), reference.logpdf(x), rtol=1e-10)
     q = np.linspace(0.01, 0.99, 7)
     assert_allclose(prior.ppf(q[:, None])[:, 0], reference.ppf(q), rtol=1e-9)
+    assert_allclose(prior.cdf(x[:, None])[:, 0], reference.cdf(x), rtol=1e-9)
+    lo, hi = reference.support()
+    assert_allclose(prior.cdf(np.array([[lo - 1.0], [hi + 1.0]]))[:, 0], [0.0, 1.0])  # 0 below, 1 above
     total, _ = integrate.quad(lambda t: np.exp(prior.log_pdf(np.array([t]))), *reference.support(), limit=200)
     assert_allclose(total, 1.0, rtol=1e-6)
 

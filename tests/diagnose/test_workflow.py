@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from bayespelvis.bayes.evidence import EDGE_MASS_LIMIT
 from bayespelvis.bayes.priors import model_prior
 from bayespelvis.diagnose.baseline import baseline_state
 from bayespelvis.diagnose.candidates import library
@@ -200,3 +201,22 @@ def test_a_4_g_sensor_mass_at_40x_noise_is_named_at_the_defaults(model, tmp_path
     est = next(c for c in out["candidates"] if c["name"] == "sensor_mass")["parameters"]["m_sensor"]
     assert abs(est["mean"] - 0.004) < 3 * est["sd"]  # the 99.7 % interval holds the truth
     assert not out["improvement"]["remaining_misfit"]
+
+
+@pytest.mark.slow
+def test_the_final_two_weighed_by_nested_sampling(model, truth):
+    """``nested=True``: the named refit and the baseline by nested sampling in a box about each MAP; at the paper's
+    noise the posterior is near Gaussian, and the three estimates of log B agree."""
+    cand, thr = _threshold(model, truth, "sensor_mass")
+    ext = extended_model(model, cand)
+    t = extended_theta(ext, truth, model, cand)
+    t[ext.parameters.index("m_sensor")] = 3 * thr
+    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    out = diagnose(model, rec, replace(FAST, nested=True)).to_json()
+    assert out["missing_physics"] == "sensor_mass"
+    named = next(c for c in out["candidates"] if c["name"] == "sensor_mass")
+    print({k: named[k] for k in named if k.startswith(("log_bayes", "nested"))})
+    assert named["nested_edge_mass"] <= EDGE_MASS_LIMIT
+    assert abs(named["log_bayes_factor_nested"] - named["log_bayes_factor"]) < LOG_BF_AGREEMENT + 3 * (
+        np.sqrt(2) * named["nested_log_z_err"]
+    )
