@@ -328,6 +328,8 @@ def truth_from_args(args: argparse.Namespace, model: PelvisModel, case: Any) -> 
     values = parse_assignments(args.set_values, model, "--set")
     for name, value in values.items():
         theta[model.parameters.index(name)] = value
+        if name in meta:  # a case's setting (f_k, f_c) set otherwise: the provenance says the value used
+            meta[name] = value
     if values:
         meta["set"] = values
     return theta, meta

@@ -21,6 +21,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, NoReturn
 
+import numpy as np
+
 from bayespelvis import __version__
 from bayespelvis._threads import blas_threads
 from bayespelvis.cli import demo, diagnose, identify, modes, report, sample, simulate, study, update
@@ -100,9 +102,25 @@ def _run(args: argparse.Namespace) -> int:
     except MemoryError:
         print(f"bayespelvis {args.command}: error: out of memory (reduce the sizes given)", file=sys.stderr)
         return 2
+    except np.linalg.LinAlgError as exc:
+        # a matrix of the model singular or not finite: extreme values in the model file, --set or --fix
+        print(f"bayespelvis {args.command}: error: {_numerical(args, exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"bayespelvis {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _numerical(args: argparse.Namespace, exc: Exception) -> str:
+    """One line for a linear-algebra failure, naming the values the user gave that can cause it."""
+    given = [
+        f"{opt} {v}"
+        for opt, v in (("--set", getattr(args, "set_values", None)), ("--fix", getattr(args, "fix", None)))
+        if v
+    ]
+    model = getattr(args, "model", None)
+    where = ", ".join(given + ([f"--model {model}"] if model else [])) or "the model file's values"
+    return f"the model's matrices are singular or not finite ({first_line(exc)}) at {where}: check those values"
 
 
 if __name__ == "__main__":

@@ -176,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
             f"--band {args.band[0]:g} {args.band[1]:g}: must be two frequencies 0 <= F_MIN < F_MAX, Hz"
         )
     out = output_path(args.out)
+    netcdf = _netcdf_path(out)
     check_sampler_counts(args)
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
@@ -219,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
         settings=settings,
         noise=noise,
         checkpoint=out,
-        netcdf=out.with_suffix(".nc"),
+        netcdf=netcdf,
         truth=truth,
         modal_draws=args.modal_draws,
         meta=meta,
@@ -251,3 +252,16 @@ def run(args: argparse.Namespace) -> int:
             print(f"lines:      {lines['n_lines']} of {lines['n_available']} ({lines['rule']})")  # type: ignore[index]
         print(f"checkpoint: {out}\nrun:        {result.path}")
     return 0
+
+
+def _netcdf_path(checkpoint: Path) -> Path:
+    """The netCDF beside the checkpoint, checked before the sampling: a writable file name, and not a file of
+    someone else's (one that exists while its checkpoint does not is not this run's result)."""
+    nc = checkpoint.with_suffix(".nc")
+    output_path(str(nc), "netCDF file")
+    if nc.exists() and not checkpoint.exists():
+        raise ParameterError(
+            f"netCDF file '{nc}' exists and its checkpoint '{checkpoint}' does not: it is not a result of this run;"
+            " move it or choose another --out"
+        )
+    return nc

@@ -65,6 +65,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def run(args: argparse.Namespace) -> int:
     out = output_path(args.out)
+    if args.record_truth:  # checked before anything is written: a refused truth file leaves the recording alone
+        output_path(f"{out}.truth.json", "truth file")
     if args.noise and args.seed is None:
         raise ParameterError("--noise needs --seed N (noise is always seeded)")
     if args.seed is not None and args.seed < 0:

@@ -64,6 +64,12 @@ def run(args: argparse.Namespace) -> int:
             f"--versions {args.versions!r}: each must be a version of the model file {list(model.versions)}"
         )
     check_count(args.workers, "--workers")
+    if args.seed < 0:
+        raise ParameterError(f"--seed {args.seed}: must be >= 0 (case c draws its specimen and noise with seed + c)")
+    if args.max_steps < 10:
+        raise ParameterError(
+            f"--max-steps {args.max_steps}: must be >= 10 (the sampler checks convergence every 10+ steps)"
+        )
     counts = argparse.Namespace(**{**vars(args), "chunk": max(10, min(500, args.max_steps))})
     check_sampler_counts(counts, len(model.parameters.names))
     settings = SamplerSettings(

@@ -617,7 +617,32 @@ FINDINGS = [
         lambda d, f: ["report", d / "none.nc", "--out", d / "rep"],
         r"run file .* does not exist",
     ),
+    # the third pass (2026-12-24): checked before the work
+    ("study --seed -100", lambda d, f: ["study", "--seed", "-100", "--out", d / "st"], r"--seed -100: must be >= 0"),
+    (
+        "study --max-steps 1",
+        lambda d, f: ["study", "--max-steps", "1", "--out", d / "st"],
+        r"--max-steps 1: must be >= 10",
+    ),
+    (
+        "sample beside someone's netCDF",
+        lambda d, f: [_made(d / "s3.nc"), "sample", "--case", "7", "--out", d / "s3.h5"][1:],
+        r"netCDF file .*s3\.nc' exists and its checkpoint .*s3\.h5' does not",
+    ),
+    (
+        "simulate --record-truth onto a folder",
+        lambda d, f: [_made(d / "q.uff.truth.json", folder=True), "simulate", "--out", d / "q.uff", "--record-truth"][
+            1:
+        ],
+        r"truth file .*q\.uff\.truth\.json' exists and is a folder",
+    ),
 ]
+
+
+def _made(path, folder: bool = False):
+    """A file (or folder) of the user's at ``path``, made before the command runs."""
+    path.mkdir() if folder else path.write_text("the user's\n")
+    return path
 
 
 @pytest.mark.parametrize(("what", "argv", "match"), FINDINGS, ids=[w for w, _, _ in FINDINGS])
@@ -638,3 +663,31 @@ def test_a_band_beyond_the_data_is_used_inside_it_and_said(capsys, files):
         err,
         re.M,
     ), err
+
+
+def test_the_users_files_are_left_as_they_were_when_a_command_is_refused(capsys, tmp_path):
+    (tmp_path / "q.uff").write_text("the user's\n")
+    (tmp_path / "q.uff.truth.json").mkdir()
+    code, _ = cli(capsys, "simulate", "--out", tmp_path / "q.uff", "--record-truth")
+    assert code == 2 and (tmp_path / "q.uff").read_text() == "the user's\n"
+    (tmp_path / "s.nc").write_text("the user's\n")
+    code, _ = cli(capsys, "sample", "--case", "7", "--out", tmp_path / "s.h5")
+    assert code == 2 and (tmp_path / "s.nc").read_text() == "the user's\n" and not (tmp_path / "s.h5").exists()
+
+
+@pytest.mark.filterwarnings("always::RuntimeWarning")  # the CLI shows numpy's warnings as one-line notices
+@pytest.mark.parametrize("setting", ["m_sac=0", "f_k=1e308,m_sac=1e-300"])
+def test_values_that_break_the_matrices_are_an_error_naming_them(capsys, tmp_path, setting):
+    code, err = cli(capsys, "simulate", "--grid", "screening", "--out", tmp_path / "t.uff", "--set", setting)
+    lines = err.strip().splitlines()
+    assert code == 2 and "Traceback" not in err and ERROR.match(lines[-1]), err
+    assert all(line.startswith("bayespelvis simulate: ") for line in lines)  # notices and the error, no traceback
+
+
+def test_a_case_factor_set_otherwise_is_recorded_as_set(capsys, tmp_path):
+    import json
+
+    out = tmp_path / "fk.uff"
+    assert main(["simulate", "--grid", "screening", "--set", "f_k=0.5", "--json", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["case"] == 7 and summary["f_k"] == 0.5 and summary["f_c"] == 1.0  # case 7's f_c, the f_k set
