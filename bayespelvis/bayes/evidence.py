@@ -58,7 +58,8 @@ class Evidence:
     n_evaluations : int
     edge_mass : float
         :func:`nested_log_evidence_box`: the posterior mass within one Laplace
-        SD of the box's faces inside the support (NaN for the others).
+        SD of the box's faces inside the support; ``inf`` when the run ended at
+        its call budget (not converged); NaN for the others.
     half_width : float
         :func:`nested_log_evidence_box`: the box's half-width, Laplace SDs (NaN
         for the others).
@@ -230,8 +231,8 @@ def nested_log_evidence_box(
         w = half_width * 2.0**attempt
         lo, hi = np.maximum(centre - w * sd, prior.lower), np.minimum(centre + w * sd, prior.upper)
         c_lo, c_hi = prior.cdf(lo), prior.cdf(hi)
-        if not np.all(c_hi > c_lo):
-            raise ParameterError("the box about the MAP holds no prior mass: the MAP lies outside the prior")
+        if not np.all(c_hi > c_lo):  # outside the support, or a prior's far tail where F rounds to 0 or 1
+            raise ParameterError("the box about the MAP has no prior mass in double precision")
 
         def transform(u: NDArray[np.float64], c_lo: NDArray[np.float64] = c_lo, c_hi: NDArray[np.float64] = c_hi):
             return prior.ppf(c_lo + (c_hi - c_lo) * u)
@@ -244,8 +245,12 @@ def nested_log_evidence_box(
         )
         sampler.run_nested(dlogz=dlogz, maxcall=maxcall, print_progress=False)
         res = sampler.results
-        calls += int(np.sum(res.ncall))
+        run_calls = int(np.sum(res.ncall))
+        calls += run_calls
         edge = _edge_mass(res, lo, hi, sd, prior.lower, prior.upper)
+        if run_calls >= maxcall:  # stopped by the budget, not by dlogz: the evidence left is unknown
+            edge = float("inf")
+            break
         if edge <= EDGE_MASS_LIMIT:
             break
     log_z = float(res.logz[-1] + np.sum(np.log(c_hi - c_lo)))

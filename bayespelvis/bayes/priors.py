@@ -157,7 +157,7 @@ class IndependentPrior:
 
 
 def _normal_cdf(z: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.asarray(0.5 * (1.0 + special.erf(z / _SQRT2)))
+    return np.asarray(special.ndtr(z))  # no cancellation in the lower tail (1 + erf does cancel)
 
 
 def model_prior(model: PelvisModel, names: Sequence[str] | None = None) -> IndependentPrior:

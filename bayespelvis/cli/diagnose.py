@@ -250,7 +250,7 @@ def _print_summary(record: dict[str, Any], out: str | None) -> None:
           f"{record['lines']} lines")  # fmt: skip
     print(f"{'candidate':>24} {'score p':>9} {'log B':>8}  where")
     for c in record["candidates"]:
-        lb = "-" if c["log_bayes_factor"] is None else f"{c['log_bayes_factor']:.2f}"
+        lb = "-" if c["log_bayes_factor_decision"] is None else f"{c['log_bayes_factor_decision']:.2f}"
         print(f"{c['name']:>24} {c['score_p_value']:9.3g} {lb:>8}  {c['where']}")
         for n, v in c["parameters"].items():
             print(f"{'':>26}{n} = {v['mean']:.6g} +- {v['sd']:.2g}")

@@ -302,7 +302,7 @@ def with_nested(refit: Refit, base: Evidence, rng: np.random.Generator) -> Refit
         ev = nested_check(refit.posterior, refit.map, rng)
     except (BayespelvisError, np.linalg.LinAlgError, ValueError):
         return refit
-    held = max(ev.edge_mass, base.edge_mass) <= EDGE_MASS_LIMIT
+    held = bool(ev.edge_mass <= EDGE_MASS_LIMIT and base.edge_mass <= EDGE_MASS_LIMIT)  # NaN, inf: not held
     lbf = float(ev.log_z - base.log_z) if held and np.isfinite(ev.log_z + base.log_z) else float("nan")
     return replace(refit, nested=ev, log_bayes_factor_nested=lbf)
 

@@ -211,6 +211,8 @@ class Diagnosis:
                     if r is None or r.importance is None
                     else _nan_none(r.importance.diagnostic),
                     "log_bayes_factor_nested": None if r is None else _nan_none(r.log_bayes_factor_nested),
+                    # the one the decision took: nested sampling, else reliable importance sampling, else Laplace
+                    "log_bayes_factor_decision": None if r is None else _nan_none(r.log_bayes_factor_decision),
                     "nested_log_z_err": None if r is None or r.nested is None else _nan_none(r.nested.log_z_err),
                     "nested_edge_mass": None if r is None or r.nested is None else _nan_none(r.nested.edge_mass),
                     "parameters": {}

@@ -95,12 +95,13 @@ def verdict_paragraph(result: Diagnosis) -> str:
     if result.verdict == "unexplained":
         where = ", ".join(first.map.hot_channels()[:6]) or "no single channel"
         strong = sorted(
-            (r for r in first.refits if r.log_bayes_factor > LOG_BF_THRESHOLD), key=lambda r: -r.log_bayes_factor
+            (r for r in first.refits if r.log_bayes_factor_decision > LOG_BF_THRESHOLD),
+            key=lambda r: -r.log_bayes_factor_decision,
         )
         why = (
             f"{len(strong)} of the {len(first.refits)} refitted candidates reach the Bayes-factor threshold (best: "
-            f"{strong[0].candidate.family}, log B = {strong[0].log_bayes_factor:.4g}), but none brings the misfit "
-            "back to the noise (omnibus test of its fit), so none is named"
+            f"{strong[0].candidate.family}, log B = {strong[0].log_bayes_factor_decision:.4g}), but none brings the "
+            "misfit back to the noise (omnibus test of its fit), so none is named"
             if strong
             else f"none of the {len(first.refits)} refitted candidates reaches the Bayes-factor threshold"
         )
@@ -116,8 +117,8 @@ def verdict_paragraph(result: Diagnosis) -> str:
     return (
         f"The model misses {names}. The recording disagrees with the model (p = {det.p_value:.3g} < {det.alpha:g}); "
         f"with the candidate added, its evidence is stronger by log B = "
-        f"{accepted[0].log_bayes_factor:.3g} (threshold {LOG_BF_THRESHOLD:.2f}, 20:1) and the misfit falls from "
-        f"chi^2/dof {chi_before:.4g} to {chi_after:.4g} (1 for noise alone)"
+        f"{accepted[0].log_bayes_factor_decision:.3g} (threshold {LOG_BF_THRESHOLD:.2f}, 20:1) and the misfit falls "
+        f"from chi^2/dof {chi_before:.4g} to {chi_after:.4g} (1 for noise alone)"
         + ("; a misfit remains that no further candidate explains." if remaining else ", back to the noise.")
     )
 

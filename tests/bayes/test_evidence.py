@@ -79,6 +79,12 @@ def test_nested_sampling_in_a_box_about_the_map_matches_the_integral(small_poste
     assert abs(nest.log_z - reference) < 3 * nest.log_z_err + 0.05
 
 
+def test_nested_sampling_stopped_by_its_budget_says_so(small_posterior):
+    post, truth = small_posterior
+    nest = nested_log_evidence_box(post, find_map(post, truth), np.random.default_rng(4), maxcall=150)
+    assert nest.edge_mass == np.inf  # not converged: no box can be said to have held the posterior
+
+
 def test_nested_sampling_in_a_box_too_small_says_so(small_posterior):
     post, truth = small_posterior
     nest = nested_log_evidence_box(post, find_map(post, truth), np.random.default_rng(4), half_width=2.0, widenings=0)

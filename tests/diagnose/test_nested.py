@@ -41,11 +41,13 @@ def _evidence(log_z: float, edge: float) -> Evidence:
         (0.0, 0.0, 7.0),
         (2 * EDGE_MASS_LIMIT, 0.0, NAN),  # the refit's box cut its posterior: no nested Bayes factor
         (0.0, 2 * EDGE_MASS_LIMIT, NAN),  # the baseline's did
+        (np.inf, 0.0, NAN),  # the refit's run ended at its call budget
+        (NAN, 0.0, NAN),
     ],
 )
 def test_a_box_that_held_too_little_gives_no_nested_bayes_factor(monkeypatch, edge_refit, edge_base, log_bf):
     monkeypatch.setattr(select, "nested_check", lambda post, res, rng: _evidence(107.0, edge_refit))
     r = with_nested(_refit(posterior=object()), _evidence(100.0, edge_base), np.random.default_rng(0))
-    assert r.nested is not None and r.nested.edge_mass == edge_refit
+    assert r.nested is not None and np.array_equal([r.nested.edge_mass], [edge_refit], equal_nan=True)
     assert np.array_equal([r.log_bayes_factor_nested], [log_bf], equal_nan=True)
     assert r.log_bayes_factor_decision == (5.0 if np.isnan(log_bf) else log_bf)
