@@ -102,8 +102,8 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> Recording
     DataError
         One line: no FRF of the recording is an output of the model (another
         structure, or another model file: ``--model``), some are not, some outputs
-        are missing, a channel sits at another node than the model's, or the FRF
-        kind cannot be converted to receptance.
+        are missing, a channel sits at another node than the model's or along another
+        axis, or the FRF kind cannot be converted to receptance.
     """
     labels = [c.label for c in model.outputs]
     name = model.spec.name
@@ -133,9 +133,12 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> Recording
                 f"{source}: FRF {lab!r} is at node {int(node)}, model {name!r} has it at node {node_of[lab]} "
                 f"(a recording of another structure, or another node numbering)"
             )
+    reversed_ = _check_directions(model, data, source)
     if data.kind not in KIND_POWER:
         raise DataError(f"{source}: FRF kind {data.kind!r} is not a receptance, mobility or accelerance")
     notes = []
+    if reversed_:
+        notes.append(f"response direction reversed in the file (used as recorded): {_shown(reversed_, 4)}")
     order = [data.labels.index(lab) for lab in labels]
     if order != list(range(n)):
         data = data.select(order)
@@ -364,3 +367,36 @@ def lines_from_args(
     """:func:`choose_lines` with ``--band`` and ``--stride`` (else the model file's ``rule``); a line lost in
     the conversion named in the errors."""
     return choose_lines(recording.data, args.band, args.stride, source, recording.conversion_note, rule)
+
+
+#: UFF direction codes of the translations: 1, 2, 3 = x, y, z (negative: the sensor's axis reversed).
+_AXES = "xyz"
+
+
+def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[str]:
+    """Each FRF's response direction against its output's axis (``DataError`` naming both); the labels of the FRFs
+    whose file gives the model's axis reversed.
+
+    Checked where the model's channel lies along a global axis and the file gives the FRF's node no frame of its
+    own (dataset 2420; then its codes are local). The axis decides; a reversed sign (``-1`` for ``+x``, a sensor
+    mounted the other way round) is used as recorded and said (the consistency test and the fit see it).
+    """
+    channel = {c.label: c for c in model.outputs}
+    flipped: list[str] = []
+    for lab, code, node in zip(data.labels, data.response_dirs, data.response_nodes, strict=False):
+        c = channel.get(lab)
+        if c is None:
+            continue
+        axis = np.flatnonzero(np.isclose(np.abs(c.direction), 1.0))
+        frame = data.node_directions.get(int(node))
+        if axis.size != 1 or (frame is not None and not np.allclose(frame, np.eye(3))):
+            continue
+        expected = (int(axis[0]) + 1) * int(np.sign(c.direction[axis[0]]))
+        if abs(int(code)) != abs(expected):
+            raise DataError(
+                f"{source}: FRF {lab!r} has response direction {int(code)} in the file, model {model.spec.name!r}"
+                f" measures it along {_AXES[int(axis[0])]} (direction {expected}): swapped or mislabelled channels"
+            )
+        if int(code) == -expected:
+            flipped.append(lab)
+    return flipped

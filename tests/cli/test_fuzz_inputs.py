@@ -691,3 +691,36 @@ def test_a_case_factor_set_otherwise_is_recorded_as_set(capsys, tmp_path):
     assert main(["simulate", "--grid", "screening", "--set", "f_k=0.5", "--json", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["case"] == 7 and summary["f_k"] == 0.5 and summary["f_c"] == 1.0  # case 7's f_c, the f_k set
+
+
+@pytest.mark.parametrize(
+    ("swap", "refused"),
+    [((0, 2), True), ((0, 1), True), ((0, 0), False)],  # x and z of one point swapped, x and y; as the model
+    ids=["x-z-swapped", "x-y-swapped", "as-the-model"],
+)
+def test_a_channel_along_another_axis_is_refused(capsys, files, tmp_path, swap, refused):
+    """Two FRFs of one point written with each other's response direction: a one-line error naming the first."""
+    from dataclasses import replace
+
+    data = files["data"]
+    assert [lab[-2:] for lab in data.labels[:3]] == [".x", ".y", ".z"]
+    dirs = data.response_dirs.copy()
+    a, b = swap
+    dirs[[a, b]] = dirs[[b, a]]
+    path = write_uff(tmp_path / "dirs.uff", replace(data, response_dirs=dirs))
+    code, err = cli(capsys, "update", path, "--free", "m_sac", "--starts", "0")
+    if refused:
+        assert_one_line_error(code, err, rf"FRF '{data.labels[0]}' has response direction {dirs[0]} in the file")
+    else:
+        assert code == 0 and "reversed" not in err, err
+
+
+def test_a_reversed_channel_is_used_as_recorded_and_said(capsys, files, tmp_path):
+    from dataclasses import replace
+
+    data = files["data"]
+    dirs = data.response_dirs.copy()
+    dirs[0] = -dirs[0]
+    path = write_uff(tmp_path / "reversed.uff", replace(data, response_dirs=dirs))
+    code, err = cli(capsys, "update", path, "--free", "m_sac", "--starts", "0")
+    assert code == 0 and f"response direction reversed in the file (used as recorded): {data.labels[0]}" in err
