@@ -20,7 +20,7 @@ provenance.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -137,8 +137,12 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> Recording
     if data.kind not in KIND_POWER:
         raise DataError(f"{source}: FRF kind {data.kind!r} is not a receptance, mobility or accelerance")
     notes = []
-    if reversed_:
-        notes.append(f"response direction reversed in the file (used as recorded): {_shown(reversed_, 4)}")
+    if reversed_:  # the file says these sensors measure along the model's axis reversed: its sign, the model's
+        rows = [data.labels.index(lab) for lab in reversed_]
+        h, dirs = data.H.copy(), data.response_dirs.copy()
+        h[rows], dirs[rows] = -h[rows], -dirs[rows]
+        data = replace(data, H=h, response_dirs=dirs)
+        notes.append(f"response direction reversed in the file, sign changed to the model's: {_shown(reversed_, 4)}")
     order = [data.labels.index(lab) for lab in labels]
     if order != list(range(n)):
         data = data.select(order)
@@ -377,11 +381,16 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
     """Each FRF's response direction against its output's axis (``DataError`` naming both); the labels of the FRFs
     whose file gives the model's axis reversed.
 
-    Checked where the model's channel lies along a global axis and the file gives the FRF's node no frame of its
-    own (dataset 2420; then its codes are local). The axis decides; a reversed sign (``-1`` for ``+x``, a sensor
-    mounted the other way round) is used as recorded and said (the consistency test and the fit see it).
+    Checked where the model's channel lies along a global axis, the file gives the FRF's node no frame of its own
+    (dataset 2420; then its codes are local) and a direction at all (code 0: a scalar), and not in a file read as a
+    roving hammer's (``meta["reciprocal"]``: its response codes are the hammer's). The axis decides; the sign of
+    the FRF is that of the response code times the reference code: a reversed one (``-1`` for ``+x`` over a
+    reference along its own ``+``, a sensor mounted the other way round) is returned for its sign to be changed.
     """
+    if data.meta.get("reciprocal"):
+        return []
     channel = {c.label: c for c in model.outputs}
+    ref_sign = -1 if int(data.reference_dir) < 0 else 1
     flipped: list[str] = []
     for lab, code, node in zip(data.labels, data.response_dirs, data.response_nodes, strict=False):
         c = channel.get(lab)
@@ -389,7 +398,7 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
             continue
         axis = np.flatnonzero(np.isclose(np.abs(c.direction), 1.0))
         frame = data.node_directions.get(int(node))
-        if axis.size != 1 or (frame is not None and not np.allclose(frame, np.eye(3))):
+        if int(code) == 0 or axis.size != 1 or (frame is not None and not np.allclose(frame, np.eye(3))):
             continue
         expected = (int(axis[0]) + 1) * int(np.sign(c.direction[axis[0]]))
         if abs(int(code)) != abs(expected):
@@ -397,6 +406,6 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
                 f"{source}: FRF {lab!r} has response direction {int(code)} in the file, model {model.spec.name!r}"
                 f" measures it along {_AXES[int(axis[0])]} (direction {expected}): swapped or mislabelled channels"
             )
-        if int(code) == -expected:
+        if int(code) * ref_sign == -expected:
             flipped.append(lab)
     return flipped

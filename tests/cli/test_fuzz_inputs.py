@@ -715,12 +715,33 @@ def test_a_channel_along_another_axis_is_refused(capsys, files, tmp_path, swap, 
         assert code == 0 and "reversed" not in err, err
 
 
-def test_a_reversed_channel_is_used_as_recorded_and_said(capsys, files, tmp_path):
+def test_a_reversed_channel_is_turned_to_the_models_sign_and_said(capsys, files, tmp_path, model):
+    """A sensor the file says measures along -x (its FRF of the opposite sign): the fit sees the model's +x."""
     from dataclasses import replace
 
+    from bayespelvis.cli.recording import check_recording
+    from bayespelvis.io.uff import read_uff
+
     data = files["data"]
-    dirs = data.response_dirs.copy()
-    dirs[0] = -dirs[0]
-    path = write_uff(tmp_path / "reversed.uff", replace(data, response_dirs=dirs))
-    code, err = cli(capsys, "update", path, "--free", "m_sac", "--starts", "0")
-    assert code == 0 and f"response direction reversed in the file (used as recorded): {data.labels[0]}" in err
+    dirs, h = data.response_dirs.copy(), data.H.copy()
+    dirs[0], h[0] = -dirs[0], -h[0]
+    path = write_uff(tmp_path / "reversed.uff", replace(data, H=h, response_dirs=dirs))
+    checked = check_recording(model, read_uff(path), "reversed.uff")
+    assert any(f"sign changed to the model's: {data.labels[0]}" in n for n in checked.notes)
+    assert np.allclose(checked.data.H, data.H, rtol=1e-6, atol=0)  # the file's sign undone
+    assert checked.data.response_dirs[0] == data.response_dirs[0]
+
+
+def test_a_reference_reversed_with_its_sensors_changes_no_sign(capsys, files, tmp_path, model):
+    """Every code reversed, response and reference: the FRFs keep their sign (the two signs cancel)."""
+    from dataclasses import replace
+
+    from bayespelvis.cli.recording import check_recording
+    from bayespelvis.io.uff import read_uff
+
+    data = files["data"]
+    path = write_uff(
+        tmp_path / "both.uff", replace(data, response_dirs=-data.response_dirs, reference_dir=-data.reference_dir)
+    )
+    checked = check_recording(model, read_uff(path), "both.uff")
+    assert not any("reversed" in n for n in checked.notes) and np.allclose(checked.data.H, data.H, rtol=1e-6, atol=0)
