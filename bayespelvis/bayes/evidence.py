@@ -227,6 +227,10 @@ def nested_log_evidence_box(
     prior, lik = posterior.prior, posterior.likelihood
     centre, sd = map_result.theta, map_result.sd * posterior.scale
     calls = 0
+
+    def loglike(theta: NDArray[np.float64]) -> float:
+        return float(lik(theta))
+
     for attempt in range(widenings + 1):
         w = half_width * 2.0**attempt
         lo, hi = np.maximum(centre - w * sd, prior.lower), np.minimum(centre + w * sd, prior.upper)
@@ -236,9 +240,6 @@ def nested_log_evidence_box(
 
         def transform(u: NDArray[np.float64], c_lo: NDArray[np.float64] = c_lo, c_hi: NDArray[np.float64] = c_hi):
             return prior.ppf(c_lo + (c_hi - c_lo) * u)
-
-        def loglike(theta: NDArray[np.float64]) -> float:
-            return float(lik(theta))
 
         sampler = dynesty.NestedSampler(
             loglike, transform, posterior.ndim, nlive=nlive, bound="multi", sample="rslice", rstate=rng

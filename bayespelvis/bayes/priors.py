@@ -87,11 +87,8 @@ class IndependentPrior:
         nm = kinds == "normal"
         if np.any(nm):
             z = (t[..., nm] - self.a[nm]) / self.b[nm]
-            # truncated at the support (factors >= 0): normalise by the mass inside
-            mass = _normal_cdf((self.upper[nm] - self.a[nm]) / self.b[nm]) - _normal_cdf(
-                (self.lower[nm] - self.a[nm]) / self.b[nm]
-            )
-            out += np.sum(-0.5 * z**2 - np.log(self.b[nm] * np.sqrt(2 * np.pi) * mass), axis=-1)
+            lo, hi = self._support_cdf(nm)  # truncated at the support (factors >= 0): normalised by the mass inside
+            out += np.sum(-0.5 * z**2 - np.log(self.b[nm] * np.sqrt(2 * np.pi) * (hi - lo)), axis=-1)
         return np.where(inside, out, -np.inf)
 
     def sample(self, rng: np.random.Generator, size: int) -> NDArray[np.float64]:
@@ -120,8 +117,7 @@ class IndependentPrior:
             elif kind == "lognormal":
                 out[..., k] = np.exp(a + b * _SQRT2 * special.erfinv(2 * x - 1))
             else:
-                lo = _normal_cdf((self.lower[k] - a) / b)
-                hi = _normal_cdf((self.upper[k] - a) / b)
+                lo, hi = self._support_cdf(k)
                 out[..., k] = a + b * _SQRT2 * special.erfinv(2 * (lo + (hi - lo) * x) - 1)
         return out
 
@@ -146,10 +142,14 @@ class IndependentPrior:
                 with np.errstate(divide="ignore"):
                     out[..., k] = _normal_cdf((np.log(x) - a) / b)
             else:
-                lo = _normal_cdf((self.lower[k] - a) / b)
-                hi = _normal_cdf((self.upper[k] - a) / b)
+                lo, hi = self._support_cdf(k)
                 out[..., k] = (_normal_cdf((x - a) / b) - lo) / (hi - lo)
         return np.asarray(np.clip(out, 0.0, 1.0))
+
+    def _support_cdf(self, k: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The untruncated normal CDF at the support's bounds of the normal parameters ``k`` (their truncation)."""
+        a, b = self.a[k], self.b[k]
+        return _normal_cdf((self.lower[k] - a) / b), _normal_cdf((self.upper[k] - a) / b)
 
     def contains(self, theta: ArrayLike) -> NDArray[np.bool_]:
         """Whether points lie inside the support."""

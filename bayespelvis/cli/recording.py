@@ -392,7 +392,7 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
     channel = {c.label: c for c in model.outputs}
     ref_sign = -1 if int(data.reference_dir) < 0 else 1
     flipped: list[str] = []
-    for lab, code, node in zip(data.labels, data.response_dirs, data.response_nodes, strict=False):
+    for lab, code, node in zip(data.labels, data.response_dirs, data.response_nodes, strict=True):
         c = channel.get(lab)
         if c is None:
             continue

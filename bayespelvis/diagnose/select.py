@@ -55,7 +55,6 @@ __all__ = [
     "Refit",
     "importance_check",
     "map_fit",
-    "nested_check",
     "refit_candidate",
     "refit_family",
     "searched_start",
@@ -285,13 +284,9 @@ def with_importance(refit: Refit, base: Evidence, rng: np.random.Generator) -> R
     return replace(refit, importance=ev, log_bayes_factor_importance=lbf, importance_reliable=reliable)
 
 
-def nested_check(post: Posterior, res: MapResult, rng: np.random.Generator) -> Evidence:
-    """Nested-sampling evidence of ``post`` over a box about the MAP ``res`` (:func:`nested_log_evidence_box`)."""
-    return nested_log_evidence_box(post, res, rng)
-
-
 def with_nested(refit: Refit, base: Evidence, rng: np.random.Generator) -> Refit:
-    """``refit`` with its nested-sampling evidence and its Bayes factor by it against the baseline's ``base``.
+    """``refit`` with its nested-sampling evidence (:func:`~bayespelvis.bayes.evidence.nested_log_evidence_box`)
+    and its Bayes factor by it against the baseline's ``base``.
 
     The Bayes factor is NaN (the decision keeps the other estimates) when either box held too little of its
     posterior (``edge_mass`` above ``EDGE_MASS_LIMIT`` after the widenings).
@@ -299,7 +294,7 @@ def with_nested(refit: Refit, base: Evidence, rng: np.random.Generator) -> Refit
     if refit.posterior is None:
         return refit
     try:
-        ev = nested_check(refit.posterior, refit.map, rng)
+        ev = nested_log_evidence_box(refit.posterior, refit.map, rng)
     except (BayespelvisError, np.linalg.LinAlgError, ValueError):
         return refit
     held = bool(ev.edge_mass <= EDGE_MASS_LIMIT and base.edge_mass <= EDGE_MASS_LIMIT)  # NaN, inf: not held

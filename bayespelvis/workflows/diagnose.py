@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bayespelvis.bayes.evidence import Evidence
+from bayespelvis.bayes.evidence import Evidence, nested_log_evidence_box
 from bayespelvis.bayes.likelihood import match_outputs
 from bayespelvis.bayes.posterior import MapResult, Posterior
 from bayespelvis.diagnose.baseline import Baseline, baseline_state
@@ -41,7 +41,6 @@ from bayespelvis.diagnose.select import (
     Refit,
     importance_check,
     map_fit,
-    nested_check,
     refit_candidate,
     refit_family,
     searched_start,
@@ -404,14 +403,18 @@ def _supported(r: Refit, null_log_likelihood: float) -> bool:
     return bool(ratio > chi2.ppf(_SUPPORT_LEVEL, max(r.n_added, 1)))
 
 
+def _leading(refits: Sequence[Refit], log_bf: Callable[[Refit], float]) -> list[Refit]:
+    """The ``_N_CHECKED`` refits of largest positive ``log_bf`` (the final two), the largest first."""
+    return sorted((r for r in refits if log_bf(r) > 0.0), key=lambda r: -log_bf(r))[:_N_CHECKED]
+
+
 def _checked(
     refits: tuple[Refit, ...], post: Posterior, res: MapResult, s: DiagnoseSettings, base: Evidence | None = None
 ) -> tuple[tuple[Refit, ...], Evidence | None]:
     """The two refits of largest positive Laplace ``log B`` checked by importance sampling (those not checked yet)
     against the baseline's importance-sampling evidence ``base`` (computed when None; returned too, None: not
     computed)."""
-    contenders = sorted((r for r in refits if r.log_bayes_factor > 0.0), key=lambda r: -r.log_bayes_factor)[:_N_CHECKED]
-    contenders = [r for r in contenders if r.importance is None]
+    contenders = [r for r in _leading(refits, lambda r: r.log_bayes_factor) if r.importance is None]
     if not contenders:
         return refits, base
     rng = np.random.default_rng(s.seed + 3)
@@ -430,13 +433,12 @@ def _nested(
     """The final two refits (largest positive Bayes factors) weighed by nested sampling against the baseline's
     nested-sampling evidence (``post``, ``res``; :func:`~bayespelvis.diagnose.select.with_nested`), and that
     evidence (None: not computed)."""
-    final = sorted((r for r in refits if r.log_bayes_factor_decision > 0.0), key=lambda r: -r.log_bayes_factor_decision)
-    final = final[:_N_CHECKED]
+    final = _leading(refits, lambda r: r.log_bayes_factor_decision)
     if not final:
         return refits, None
     rng = np.random.default_rng(s.seed + 5)
     try:
-        base = nested_check(post, res, rng)
+        base = nested_log_evidence_box(post, res, rng)
     except (BayespelvisError, np.linalg.LinAlgError, ValueError):  # no box for the baseline: the other estimates
         return refits, None
     done = {id(r): with_nested(r, base, rng) for r in final}

@@ -46,7 +46,7 @@ def _evidence(log_z: float, edge: float) -> Evidence:
     ],
 )
 def test_a_box_that_held_too_little_gives_no_nested_bayes_factor(monkeypatch, edge_refit, edge_base, log_bf):
-    monkeypatch.setattr(select, "nested_check", lambda post, res, rng: _evidence(107.0, edge_refit))
+    monkeypatch.setattr(select, "nested_log_evidence_box", lambda post, res, rng: _evidence(107.0, edge_refit))
     r = with_nested(_refit(posterior=object()), _evidence(100.0, edge_base), np.random.default_rng(0))
     assert r.nested is not None and np.array_equal([r.nested.edge_mass], [edge_refit], equal_nan=True)
     assert np.array_equal([r.log_bayes_factor_nested], [log_bf], equal_nan=True)
