@@ -15,6 +15,7 @@ __all__ = [
     "DataError",
     "ModelError",
     "ParameterError",
+    "SpectrumError",
     "first_line",
 ]
 
@@ -29,6 +30,12 @@ class ModelError(BayespelvisError):
     The message starts with the dotted path of the first bad field in the file,
     e.g. ``geometry.springs.iliolumbar.ilium``.
     """
+
+
+class SpectrumError(ModelError):
+    """The model's values give no usable structure (fewer underdamped modes than dofs, FRFs beyond floating
+    point): raised by the solvers, not by the file's parser, so the CLI names the values the user gave (``--set``,
+    ``--fix``)."""
 
 
 class DataError(BayespelvisError):

@@ -87,7 +87,8 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
     Raises
     ------
     DataError
-        If the file is missing, not netCDF, or lacks a group the report needs.
+        If the file is missing, not netCDF, lacks a group or variable the report needs, or its draws, frequencies
+        or observed FRFs are not finite (a damaged file).
     """
     p = Path(path)
     if not p.is_file():
@@ -100,29 +101,43 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
         for group in ("posterior", "sample_stats", "observed_data", "posterior_predictive"):
             if group not in dt.children:
                 raise DataError(f"run file {str(p)!r} has no group {group!r} (not written by bayespelvis sample?)")
-        attrs = {str(k): _decode(v) for k, v in dt.attrs.items()}
-        names = tuple(attrs.get("parameters", list(dt["posterior"].data_vars)))
-        post = dt["posterior"].dataset
-        draws = np.stack([post[n].values for n in names], axis=-1)
-        stats = dt["sample_stats"].dataset
-        obs = dt["observed_data"].dataset
-        pred = dt["posterior_predictive"].dataset
-        meta = {k.removeprefix("meta_"): v for k, v in attrs.items() if k.startswith("meta_")}
-        modal = None
-        if "modal_posterior" in dt.children:
-            modal = modal_posterior_from_dataset(dt["modal_posterior"].dataset.load())
-        return RunData(
-            names=names,
-            draws=draws,
-            ensemble=np.asarray(stats["ensemble"].values[:, 0], dtype=int),
-            log_prob=stats["lp"].values,
-            frequency_hz=obs["frequency"].values,
-            outputs=tuple(str(x) for x in obs["output"].values),
-            observed=obs["frf_re"].values + 1j * obs["frf_im"].values,
-            predictive=(pred["frf_re"].values + 1j * pred["frf_im"].values).reshape(-1, *obs["frf_re"].shape),
-            log_likelihood=dt["log_likelihood"].dataset["frf"].values if "log_likelihood" in dt.children else None,
-            attrs=attrs,
-            meta=meta,
-            path=str(p),
-            modal=modal,
-        )
+        try:
+            run = _run_data(dt, p)
+        except (KeyError, ValueError, TypeError, IndexError) as exc:
+            raise DataError(
+                f"run file {str(p)!r} is damaged or not written by bayespelvis sample: {first_line(exc)}"
+            ) from None
+    for what, values in (("draws", run.draws), ("frequencies", run.frequency_hz), ("observed FRFs", run.observed)):
+        if not np.all(np.isfinite(values)):
+            raise DataError(f"run file {str(p)!r}: its {what} are not all finite (a damaged file?)")
+    return run
+
+
+def _run_data(dt: Any, p: Path) -> RunData:
+    """The :class:`RunData` of an open DataTree ``dt`` read from ``p`` (:func:`load_run`)."""
+    attrs = {str(k): _decode(v) for k, v in dt.attrs.items()}
+    names = tuple(attrs.get("parameters", list(dt["posterior"].data_vars)))
+    post = dt["posterior"].dataset
+    draws = np.stack([post[n].values for n in names], axis=-1)
+    stats = dt["sample_stats"].dataset
+    obs = dt["observed_data"].dataset
+    pred = dt["posterior_predictive"].dataset
+    meta = {k.removeprefix("meta_"): v for k, v in attrs.items() if k.startswith("meta_")}
+    modal = None
+    if "modal_posterior" in dt.children:
+        modal = modal_posterior_from_dataset(dt["modal_posterior"].dataset.load())
+    return RunData(
+        names=names,
+        draws=draws,
+        ensemble=np.asarray(stats["ensemble"].values[:, 0], dtype=int),
+        log_prob=stats["lp"].values,
+        frequency_hz=obs["frequency"].values,
+        outputs=tuple(str(x) for x in obs["output"].values),
+        observed=obs["frf_re"].values + 1j * obs["frf_im"].values,
+        predictive=(pred["frf_re"].values + 1j * pred["frf_im"].values).reshape(-1, *obs["frf_re"].shape),
+        log_likelihood=dt["log_likelihood"].dataset["frf"].values if "log_likelihood" in dt.children else None,
+        attrs=attrs,
+        meta=meta,
+        path=str(p),
+        modal=modal,
+    )

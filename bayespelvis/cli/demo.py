@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
@@ -31,7 +30,7 @@ from bayespelvis.cli.modes import format_table
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.grids import UPDATING_GRID
-from bayespelvis.io.files import save_figure
+from bayespelvis.io.files import check_report_folder, save_figure
 from bayespelvis.io.uff import write_uff
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import fixed_point_modes
@@ -56,9 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def run(args: argparse.Namespace) -> int:
     from bayespelvis.plots.frf import plot_drive_point
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    out = check_report_folder(args.out, "--out")
+    check_report_folder(out / "report", "--out")
     out.mkdir(parents=True, exist_ok=True)
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")

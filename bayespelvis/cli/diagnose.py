@@ -30,7 +30,7 @@ import numpy as np
 from bayespelvis.cli.common import add_model_option, model_from_args, print_json
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
-from bayespelvis.io.files import check_output_path
+from bayespelvis.io.files import check_output_path, check_report_folder
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel
 
@@ -78,6 +78,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap and of the search (default 0)")
     p.add_argument("--no-identify", action="store_true", help="skip the identified-modes comparison (faster)")
     p.add_argument(
+        "--time-budget",
+        type=float,
+        default=480.0,
+        metavar="S",
+        help="seconds past which no optional step (second search, mode hops, second chances, restarts, later"
+        " rounds) is to end; the verdict's own steps always run, and what was skipped is said (default 480, which"
+        " keeps a 28 x 11001-line file within 10 minutes on 2 cores; 0: none of them; inf: no limit)",
+    )
+    p.add_argument(
         "--nested",
         action="store_true",
         help="weigh the final two refits and the baseline by nested sampling too, and decide by it (slower: about"
@@ -105,11 +114,12 @@ def _check(args: argparse.Namespace) -> None:
         )
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
+    if not args.time_budget >= 0:  # NaN too
+        raise ParameterError(f"--time-budget {args.time_budget}: must be >= 0 seconds (inf: no limit)")
     if args.out is not None:  # refused before the run, not after it
-        out = Path(args.out)
-        if out.exists() and not out.is_dir():
-            raise ParameterError(f"--out {args.out!r} exists and is not a folder")
-        check_output_path(out / "index.html" if out.is_dir() else out, "--out")
+        out = check_report_folder(args.out, "--out")
+        if not out.is_dir():  # its parent must take it
+            check_output_path(out, "--out")
 
 
 def check_recording(model: PelvisModel, data: FRFData, source: str) -> FRFData:
@@ -210,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         identify=not args.no_identify,
         nested=args.nested,
+        time_budget_s=None if np.isinf(args.time_budget) else args.time_budget,
     )
     # as the workflow says: the fit, the rounds (two messages each), the final map, identification, the report
     steps = 1 + 2 * settings.max_rounds + 1 + settings.identify + (args.out is not None)
@@ -256,6 +267,9 @@ def _print_summary(record: dict[str, Any], out: str | None) -> None:
             print(f"{'':>26}{n} = {v['mean']:.6g} +- {v['sd']:.2g}")
     if m["channels"]:
         print(f"channels: {', '.join(m['channels'][:10])}")
+    if record["time_budget"]["reached"]:
+        tb = record["time_budget"]
+        print(f"time budget of {tb['seconds']:g} s spent; not run: {', '.join(tb['skipped'])}")
     if record["baseline_at_prior_bound"]:
         print(f"the baseline fit sits on a bound of the prior of: {', '.join(record['baseline_at_prior_bound'])}")
     if out is not None:

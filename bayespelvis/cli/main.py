@@ -26,7 +26,7 @@ import numpy as np
 from bayespelvis import __version__
 from bayespelvis._threads import blas_threads
 from bayespelvis.cli import demo, diagnose, identify, modes, report, sample, simulate, study, update
-from bayespelvis.errors import BayespelvisError, first_line
+from bayespelvis.errors import BayespelvisError, SpectrumError, first_line
 
 __all__ = ["build_parser", "main"]
 
@@ -88,6 +88,11 @@ def _notices(command: str) -> Iterator[None]:
 def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.run(args))
+    except SpectrumError as exc:  # the values give no structure of the model's kind: name those the user gave
+        given = _given(args)
+        at = "" if given is None else f" at {given}: check those values"
+        print(f"bayespelvis {args.command}: error: {first_line(exc)}{at}", file=sys.stderr)
+        return 2
     except BayespelvisError as exc:
         print(f"bayespelvis {args.command}: error: {first_line(exc)}", file=sys.stderr)
         return 2
@@ -113,14 +118,19 @@ def _run(args: argparse.Namespace) -> int:
 
 def _numerical(args: argparse.Namespace, exc: Exception) -> str:
     """One line for a linear-algebra failure, naming the values the user gave that can cause it."""
+    where = _given(args) or "the model file's values"
+    return f"the model's matrices are singular or not finite ({first_line(exc)}) at {where}: check those values"
+
+
+def _given(args: argparse.Namespace) -> str | None:
+    """The values the user gave that set the model's matrices (``--set``, ``--fix``, ``--model``), if any."""
     given = [
         f"{opt} {v}"
         for opt, v in (("--set", getattr(args, "set_values", None)), ("--fix", getattr(args, "fix", None)))
         if v
     ]
     model = getattr(args, "model", None)
-    where = ", ".join(given + ([f"--model {model}"] if model else [])) or "the model file's values"
-    return f"the model's matrices are singular or not finite ({first_line(exc)}) at {where}: check those values"
+    return ", ".join(given + ([f"--model {model}"] if model else [])) or None
 
 
 if __name__ == "__main__":

@@ -396,15 +396,15 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
         c = channel.get(lab)
         if c is None:
             continue
-        axis = np.flatnonzero(np.isclose(np.abs(c.direction), 1.0))
+        expected = c.axis_code
         frame = data.node_directions.get(int(node))
-        if int(code) == 0 or axis.size != 1 or (frame is not None and not np.allclose(frame, np.eye(3))):
+        if int(code) == 0 or expected == 0 or (frame is not None and not np.allclose(frame, np.eye(3))):
             continue
-        expected = (int(axis[0]) + 1) * int(np.sign(c.direction[axis[0]]))
         if abs(int(code)) != abs(expected):
             raise DataError(
                 f"{source}: FRF {lab!r} has response direction {int(code)} in the file, model {model.spec.name!r}"
-                f" measures it along {_AXES[int(axis[0])]} (direction {expected}): swapped or mislabelled channels"
+                f" measures it along {_AXES[abs(expected) - 1]} (direction {expected}): swapped or mislabelled"
+                " channels"
             )
         if int(code) * ref_sign == -expected:
             flipped.append(lab)

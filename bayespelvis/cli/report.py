@@ -23,6 +23,7 @@ import numpy as np
 from bayespelvis.bayes.runs import RunData, load_run
 from bayespelvis.cli.common import add_model_option
 from bayespelvis.errors import BayespelvisError, ModelError, ParameterError, first_line
+from bayespelvis.io.files import check_report_folder
 from bayespelvis.model.assembly import PelvisModel, build_model
 from bayespelvis.model.spec import load_model
 
@@ -127,9 +128,7 @@ def run(args: argparse.Namespace) -> int:
     from bayespelvis.bayes.fine_grid import fine_grid_bands
     from bayespelvis.plots.report import write_report
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    out = check_report_folder(args.out, "--out")
     data = load_run(args.run_file)
     if args.outputs is None:  # the pelvis's drive point; another model's first output
         args.outputs = "drive" if "drive" in data.outputs else data.outputs[0]

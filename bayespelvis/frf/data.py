@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import DataError, ParameterError
+from bayespelvis.errors import DataError, ParameterError, SpectrumError
 from bayespelvis.frf.grids import MODAL_GRID, FrequencyGrid, get_grid
 from bayespelvis.frf.noise import PAPER_NOISE_FACTOR, add_eq8_noise, eq8_noise, noise_scale
 from bayespelvis.frf.synthesis import frf
@@ -290,6 +290,12 @@ def simulate(
         g = FrequencyGrid(g.name, g.frequency_hz[1:])
         meta = {**(meta or {}), "dropped_0_hz": True}
     h = frf(model, theta, g.omega)
+    if not np.all(np.isfinite(h)):  # values beyond floating point (an FRFData of them would name no value)
+        i, k = np.argwhere(~np.isfinite(h))[0]
+        raise SpectrumError(
+            f"the model's FRF {model.outputs[i].label!r} is not finite at {g.frequency_hz[k]:g} Hz (values beyond"
+            " floating point)"
+        )
     g_used = None
     if noise:
         if rng is None:
@@ -298,7 +304,8 @@ def simulate(
     nodes = {c.node: c.point for c in model.outputs}
     directions = {c.node: np.eye(3) for c in model.outputs if c.label != "drive"}
     directions[model.drive.node] = _frame(model.drive.direction)
-    dirs = np.array([1 if c.label == "drive" else "xyz".index(c.label[-1]) + 1 for c in model.outputs])
+    # the drive's node has the drive's own frame (its direction is the frame's first axis); the others the global
+    dirs = np.array([1 if c.label == "drive" else c.axis_code for c in model.outputs])
     info = {"model": model.spec.name, "grid": g.name}
     if noise:
         info["noise_reference"] = "grid" if noise_reference == "grid" and g.name != MODAL_GRID.name else "recording"

@@ -26,7 +26,10 @@ from typing import Any
 
 from bayespelvis.errors import ParameterError
 
-__all__ = ["atomic_output", "check_output_path", "save_figure", "write_text"]
+__all__ = ["REPORT_TITLE", "atomic_output", "check_output_path", "check_report_folder", "save_figure", "write_text"]
+
+#: The start of the title of every report page the package writes (how :func:`check_report_folder` knows its own).
+REPORT_TITLE = "<title>bayespelvis"
 
 _KINDS = (
     (stat.S_ISDIR, "a folder"),
@@ -76,10 +79,45 @@ def check_output_path(path: str | os.PathLike[str], what: str = "output file") -
     if mode is not None and not stat.S_ISREG(mode):
         raise ParameterError(f"{what} {str(text)!r} exists and is {_kind(mode)}, not a regular file; give a file name")
     parent = p.parent
+    # the folder the file lands in: where a symbolic link points, when the name is one (a dangling link included)
+    shown = str(parent) if os.path.islink(text) else str(Path(text).parent)
     if not parent.is_dir():
-        raise ParameterError(f"{what} {str(text)!r}: folder {str(Path(text).parent)!r} does not exist")
+        raise ParameterError(f"{what} {str(text)!r}: folder {shown!r} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ParameterError(f"{what} {str(text)!r}: folder {str(Path(text).parent)!r} is not writable")
+        raise ParameterError(f"{what} {str(text)!r}: folder {shown!r} is not writable")
+    return p
+
+
+def check_report_folder(folder: str | os.PathLike[str], what: str = "--out") -> Path:
+    """The folder a report is written to, checked before anything is computed.
+
+    It may not exist yet (it is created, with its parents), or be a folder; its ``index.html``, when there is one,
+    must be a report page of the package (its title starts with :data:`REPORT_TITLE`): a page of the user's own is
+    never replaced.
+
+    Raises
+    ------
+    ParameterError
+        If the path exists and is not a folder, is a dangling symbolic link, holds an ``index.html`` the package
+        did not write, or the file ``index.html`` is refused by :func:`check_output_path`.
+    """
+    text = os.fspath(folder)
+    p = Path(text)
+    if os.path.islink(text) and not p.exists():
+        raise ParameterError(f"{what} {text!r} is a symbolic link to {os.readlink(text)!r}, which does not exist")
+    if p.exists() and not p.is_dir():
+        raise ParameterError(f"{what} {text!r} exists and is not a folder")
+    if not p.is_dir():
+        return p
+    index = p / "index.html"
+    check_output_path(index, what)
+    if index.exists():
+        with open(index, "rb") as f:
+            head = f.read(4096).decode("utf-8", errors="replace")
+        if REPORT_TITLE not in head:
+            raise ParameterError(
+                f"{what} {text!r} holds an index.html that bayespelvis did not write; give another folder"
+            )
     return p
 
 

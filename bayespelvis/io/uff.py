@@ -212,13 +212,34 @@ def _read_sets(p: Path) -> list[dict[str, Any]]:
     except OSError as exc:
         raise DataError(f"UFF file {str(p)!r} cannot be read: {exc.strerror or exc}") from None
     _check_complete(p, raw)
+    uff = None
     try:
         uff = pyuff.UFF(str(p))
         types = list(uff.get_set_types())
         sets = uff.read_sets() if types else []
     except Exception as exc:  # pyuff raises bare Exceptions on malformed files
-        raise DataError(f"UFF file {str(p)!r} cannot be read: {first_line(exc)}") from None
+        where = "" if uff is None else _unreadable_set(uff, raw)
+        raise DataError(f"UFF file {str(p)!r} cannot be read{where}: {first_line(exc)}") from None
     return [sets] if isinstance(sets, dict) else list(sets)
+
+
+def _unreadable_set(uff: Any, raw: bytes) -> str:
+    """Where pyuff fails: `` at dataset N (type T, line L)`` for the first dataset it cannot read, else ``""``.
+
+    Each dataset is read alone; its line is that of its type, after the opening ``-1`` (pyuff's block offsets).
+    """
+    try:
+        types = [int(t) for t in uff.get_set_types()]
+    except Exception:  # the blocks themselves cannot be told apart
+        return ""
+    blocks = getattr(uff, "_block_ind", None)
+    for i, t in enumerate(types):
+        try:
+            uff.read_sets(i)
+        except Exception:
+            line = "" if blocks is None else f", line {raw[: int(blocks[i][0])].count(b'\n') + 2}"
+            return f" at dataset {i + 1} (type {t}{line})"
+    return ""
 
 
 _FUNCTION_TYPES = {0: "general or unknown", 1: "time response", 2: "auto spectrum", 3: "cross spectrum"}
@@ -454,6 +475,11 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     if not frfs:
         raise DataError(f"UFF file {str(p)!r} holds no dataset 58 (FRF)")
     assumed = [_check_dataset(p, i, s) for i, s in enumerate(frfs, start=1)]
+    for i, s in enumerate(frfs, start=1):
+        xi = np.asarray(s["x"], dtype=float)
+        if not np.all(np.isfinite(xi)):
+            k = int(np.flatnonzero(~np.isfinite(xi))[0])
+            raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has frequency {xi[k]} at its line {k + 1}")
     x = np.asarray(frfs[0]["x"], dtype=float)
     for i, s in enumerate(frfs[1:], start=2):
         xi = np.asarray(s["x"], dtype=float)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import ModelError
+from bayespelvis.errors import ModelError, SpectrumError
 from bayespelvis.frf.modal_damping import damping_matrix
 from bayespelvis.model.assembly import PelvisModel
 
@@ -170,7 +170,7 @@ def exact_poles(model: PelvisModel, theta: ArrayLike, refine: bool = True) -> Ex
     up = np.flatnonzero(lam.imag > 0)
     low = np.flatnonzero(lam.imag <= 0)
     if up.size != n:
-        raise ModelError(f"expected {n} poles in the upper half-plane, found {up.size} (overdamped modes?)")
+        raise SpectrumError(f"expected {n} poles in the upper half-plane, found {up.size} (overdamped modes?)")
     order = np.r_[up[np.argsort(lam[up].imag)], low[np.argsort(-lam[low].imag)]]
     lam, phi = lam[order], phi[:, order]
     residues = (model.output_map @ phi) * (model.input_vector @ phi)[None, :]

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bayespelvis.errors import ConvergenceWarning, ModelError, ParameterError
+from bayespelvis.errors import ConvergenceWarning, ParameterError, SpectrumError
 from bayespelvis.frf.modal_damping import damping_matrix
 from bayespelvis.modal.tracking import normalize_shapes
 from bayespelvis.model.assembly import PelvisModel
@@ -104,7 +104,7 @@ def _quadratic_eig(
     up = np.flatnonzero(lam.imag > 0)
     up = up[np.argsort(lam[up].imag)]
     if up.size != n:
-        raise ModelError(f"expected {n} underdamped modes, found {up.size}")
+        raise SpectrumError(f"expected {n} underdamped modes, found {up.size}")
     v = vec[:n, up]
     return lam[up], v / np.linalg.norm(v, axis=0)
 

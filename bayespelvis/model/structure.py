@@ -141,6 +141,15 @@ class Channel:
     direction: NDArray[np.float64]
     node: int
 
+    @property
+    def axis_code(self) -> int:
+        """The UFF direction code of the channel in the global frame: ``+-1, +-2, +-3`` along ``+-x, +-y, +-z``;
+        0 when it lies along no global axis."""
+        axis = np.flatnonzero(np.isclose(np.abs(self.direction), 1.0))
+        if axis.size != 1:
+            return 0
+        return (int(axis[0]) + 1) * int(np.sign(self.direction[axis[0]]))
+
 
 @dataclass(frozen=True)
 class Structure:

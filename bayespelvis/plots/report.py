@@ -23,7 +23,7 @@ from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.bayes.runs import RunData
 from bayespelvis.frf.data import KIND_UNITS
-from bayespelvis.io.files import save_figure, write_text
+from bayespelvis.io.files import REPORT_TITLE, save_figure, write_text
 from bayespelvis.plots.bayes import (
     plot_corner,
     plot_fine_grid,
@@ -309,7 +309,7 @@ def write_report(
     write_text(d / "index.md", "\n".join(index_md))
     write_text(
         d / "index.html",
-        "<!doctype html><html><head><meta charset='utf-8'><title>bayespelvis report</title></head><body>"
+        f"<!doctype html><html><head><meta charset='utf-8'>{REPORT_TITLE} report</title></head><body>"
         + "\n".join(body)
         + "</body></html>\n",
     )

@@ -20,6 +20,7 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -129,6 +130,15 @@ class DiagnoseSettings:
         verdicts (:func:`_hop_refits`), and give a refit
         that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
         (:func:`_select`).
+    time_budget_s : float or None
+        Wall-clock seconds from the start past which no optional step is to end (None: no limit): the second
+        baseline search, the mode hops (checked before each move), a refit's second chance, and (each expected to
+        take as long as the longest refitting of a round so far) a restart from a better baseline and the refits
+        of the rounds after the first (:class:`_Budget`). The steps every verdict needs always run: the first
+        fit, the first round, the leading refits and their verdicts, each later round's screen and misfit test (a
+        misfit it detects is reported as remaining), the modal table and the final map. What was skipped is stated
+        in the result (``time_budget`` of :meth:`Diagnosis.to_json`). The default, 8 minutes, leaves 2 of the 10
+        minutes a 28 x 11001-line recording may take on 2 cores to the steps that always run (docs/diagnose.md).
     nested : bool
         Weigh the final two refits (the two of largest positive Bayes factor after the hops) and the baseline by
         nested sampling as well (dynesty in a box of +-8 Laplace SDs about each MAP,
@@ -147,6 +157,37 @@ class DiagnoseSettings:
     identify: bool = True
     peak_search: bool = True
     nested: bool = False
+    time_budget_s: float | None = 480.0
+
+
+class _Budget:
+    """The wall-clock budget of a diagnosis' optional steps (:attr:`DiagnoseSettings.time_budget_s`).
+
+    :meth:`spent` is asked before each optional step, with the time the step is expected to take; when it would
+    end past the deadline it says so and records the step as skipped (each kind once, in the order first
+    skipped). ``round_s``: the longest refitting of a round's candidates so far (:func:`_select` in
+    :func:`_rounds`), what a later round's refits or a restart are expected to take.
+    """
+
+    def __init__(self, seconds: float | None) -> None:
+        self.seconds = seconds
+        self.deadline = np.inf if seconds is None else time.monotonic() + seconds
+        self.skipped: list[str] = []
+        self.round_s = 0.0
+
+    def spent(self, step: str, expected_s: float = 0.0) -> bool:
+        """Whether ``step``, expected to take ``expected_s`` seconds, would end past the deadline (then it is
+        recorded as skipped)."""
+        if time.monotonic() + expected_s < self.deadline:
+            return False
+        if step not in self.skipped:
+            self.skipped.append(step)
+        return True
+
+
+def _spent(budget: _Budget | None, step: str, whole_round: bool = False) -> bool:
+    """:meth:`_Budget.spent` (a step as long as a round when ``whole_round``); never with no budget."""
+    return budget is not None and budget.spent(step, budget.round_s if whole_round else 0.0)
 
 
 @dataclass(frozen=True)
@@ -184,6 +225,8 @@ class Diagnosis:
     final: Baseline
     modes: dict[str, Any] = field(default_factory=dict)
     final_map: ResidualMap | None = None  # the map at the final fit (the report's "after")
+    time_budget_s: float | None = None
+    skipped: tuple[str, ...] = ()  # optional steps not run for time (DiagnoseSettings.time_budget_s)
 
     def to_json(self) -> dict[str, Any]:
         """The object of ``bayespelvis diagnose --json`` (SI units)."""
@@ -251,6 +294,11 @@ class Diagnosis:
             "lines": self.lines,
             "alpha": first.detection.alpha,
             "modes": self.modes,
+            "time_budget": {
+                "seconds": self.time_budget_s,
+                "reached": bool(self.skipped),
+                "skipped": list(self.skipped),
+            },
         }
 
     def _worst_channel(self) -> str | None:
@@ -463,6 +511,7 @@ class _Refits:
     refits: tuple[Refit, ...]
     null_ll: dict[str, float]
     base_nested: Evidence | None = None
+    budget: _Budget | None = None
 
     def adopt(self, r: Refit, again: Refit) -> tuple[Refit, NDArray[np.float64] | None]:
         """``again`` in place of ``r`` when it fits better by more than ``_BASIN_NATS`` (the refit kept is returned),
@@ -470,7 +519,7 @@ class _Refits:
         if not again.map.log_prob > r.map.log_prob + _BASIN_NATS:
             return r, None
         null = _null_fit(self.base, again, self.g)
-        found = _better_baseline([null], self.res.log_prob) if self.restart else None
+        found = _restart_from(_better_baseline([null], self.res.log_prob) if self.restart else None, self.budget)
         if found is not None:
             return r, found
         if r.importance is not None and self.base_ev is not None:  # checked as the refit it replaces was
@@ -487,6 +536,11 @@ class _Refits:
             return False
         gain = float(r.posterior.likelihood(r.map.theta)) - self.base_log_lik
         return gain < 0.5 * float(scr.statistic[_index(scr, r)]) - _SHORTFALL_NATS
+
+
+def _restart_from(found: NDArray[np.float64] | None, budget: _Budget | None) -> NDArray[np.float64] | None:
+    """A better baseline to run the round again from, unless the time budget is spent (then the round goes on)."""
+    return None if found is None or _spent(budget, "a restart from a better baseline", whole_round=True) else found
 
 
 def _index(scr: Screen, r: Refit) -> int:
@@ -530,6 +584,7 @@ def _select(
     restart: bool = True,
     peak: FRFData | None = None,
     hops: Callable[[Refit], NDArray[np.float64] | None] | None = None,
+    budget: _Budget | None = None,
 ) -> tuple[Round, Baseline | None, NDArray[np.float64] | None]:
     """Refit the leading families and accept the best supported one that explains the misfit.
 
@@ -549,7 +604,8 @@ def _select(
     apart, and the simpler physics is named.
 
     Returns the round (with its refits), the accepted fit's baseline, and a better baseline fit when one was
-    found and ``restart`` allows it (then nothing is accepted: the round is to be run again from it).
+    found and ``restart`` and the time ``budget`` allow it (then nothing is accepted: the round is to be run again
+    from it). A spent budget also skips the second chance.
     """
     ranked = sorted(rd.family_p, key=lambda f: (rd.family_p[f], -rd.screen.statistic[rd.screen.best_of(f)]))
     leading = [f for f in ranked if rd.family_p[f] < s.alpha / 2][: s.n_refit] or ranked[:1]
@@ -561,12 +617,12 @@ def _select(
     base_log_lik = float(post.likelihood(res.theta))
     refits = tuple(refit_family(base, rd.screen, f, log_z) for f in leading)
     nulls = [_null_fit(base, r, g) for r in refits]
-    better = _better_baseline(nulls, res.log_prob) if restart else None
+    better = _restart_from(_better_baseline(nulls, res.log_prob) if restart else None, budget)
     if better is not None:
         return replace(rd, refits=refits, log_z=log_z), None, better
     null_ll = {r.candidate.family: max(base_log_lik, n.log_likelihood) for r, n in zip(refits, nulls, strict=True)}
     checked, base_ev = _checked(refits, post, res, s)
-    pool = _Refits(base, res, g, s.seed, restart, base_ev, base_log_lik, checked, null_ll)
+    pool = _Refits(base, res, g, s.seed, restart, base_ev, base_log_lik, checked, null_ll, budget=budget)
     better = _hop_refits(pool, rd.screen, log_z, hops) if hops is not None else None
     if better is not None:
         return replace(rd, refits=pool.refits, log_z=log_z), None, better
@@ -578,7 +634,8 @@ def _select(
     retry = peak
     for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):
         reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[r.candidate.family])
-        if reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model):
+        second_chance = reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model)
+        if second_chance and not _spent(budget, "a refit's second chance"):
             # its second chance: the refit from the extended model's own search on the lines about the peaks
             judged = r
             again = refit_candidate(base, rd.screen, _index(rd.screen, r), log_z, search=retry)
@@ -664,6 +721,7 @@ def diagnose(
         If the recording misses an output of the model or has no usable noise level.
     """
     s = DiagnoseSettings() if settings is None else settings
+    budget = _Budget(s.time_budget_s)
     say = progress or (lambda _msg: None)
     rec = recording if recording.kind == "receptance" else recording.as_kind("receptance")
     # an estimated g carries its own standard error into every null (detect.null_draws); the file's g is exact
@@ -684,20 +742,26 @@ def diagnose(
 
     def second(at: NDArray[np.float64]) -> NDArray[np.float64] | None:
         assert peak is not None
+        if _spent(budget, "the second baseline search"):
+            return None
         better = _peak_fit(model, peak, data, names, g, at, say)
         start = at if better is None else better
-        hopped = _mode_hops(model, _pool(model, rec), data, names, g, start, say, identified=identified())
+        hopped = _mode_hops(model, _pool(model, rec), data, names, g, start, say, identified(), budget)
         return better if hopped is None else hopped
 
     def refit_hops(r: Refit) -> NDArray[np.float64] | None:
-        return _mode_hops(r.model, _pool(r.model, rec), data, r.names, g, r.theta, say, identified=identified())
+        if _spent(budget, "mode hops"):
+            return None
+        return _mode_hops(r.model, _pool(r.model, rec), data, r.names, g, r.theta, say, identified(), budget)
 
     hops = refit_hops if s.peak_search else None
     for attempt in range(_MAX_RESTARTS + 1):
         first = second if attempt == 0 and peak is not None else None
-        run = _rounds(model, data, theta, names, g, s, g2_sd, say, first, None if peak is None else peak[1], hops)
+        run = _rounds(
+            model, data, theta, names, g, s, g2_sd, say, first, None if peak is None else peak[1], hops, budget
+        )
         better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
-        if better is None:
+        if better is None or _spent(budget, "a restart from a better baseline", whole_round=True):
             break
         say(f"a better fit of {model.spec.name} found from the final fit with the added physics removed; again from it")
         theta = better
@@ -711,8 +775,21 @@ def diagnose(
     else:  # the last round added a candidate: the map of its fit, as a next round would compute it
         say("residual map of the final fit")
         final_map = _round(current, data, theta, names, g, s, g2_sd, rounds[0].map.bands).map
+    if budget.skipped:
+        say(f"time budget of {s.time_budget_s:g} s spent; not run: {', '.join(budget.skipped)}")
     return Diagnosis(
-        consistency, tuple(rounds), verdict, tuple(found), g, g_source, data.frequency_hz.size, final, modes, final_map
+        consistency,
+        tuple(rounds),
+        verdict,
+        tuple(found),
+        g,
+        g_source,
+        data.frequency_hz.size,
+        final,
+        modes,
+        final_map,
+        s.time_budget_s,
+        tuple(budget.skipped),
     )
 
 
@@ -847,6 +924,7 @@ def _mode_hops(
     theta: NDArray[np.float64],
     say: Callable[[str], None] | None = None,
     identified: NDArray[np.float64] | None = None,
+    budget: _Budget | None = None,
 ) -> NDArray[np.float64] | None:
     """Hops of the fit's modes to frequencies the recording shows (:mod:`bayespelvis.update.hops`).
 
@@ -861,7 +939,8 @@ def _mode_hops(
 
     At 40 x the paper's noise, fits with sharp upper modes 1-10 % off (24-255 nats above the optimum next to the
     truth) reached it this way (docs/diagnose.md). ``identified``: the poles' frequencies when they are known
-    already (:func:`_identified` of ``pool``; PolyMAX takes seconds).
+    already (:func:`_identified` of ``pool``; PolyMAX takes seconds). No move starts once the time ``budget`` is
+    spent.
 
     Returns
     -------
@@ -879,6 +958,8 @@ def _mode_hops(
 
     def hop(modes: NDArray[np.intp], target: NDArray[np.float64]) -> None:
         nonlocal x, c
+        if _spent(budget, "mode hops"):
+            return
         try:
             polished = local_fit(cost, move_modes(cost, x, modes, target))
         except _HOP_ERRORS:
@@ -900,6 +981,8 @@ def _mode_hops(
     spacing = float(np.median(np.diff(f_lines))) if f_lines.size > 1 else 0.0
     tried: list[tuple[float, float]] = []
     for _ in range(_MAX_HOPS):
+        if _spent(budget, "mode hops"):
+            break
         th = cost.theta(x)
         try:
             fm = mode_frequencies(model, th)
@@ -998,6 +1081,7 @@ def _rounds(
     second: Callable[[NDArray[np.float64]], NDArray[np.float64] | None] | None = None,
     peak: FRFData | None = None,
     hops: Callable[[Refit], NDArray[np.float64] | None] | None = None,
+    budget: _Budget | None = None,
 ) -> _Run:
     """Screen-detect-select rounds from the baseline fit ``theta`` until nothing is detected or accepted.
 
@@ -1005,6 +1089,8 @@ def _rounds(
     first round detects a mismatch, before any candidate is refitted; when it finds a better fit the round is run
     again from it.
     ``peak`` holds the lines of a refit's second chance and ``hops`` the refits' mode hops (:func:`_select`).
+    Once the time ``budget`` is spent no round after the first refits its candidates (its misfit remains; the last
+    accepted fit is the final one).
     """
     rounds: list[Round] = []
     found: list[str] = []
@@ -1018,6 +1104,9 @@ def _rounds(
             rounds.append(rd)
             final = rd.baseline
             break
+        if rounds and _spent(budget, "the refits of the rounds after the first", whole_round=True):
+            rounds.append(rd)  # its misfit is reported as remaining; the last accepted fit is the final one
+            break
         if second is not None and not rounds:
             better_fit, second = second(theta), None
             if better_fit is not None:
@@ -1025,7 +1114,11 @@ def _rounds(
                 theta = better_fit
                 continue
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
-        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restarts < _MAX_RESTARTS, peak=peak, hops=hops)
+        restart = restarts < _MAX_RESTARTS
+        started = time.monotonic()
+        rd, after, better = _select(rd, data, g, s, g2_sd, restart=restart, peak=peak, hops=hops, budget=budget)
+        if budget is not None:
+            budget.round_s = max(budget.round_s, time.monotonic() - started)
         if better is not None:  # the fit had stopped in a worse basin: test again
             say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
             theta, restarts = better, restarts + 1

@@ -18,7 +18,7 @@ import numpy as np
 from bayespelvis._format import format_sd, format_with_sd
 from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit
 from bayespelvis.frf.data import KIND_UNITS
-from bayespelvis.io.files import save_figure, write_text
+from bayespelvis.io.files import REPORT_TITLE, save_figure, write_text
 from bayespelvis.workflows.diagnose import Diagnosis
 
 __all__ = ["verdict_paragraph", "write_diagnosis_report"]
@@ -80,8 +80,19 @@ def verdict_paragraph(result: Diagnosis) -> str:
     -------
     str
         The verdict, the p-value against the stated false-alarm rate, and for a named candidate its
-        parameters, Bayes factor and the misfit before and after; for ``unexplained`` why no candidate was named.
+        parameters, Bayes factor and the misfit before and after; for ``unexplained`` why no candidate was named;
+        and the optional steps the time budget left out, when it did.
     """
+    text = _verdict_text(result)
+    if result.skipped:
+        text += (
+            f" The time budget of {result.time_budget_s:g} s was spent before these optional steps, which did not run:"
+            f" {', '.join(result.skipped)}; more time (--time-budget) may change the verdict."
+        )
+    return text
+
+
+def _verdict_text(result: Diagnosis) -> str:
     first = result.rounds[0]
     det = first.detection
     chi_before, chi_after = first.baseline.chi2_per_dof(), result.final.chi2_per_dof()
@@ -119,8 +130,15 @@ def verdict_paragraph(result: Diagnosis) -> str:
         f"with the candidate added, its evidence is stronger by log B = "
         f"{accepted[0].log_bayes_factor_decision:.3g} (threshold {LOG_BF_THRESHOLD:.2f}, 20:1) and the misfit falls "
         f"from chi^2/dof {chi_before:.4g} to {chi_after:.4g} (1 for noise alone)"
-        + ("; a misfit remains that no further candidate explains." if remaining else ", back to the noise.")
+        + (", back to the noise." if not remaining else "; a misfit remains" + _remaining_why(result) + ".")
     )
+
+
+def _remaining_why(result: Diagnosis) -> str:
+    """Why the misfit that remains after the named candidates is not explained (the end of a sentence)."""
+    if len(result.rounds) > 1 and not result.rounds[-1].refits:  # a later round's refits skipped for time
+        return ", whose candidates were not refitted for want of time"
+    return " that no further candidate explains"
 
 
 def _detection_table(result: Diagnosis) -> str:
@@ -370,7 +388,7 @@ def write_diagnosis_report(result: Diagnosis, out: str | Path) -> Path:
         f"{_e(_lines_text(result))}.</p>",
     ]
     page = (
-        "<!doctype html><html><head><meta charset='utf-8'><title>bayespelvis diagnosis</title>"
+        f"<!doctype html><html><head><meta charset='utf-8'>{REPORT_TITLE} diagnosis</title>"
         f"<style>{_STYLE}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
     )
     return write_text(d / "index.html", page, "report page")

@@ -125,6 +125,25 @@ def test_modal_plot_draws_the_tools_errors_beside_the_posterior_spread(short_run
         plot_modal_posterior(modal, tool_errors_percent={"bad": [1.0, 2.0, 3.0]})
 
 
+def test_a_run_file_with_nan_draws_is_refused(tmp_path, short_run, posterior7):
+    """A damaged run file whose draws decode to NaN is refused, not reported (the fuzz pass' garbled netCDF)."""
+    import xarray as xr
+
+    path = save_datatree(
+        to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=4), tmp_path / "r.nc"
+    )
+    dt = xr.open_datatree(path, engine="h5netcdf").load()
+    post = dt["posterior"].dataset
+    name = next(iter(post.data_vars))
+    values = post[name].values.copy()
+    values.flat[5] = np.nan
+    dt["posterior"] = xr.DataTree(post.assign({name: (post[name].dims, values)}))
+    dt.to_netcdf(tmp_path / "nan.nc", engine="h5netcdf")
+    with pytest.raises(DataError, match=r"run file .*nan\.nc': its draws are not all finite"):
+        load_run(tmp_path / "nan.nc")
+    assert np.all(np.isfinite(load_run(path).draws))  # the file it was copied from is read
+
+
 def test_load_run_rejects_other_files(tmp_path):
     f = tmp_path / "x.nc"
     f.write_text("not netcdf")

@@ -458,7 +458,9 @@ def test_an_exception_in_one_parallel_ensemble_stops_the_other_and_their_steps_a
         sample_posterior(posterior7, map7, FAST, path=path)
     assert calls["n"] < 60  # the other ensemble stopped at its next step, not at the round's 50
     on_disk = _iterations_on_disk(path)
-    assert min(on_disk) > 5 and max(on_disk) < 20  # no write was due: the exit wrote each one's steps
+    # no write was due: the exit wrote each one's steps. 40 calls are 20 steps (two half-ensemble moves a step),
+    # shared between the threads as the scheduler had it (12 and 6 on a loaded machine), the ones under way lost
+    assert min(on_disk) >= 1 and max(on_disk) < 20 and sum(on_disk) >= 16
 
 
 @pytest.mark.parametrize(("flush_s", "opens"), [(1e9, 2), (0.0, 100)])

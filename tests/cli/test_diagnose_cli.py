@@ -118,6 +118,7 @@ def test_diagnose_json_has_the_keys_and_types_of_the_issue(diagnosed, recording)
     assert imp["chi2_per_dof_before"] > 0.0 and imp["chi2_per_dof_after"] > 0.0
     assert imp["chi2_per_dof_after"] <= imp["chi2_per_dof_before"] * (1 + 1e-9)
     assert_allclose(obj["noise_g"], recording.noise_g, rtol=1e-12)  # the file's g (UFF ID line), unchanged
+    assert obj["time_budget"] == {"seconds": 480.0, "reached": False, "skipped": []}  # the default, not reached
     assert obj["noise_g_source"] == "file"
     assert isinstance(obj["baseline_at_prior_bound"], list) and set(obj["baseline_at_prior_bound"]) <= set(
         build_model(load_model(PELVIS)).parameters.names
@@ -238,6 +239,9 @@ BAD_INPUT = [
     (_plain, ("--max-lines", "many"), r"argument --max-lines: invalid int value: 'many'"),
     (_plain, ("--bootstrap", "50"), r"--bootstrap 50: must lie in \[200, 100000\]"),
     (_plain, ("--seed", "-1"), r"--seed -1: must be >= 0"),
+    (_plain, ("--time-budget", "-1"), r"--time-budget -1\.0: must be >= 0 seconds"),
+    (_plain, ("--time-budget", "nan"), r"--time-budget nan: must be >= 0 seconds"),
+    (_plain, ("--time-budget", "soon"), r"argument --time-budget: invalid float value: 'soon'"),
     (_plain, ("--out", "/nonexistent-folder/report"), r"--out '/nonexistent-folder/report': folder .* does not exist"),
 ]
 

@@ -245,7 +245,10 @@ def test_a_non_finite_value_in_the_file_is_refused(capsys, files, value, part):
     f = files["dir"] / "nonfinite.uff"
     f.write_bytes(raw.replace(old, struct.pack("<d", value), 1 if part != "frequency" else -1))
     code, err = identify(capsys, f)
-    assert_one_line_error(code, err, r"NaN or infinite value|non-finite|another frequency axis|cannot be read")
+    named = {"frequency": rf"dataset 58 number 1 has frequency {value} at its line 6$"}  # the line of 50 Hz
+    # pyuff itself cannot read an infinite imaginary part of a binary dataset: where, then
+    at = r"NaN or infinite value at 50.0 Hz|cannot be read at dataset 4 \(type 58, line \d+\)"
+    assert_one_line_error(code, err, named.get(part, at))
 
 
 SEMANTIC_ACCEPTED = [
@@ -636,7 +639,82 @@ FINDINGS = [
         ],
         r"truth file .*q\.uff\.truth\.json' exists and is a folder",
     ),
+    # the fourth pass (2026-12-24, fourteenth session): the leftovers of the third
+    *[
+        (
+            f"{cmd} --out into someone's folder",
+            lambda d, f, cmd=cmd: _out_at(_page(d / "mine"), cmd, f),
+            r"--out .*mine' holds an index\.html that bayespelvis did not write; give another folder",
+        )
+        for cmd in ("diagnose DATA", "report DATA", "demo")
+    ],
+    *[
+        (
+            f"{cmd} --out a dangling link",
+            lambda d, f, cmd=cmd: _out_at(_dangling(d / "dl"), cmd, f),
+            r"--out .*dl' is a symbolic link to .*nowhere.*, which does not exist",
+        )
+        for cmd in ("diagnose DATA", "report DATA", "demo")
+    ],
+    (
+        "simulate --out a dangling link",
+        lambda d, f: [_dangling(d / "dl2"), "simulate", "--out", d / "dl2"][1:],
+        r"--out .*dl2': folder .*nowhere' does not exist",
+    ),
+    (
+        "identify a NaN frequency",
+        lambda d, f: ["identify", _edited(f["ascii"], d / "nanf.uff", _nan_frequency)],
+        r"dataset 58 number 2 has frequency nan at its line 1$",
+    ),
+    (
+        "identify a garbled number",
+        lambda d, f: ["identify", _edited(f["ascii"], d / "garbled.uff", _garbled_value)],
+        r"cannot be read at dataset \d+ \(type 58, line \d+\)",
+    ),
 ]
+
+
+def _out_at(out: Path, cmd: str, f: dict) -> list:
+    """``cmd`` (``DATA``: the binary recording) with ``--out out``."""
+    return [*cmd.replace("DATA", str(f["binary"])).split(), "--out", out]
+
+
+def _page(folder: Path) -> Path:
+    """A folder of the user's with their own index.html."""
+    folder.mkdir(exist_ok=True)
+    (folder / "index.html").write_text("<html>the user's page</html>\n")
+    return folder
+
+
+def _dangling(link: Path) -> Path:
+    """A symbolic link to a path that does not exist."""
+    link.symlink_to(link.parent / "nowhere" / "x")
+    return link
+
+
+def _edited(src: Path, dest: Path, edit) -> Path:
+    """An ASCII UFF ``src`` with its lines edited by ``edit`` (a function of the list of lines)."""
+    lines = src.read_bytes().split(b"\n")
+    dest.write_bytes(b"\n".join(edit(lines)))
+    return dest
+
+
+def _datasets_58(lines: list[bytes]) -> list[int]:
+    return [i for i, line in enumerate(lines) if line.strip() == b"58"]
+
+
+def _nan_frequency(lines: list[bytes]) -> list[bytes]:
+    """The first frequency of the second FRF (its first data line, after the 11 header records) made NaN."""
+    j = _datasets_58(lines)[1] + 12
+    lines[j] = b"          nan" + lines[j][13:]
+    return lines
+
+
+def _garbled_value(lines: list[bytes]) -> list[bytes]:
+    """A value of the third FRF's data made letters."""
+    j = _datasets_58(lines)[2] + 20
+    lines[j] = lines[j][:5] + b"ABCDEFG" + lines[j][12:]
+    return lines
 
 
 def _made(path, folder: bool = False):
@@ -676,11 +754,20 @@ def test_the_users_files_are_left_as_they_were_when_a_command_is_refused(capsys,
 
 
 @pytest.mark.filterwarnings("always::RuntimeWarning")  # the CLI shows numpy's warnings as one-line notices
-@pytest.mark.parametrize("setting", ["m_sac=0", "f_k=1e308,m_sac=1e-300"])
-def test_values_that_break_the_matrices_are_an_error_naming_them(capsys, tmp_path, setting):
-    code, err = cli(capsys, "simulate", "--grid", "screening", "--out", tmp_path / "t.uff", "--set", setting)
+@pytest.mark.parametrize(
+    ("setting", "grid", "match"),
+    [
+        ("m_sac=0", "screening", r"singular or not finite .* at --set m_sac=0: check those values$"),
+        ("f_k=1e308,m_sac=1e-300", "screening", r"at --set f_k=1e308,m_sac=1e-300: check those values$"),
+        # the modal grid needs the poles: a sacrum of 1e-300 kg leaves modes overdamped
+        ("m_sac=1e-300", "modal", r"found \d+ \(overdamped modes\?\) at --set m_sac=1e-300: check those values$"),
+    ],
+)
+def test_values_that_break_the_matrices_are_an_error_naming_them(capsys, tmp_path, setting, grid, match):
+    code, err = cli(capsys, "simulate", "--grid", grid, "--out", tmp_path / "t.uff", "--set", setting)
     lines = err.strip().splitlines()
     assert code == 2 and "Traceback" not in err and ERROR.match(lines[-1]), err
+    assert re.search(match, lines[-1]), lines[-1]
     assert all(line.startswith("bayespelvis simulate: ") for line in lines)  # notices and the error, no traceback
 
 

@@ -62,12 +62,57 @@ def _record_second_searches(monkeypatch, better: bool = False, hops: list | None
         started.append(("found", found))
         return found
 
-    def no_hops(model, pool, data, names, g, theta, say=None, identified=None):
+    def no_hops(model, pool, data, names, g, theta, say=None, identified=None, budget=None):
         started.append(("hopped from", theta, model.spec.name))
 
     monkeypatch.setattr(workflow, "_peak_fit", second)
     monkeypatch.setattr(workflow, "_mode_hops", no_hops)
     return calls
+
+
+def test_a_spent_time_budget_skips_the_optional_steps_and_says_so(model, truth, monkeypatch):
+    """At ``time_budget_s=0`` no second search, hop, second chance, restart or later round runs; the verdict's own
+    steps do, and the result names what was skipped (the CLI's --time-budget)."""
+    import bayespelvis.workflows.diagnose as workflow
+
+    cand, thr = _threshold(model, truth, "sensor_mass")
+    ext = extended_model(model, cand)
+    t = extended_theta(ext, truth, model, cand)
+    t[ext.parameters.index("m_sensor")] = 3 * thr
+    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    ran: list[str] = []
+    monkeypatch.setattr(workflow, "_peak_fit", lambda *a, **k: ran.append("second search"))
+    real_local_fit = workflow._mode_hops
+
+    def hops(*args, **kwargs):
+        ran.append("hops")
+        return real_local_fit(*args, **kwargs)
+
+    monkeypatch.setattr(workflow, "_mode_hops", hops)
+    said: list[str] = []
+    d = diagnose(model, rec, replace(FAST, peak_search=True, time_budget_s=0.0), progress=said.append)
+    assert not ran  # neither the baseline's second search nor any hop started
+    assert d.skipped[0] == "the second baseline search"
+    out = d.to_json()
+    assert out["time_budget"] == {"seconds": 0.0, "reached": True, "skipped": list(d.skipped)}
+    assert out["missing_physics"] == "sensor_mass"  # the verdict's own steps ran
+    # round 2 screens and tests the fit with the sensor mass (the final map), and refits nothing when it detects
+    assert len(d.rounds) == 2 and d.rounds[1].accepted is None and not d.rounds[1].refits
+    assert d.rounds[1].detection.detected == ("the refits of the rounds after the first" in d.skipped)
+    from bayespelvis.workflows.diagnose_report import verdict_paragraph
+
+    text = verdict_paragraph(d)
+    assert "The time budget of 0 s was spent before these optional steps" in text
+    assert ("not refitted for want of time" in text) == d.rounds[1].detection.detected
+    assert any(m.startswith("time budget of 0 s spent; not run: the second baseline search") for m in said)
+    # unlimited: nothing is skipped
+    assert workflow._Budget(None).spent("x", 1e9) is False and workflow._Budget(None).skipped == []
+    # a later round or a restart is expected to take as long as the longest round so far
+    budget = workflow._Budget(100.0)
+    assert not workflow._spent(budget, "a hop") and not workflow._spent(budget, "a round", whole_round=True)
+    budget.round_s = 150.0
+    assert not workflow._spent(budget, "a hop") and workflow._spent(budget, "a round", whole_round=True)
+    assert budget.skipped == ["a round"]
 
 
 def test_clean_recording_is_clean(model, truth, monkeypatch):
