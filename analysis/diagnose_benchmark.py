@@ -370,6 +370,7 @@ def _thresholds(diag: Any) -> dict[str, Any]:
 def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit: str = "search") -> dict[str, Any]:
     """Simulate, diagnose and store one recording."""
     import bayespelvis.update.search as search
+    from bayespelvis.cli.diagnose import TIME_BUDGET_S
     from bayespelvis.frf.data import simulate
     from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose
 
@@ -379,7 +380,7 @@ def run_job(job: dict[str, Any], out_dir: str, max_lines: int, n_boot: int, fit:
         search._bench_full_fit = search.fit  # type: ignore[attr-defined]
     oracle = fit == "oracle" and not default
     settings = (
-        DiagnoseSettings(seed=int(job["index"]))
+        DiagnoseSettings(seed=int(job["index"]), time_budget_s=TIME_BUDGET_S)  # the CLI's defaults
         if default
         # the oracle replaces the whole baseline search: one local fit from the truth, no second search
         else DiagnoseSettings(

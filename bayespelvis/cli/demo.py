@@ -30,7 +30,7 @@ from bayespelvis.cli.modes import format_table
 from bayespelvis.errors import ParameterError
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.grids import UPDATING_GRID
-from bayespelvis.io.files import check_report_folder, save_figure
+from bayespelvis.io.files import check_report_folder, output_folder, save_figure
 from bayespelvis.io.uff import write_uff
 from bayespelvis.modal.exact import exact_poles
 from bayespelvis.modal.fixed_point import fixed_point_modes
@@ -56,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
     from bayespelvis.plots.frf import plot_drive_point
 
     out = check_report_folder(args.out, "--out")
-    check_report_folder(out / "report", "--out")
-    out.mkdir(parents=True, exist_ok=True)
+    if not args.no_sample:
+        check_report_folder(out / "report", "--out")
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
     model = model_from_args(args)
@@ -73,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(mode_records(modes, exact), header))
     noisy = simulate(model, theta, "modal", noise=True, rng=np.random.default_rng(args.seed), meta=meta)
     clean = simulate(model, theta, "modal", meta=meta)
+    output_folder(out)
     uff = write_uff(out / f"case{case.number}_noisy.uff", noisy)
     fig = plot_drive_point(
         noisy,

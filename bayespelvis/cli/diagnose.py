@@ -30,11 +30,11 @@ import numpy as np
 from bayespelvis.cli.common import add_model_option, model_from_args, print_json
 from bayespelvis.errors import DataError, ParameterError
 from bayespelvis.frf.data import FRFData
-from bayespelvis.io.files import check_output_path, check_report_folder
+from bayespelvis.io.files import check_output_path, check_report_folder, output_folder
 from bayespelvis.io.uff import read_uff
 from bayespelvis.model.assembly import PelvisModel
 
-__all__ = ["add_parser", "check_recording", "run"]
+__all__ = ["TIME_BUDGET_S", "add_parser", "check_recording", "run"]
 
 _EPILOG = """\
 exit status: 0 when the diagnosis ran, whatever its verdict (read "missing_physics"); 2 for a bad argument, a
@@ -43,6 +43,9 @@ another structure's node numbers), with a one-line message on stderr; 130 when i
 --json prints one JSON object on stdout and nothing else; progress goes to stderr.
 """
 
+#: The default of ``--time-budget`` (DiagnoseSettings.time_budget_s; the API's default is none): 2 of the issue's
+#: 10 minutes for a 28 x 11001-line file on 2 cores left to the steps that always run (docs/diagnose.md).
+TIME_BUDGET_S = 480.0
 #: Fewest lines a diagnosis needs (the tests' degrees of freedom, the map's bands).
 MIN_LINES = 20
 #: Most lines a diagnosis takes (a 28 x 20000-line Jacobian of 40 parameters is ~360 MB).
@@ -80,11 +83,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--time-budget",
         type=float,
-        default=480.0,
+        default=TIME_BUDGET_S,
         metavar="S",
-        help="seconds past which no optional step (second search, mode hops, second chances, restarts, later"
-        " rounds) is to end; the verdict's own steps always run, and what was skipped is said (default 480, which"
-        " keeps a 28 x 11001-line file within 10 minutes on 2 cores; 0: none of them; inf: no limit)",
+        help="seconds after which no optional step starts (second search, mode hops, second chances; restarts and"
+        " later rounds' refits not if they would end after it); the verdict's own steps always run, and what was"
+        f" skipped is said (default {TIME_BUDGET_S:g}, which keeps a 28 x 11001-line file within 10 minutes on 2"
+        " cores; 0: none of them; inf: no limit)",
     )
     p.add_argument(
         "--nested",
@@ -120,6 +124,8 @@ def _check(args: argparse.Namespace) -> None:
         out = check_report_folder(args.out, "--out")
         if not out.is_dir():  # its parent must take it
             check_output_path(out, "--out")
+        else:  # and the result file, a regular file or none
+            check_output_path(out / "diagnosis.json", "--out")
 
 
 def check_recording(model: PelvisModel, data: FRFData, source: str) -> FRFData:
@@ -237,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
 
             say("writing the report")
             out = Path(args.out)
-            out.mkdir(parents=True, exist_ok=True)
+            output_folder(out)
             write_text(out / "diagnosis.json", json.dumps(record, indent=1) + "\n", "diagnosis file")
             write_diagnosis_report(result, out)
     finally:
@@ -267,7 +273,7 @@ def _print_summary(record: dict[str, Any], out: str | None) -> None:
             print(f"{'':>26}{n} = {v['mean']:.6g} +- {v['sd']:.2g}")
     if m["channels"]:
         print(f"channels: {', '.join(m['channels'][:10])}")
-    if record["time_budget"]["reached"]:
+    if record["time_budget"]["skipped"]:
         tb = record["time_budget"]
         print(f"time budget of {tb['seconds']:g} s spent; not run: {', '.join(tb['skipped'])}")
     if record["baseline_at_prior_bound"]:

@@ -89,7 +89,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.run(args))
     except SpectrumError as exc:  # the values give no structure of the model's kind: name those the user gave
-        given = _given(args)
+        given = _given(args) if args.command in _EVALUATES_THE_VALUES_GIVEN else None  # not a fit's own values
         at = "" if given is None else f" at {given}: check those values"
         print(f"bayespelvis {args.command}: error: {first_line(exc)}{at}", file=sys.stderr)
         return 2
@@ -114,6 +114,10 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"bayespelvis {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+#: Commands whose model is evaluated at the values the user gave (not at a fit's): a SpectrumError is theirs.
+_EVALUATES_THE_VALUES_GIVEN = ("simulate", "modes", "demo")
 
 
 def _numerical(args: argparse.Namespace, exc: Exception) -> str:

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
-from bayespelvis.errors import ModelError
+from bayespelvis.errors import SpectrumError
 
 __all__ = ["_cholesky_basis", "_eigh"]
 
@@ -53,13 +53,13 @@ def _cholesky_basis(k: NDArray[np.float64], m: NDArray[np.float64]) -> tuple[NDA
         if info == 0:
             low, info = lapack.dtrtri(low, lower=1, overwrite_c=1)
         if info != 0:
-            raise ModelError(f"the mass matrix is not positive definite (LAPACK info {info})")
+            raise SpectrumError(f"the mass matrix is not positive definite (LAPACK info {info})")
         li = low[None]
     else:
         try:
             li = np.linalg.inv(np.linalg.cholesky(m))
         except np.linalg.LinAlgError:
-            raise ModelError("the mass matrix is not positive definite") from None
+            raise SpectrumError("the mass matrix is not positive definite") from None
     lit = np.swapaxes(li, -1, -2)
     lam, q = _eigh(li @ k @ lit)
     return lam, lit @ q

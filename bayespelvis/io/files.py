@@ -26,10 +26,23 @@ from typing import Any
 
 from bayespelvis.errors import ParameterError
 
-__all__ = ["REPORT_TITLE", "atomic_output", "check_output_path", "check_report_folder", "save_figure", "write_text"]
+__all__ = [
+    "OUTPUT_MARKER",
+    "REPORT_TITLE",
+    "atomic_output",
+    "check_output_path",
+    "check_report_folder",
+    "output_folder",
+    "save_figure",
+    "write_text",
+]
 
-#: The start of the title of every report page the package writes (how :func:`check_report_folder` knows its own).
+#: The start of the title of every report page the package writes (how :func:`check_report_folder` knows a folder
+#: written before :data:`OUTPUT_MARKER` existed).
 REPORT_TITLE = "<title>bayespelvis"
+#: The file :func:`output_folder` leaves in every folder the package writes into (how :func:`check_report_folder`
+#: knows its own).
+OUTPUT_MARKER = ".bayespelvis-output"
 
 _KINDS = (
     (stat.S_ISDIR, "a folder"),
@@ -89,17 +102,18 @@ def check_output_path(path: str | os.PathLike[str], what: str = "output file") -
 
 
 def check_report_folder(folder: str | os.PathLike[str], what: str = "--out") -> Path:
-    """The folder a report is written to, checked before anything is computed.
+    """The folder a command writes its files to, checked before anything is computed.
 
-    It may not exist yet (it is created, with its parents), or be a folder; its ``index.html``, when there is one,
-    must be a report page of the package (its title starts with :data:`REPORT_TITLE`): a page of the user's own is
+    It may not exist yet (it is created, with its parents), be empty, or be a folder the package wrote (it holds
+    :data:`OUTPUT_MARKER`, or, written before the marker existed, a report page whose title starts with
+    :data:`REPORT_TITLE`, in it or in its ``report`` folder). A folder of the user's own is refused: its files are
     never replaced.
 
     Raises
     ------
     ParameterError
-        If the path exists and is not a folder, is a dangling symbolic link, holds an ``index.html`` the package
-        did not write, or the file ``index.html`` is refused by :func:`check_output_path`.
+        If the path exists and is not a folder, is a dangling symbolic link, holds files and is not a folder the
+        package wrote, or the file ``index.html`` in it is refused by :func:`check_output_path`.
     """
     text = os.fspath(folder)
     p = Path(text)
@@ -109,15 +123,39 @@ def check_report_folder(folder: str | os.PathLike[str], what: str = "--out") -> 
         raise ParameterError(f"{what} {text!r} exists and is not a folder")
     if not p.is_dir():
         return p
-    index = p / "index.html"
-    check_output_path(index, what)
-    if index.exists():
-        with open(index, "rb") as f:
-            head = f.read(4096).decode("utf-8", errors="replace")
-        if REPORT_TITLE not in head:
-            raise ParameterError(
-                f"{what} {text!r} holds an index.html that bayespelvis did not write; give another folder"
-            )
+    check_output_path(p / "index.html", what)
+    try:
+        names = sorted(x.name for x in p.iterdir())
+    except OSError as exc:
+        raise ParameterError(f"{what} {text!r}: {exc.strerror or exc}") from None
+    if names and not (
+        OUTPUT_MARKER in names or _report_page(p / "index.html") or _report_page(p / "report" / "index.html")
+    ):
+        shown = ", ".join(repr(n) for n in names[:3]) + (" ..." if len(names) > 3 else "")
+        raise ParameterError(
+            f"{what} {text!r} holds files bayespelvis did not write ({shown}); give a new or empty folder"
+        )
+    return p
+
+
+def _report_page(path: Path) -> bool:
+    """Whether ``path`` is a report page the package wrote (its title)."""
+    try:
+        with open(path, "rb") as f:
+            return REPORT_TITLE in f.read(4096).decode("utf-8", errors="replace")
+    except OSError:
+        return False
+
+
+def output_folder(folder: str | os.PathLike[str]) -> Path:
+    """Create ``folder`` (with its parents) if needed and mark it as the package's (:data:`OUTPUT_MARKER`)."""
+    p = Path(folder)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"cannot create folder {os.fspath(folder)!r}: {exc.strerror or exc}") from None
+    if not (p / OUTPUT_MARKER).exists():
+        write_text(p / OUTPUT_MARKER, "written by bayespelvis; its commands may replace the files in this folder\n")
     return p
 
 

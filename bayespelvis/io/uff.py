@@ -479,7 +479,10 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
         xi = np.asarray(s["x"], dtype=float)
         if not np.all(np.isfinite(xi)):
             k = int(np.flatnonzero(~np.isfinite(xi))[0])
-            raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has frequency {xi[k]} at its line {k + 1}")
+            raise DataError(
+                f"UFF file {str(p)!r}: dataset 58 number {i} has frequency {xi[k]} as its abscissa value {k + 1} of"
+                f" {xi.size}"
+            )
     x = np.asarray(frfs[0]["x"], dtype=float)
     for i, s in enumerate(frfs[1:], start=2):
         xi = np.asarray(s["x"], dtype=float)

@@ -23,7 +23,7 @@ from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.bayes.runs import RunData
 from bayespelvis.frf.data import KIND_UNITS
-from bayespelvis.io.files import REPORT_TITLE, save_figure, write_text
+from bayespelvis.io.files import REPORT_TITLE, output_folder, save_figure, write_text
 from bayespelvis.plots.bayes import (
     plot_corner,
     plot_fine_grid,
@@ -265,7 +265,7 @@ def write_report(
         The recording's own lines (receptances), drawn under ``fine_grid``.
     """
     d = Path(out)
-    d.mkdir(parents=True, exist_ok=True)
+    output_folder(d)
     figures = {
         "corner.png": ("Corner plot", plot_corner(run)),
         "trace.png": ("Traces", plot_trace(run)),

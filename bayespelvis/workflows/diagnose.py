@@ -48,13 +48,15 @@ from bayespelvis.diagnose.select import (
     with_importance,
     with_nested,
 )
-from bayespelvis.errors import BayespelvisError, DataError
+from bayespelvis.errors import BayespelvisError, DataError, ParameterError, first_line
 from bayespelvis.frf.data import KIND_UNITS, FRFData, noise_line_scale
 from bayespelvis.identify.results import IdentifiedModes
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 
+#: How :attr:`Diagnosis.skipped` names the refits of a later round skipped for time.
+SKIPPED_LATER_REFITS = "the refits of the rounds after the first"
 #: A refit-derived baseline better by more than this (log posterior, nats) replaces the baseline fit.
 _BASIN_NATS = 1.0
 #: Baselines replaced so at most per diagnosis.
@@ -131,14 +133,16 @@ class DiagnoseSettings:
         that leaves misfit a second chance from a search on the peak lines with the diagnosis lines
         (:func:`_select`).
     time_budget_s : float or None
-        Wall-clock seconds from the start past which no optional step is to end (None: no limit): the second
-        baseline search, the mode hops (checked before each move), a refit's second chance, and (each expected to
-        take as long as the longest refitting of a round so far) a restart from a better baseline and the refits
-        of the rounds after the first (:class:`_Budget`). The steps every verdict needs always run: the first
-        fit, the first round, the leading refits and their verdicts, each later round's screen and misfit test (a
-        misfit it detects is reported as remaining), the modal table and the final map. What was skipped is stated
-        in the result (``time_budget`` of :meth:`Diagnosis.to_json`). The default, 8 minutes, leaves 2 of the 10
-        minutes a 28 x 11001-line recording may take on 2 cores to the steps that always run (docs/diagnose.md).
+        Wall-clock seconds from the start after which no optional step starts (None, the default here: no limit,
+        a result that does not depend on the machine's speed). The optional steps are the second baseline search,
+        each move of the mode hops, a refit's second chance, and, not when they would end after it (each expected
+        to take as long as the longest round so far), the search for a better baseline, a restart from one and
+        the refits of the rounds after the first (:class:`_Budget`). The steps every verdict needs always run:
+        the first fit, the first round, the leading refits and their verdicts, each later round's screen and
+        misfit test (a misfit it detects is reported as remaining), the modal table and the final map. What was
+        skipped is stated in the result (``time_budget`` of :meth:`Diagnosis.to_json`). The CLI's default, 8
+        minutes, leaves 2 of the 10 minutes a 28 x 11001-line recording may take on 2 cores to the steps that
+        always run (docs/diagnose.md).
     nested : bool
         Weigh the final two refits (the two of largest positive Bayes factor after the hops) and the baseline by
         nested sampling as well (dynesty in a box of +-8 Laplace SDs about each MAP,
@@ -157,7 +161,7 @@ class DiagnoseSettings:
     identify: bool = True
     peak_search: bool = True
     nested: bool = False
-    time_budget_s: float | None = 480.0
+    time_budget_s: float | None = None
 
 
 class _Budget:
@@ -165,20 +169,27 @@ class _Budget:
 
     :meth:`spent` is asked before each optional step, with the time the step is expected to take; when it would
     end past the deadline it says so and records the step as skipped (each kind once, in the order first
-    skipped). ``round_s``: the longest refitting of a round's candidates so far (:func:`_select` in
-    :func:`_rounds`), what a later round's refits or a restart are expected to take.
+    skipped). ``round_s``: the longest round so far, its screen and its refits (:func:`_rounds`), what a later
+    round's refits or a restart are expected to take. ``started``: when the diagnosis started.
     """
 
     def __init__(self, seconds: float | None) -> None:
+        if seconds is not None and not (np.isfinite(seconds) and seconds >= 0):
+            raise ParameterError(f"time_budget_s {seconds!r}: must be a finite number of seconds >= 0, or None")
         self.seconds = seconds
-        self.deadline = np.inf if seconds is None else time.monotonic() + seconds
+        self.started = time.monotonic()
+        self.deadline = np.inf if seconds is None else self.started + seconds
         self.skipped: list[str] = []
         self.round_s = 0.0
+
+    def over(self, expected_s: float = 0.0) -> bool:
+        """Whether a step of ``expected_s`` seconds would end past the deadline (nothing recorded)."""
+        return time.monotonic() + expected_s >= self.deadline
 
     def spent(self, step: str, expected_s: float = 0.0) -> bool:
         """Whether ``step``, expected to take ``expected_s`` seconds, would end past the deadline (then it is
         recorded as skipped)."""
-        if time.monotonic() + expected_s < self.deadline:
+        if not self.over(expected_s):
             return False
         if step not in self.skipped:
             self.skipped.append(step)
@@ -227,6 +238,7 @@ class Diagnosis:
     final_map: ResidualMap | None = None  # the map at the final fit (the report's "after")
     time_budget_s: float | None = None
     skipped: tuple[str, ...] = ()  # optional steps not run for time (DiagnoseSettings.time_budget_s)
+    elapsed_s: float = float("nan")  # wall-clock seconds the diagnosis took
 
     def to_json(self) -> dict[str, Any]:
         """The object of ``bayespelvis diagnose --json`` (SI units)."""
@@ -296,7 +308,9 @@ class Diagnosis:
             "modes": self.modes,
             "time_budget": {
                 "seconds": self.time_budget_s,
-                "reached": bool(self.skipped),
+                "elapsed_s": _nan_none(self.elapsed_s),
+                # the deadline passed during the run (whether or not an optional step was left for it to skip)
+                "reached": self.time_budget_s is not None and bool(self.elapsed_s >= self.time_budget_s),
                 "skipped": list(self.skipped),
             },
         }
@@ -635,7 +649,9 @@ def _select(
     for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):
         reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[r.candidate.family])
         second_chance = reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model)
-        if second_chance and not _spent(budget, "a refit's second chance"):
+        if second_chance and _spent(budget, "a refit's second chance"):
+            reason = f"{_MISFIT_LEFT}; its second chance (a refit from the peak lines) was skipped for time"
+        elif second_chance:
             # its second chance: the refit from the extended model's own search on the lines about the peaks
             judged = r
             again = refit_candidate(base, rd.screen, _index(rd.screen, r), log_z, search=retry)
@@ -745,6 +761,8 @@ def diagnose(
         if _spent(budget, "the second baseline search"):
             return None
         better = _peak_fit(model, peak, data, names, g, at, say)
+        if _spent(budget, "mode hops"):  # not even PolyMAX's poles for them
+            return better
         start = at if better is None else better
         hopped = _mode_hops(model, _pool(model, rec), data, names, g, start, say, identified(), budget)
         return better if hopped is None else hopped
@@ -760,8 +778,12 @@ def diagnose(
         run = _rounds(
             model, data, theta, names, g, s, g2_sd, say, first, None if peak is None else peak[1], hops, budget
         )
-        better = _base_from_final(model, data, names, run, g) if run.found and attempt < _MAX_RESTARTS else None
-        if better is None or _spent(budget, "a restart from a better baseline", whole_round=True):
+        if not run.found or attempt == _MAX_RESTARTS:
+            break
+        if _spent(budget, "the search for a better baseline from the final fit", whole_round=True):
+            break
+        better = _base_from_final(model, data, names, run, g)
+        if better is None:
             break
         say(f"a better fit of {model.spec.name} found from the final fit with the added physics removed; again from it")
         theta = better
@@ -769,7 +791,13 @@ def diagnose(
     verdict = found[0] if found else ("none" if not rounds[0].detection.detected else "unexplained")
     if s.identify:
         say("identifying the recording's modes and comparing them with the model's")
-    modes = _modes(model, rounds[0].baseline, final, rec, s.seed) if s.identify else {}
+    modes: dict[str, Any] = {}
+    if s.identify:  # a table the fits' modes or the recording's identification cannot give does not end the run
+        try:
+            modes = _modes(model, rounds[0].baseline, final, rec, s.seed)
+        except _HOP_ERRORS as exc:
+            modes = {"error": first_line(exc)}
+            say(f"no modal table: {modes['error']}")
     if rounds[-1].accepted is None:  # the last round's fit is the final one
         final_map = rounds[-1].map
     else:  # the last round added a candidate: the map of its fit, as a next round would compute it
@@ -790,6 +818,7 @@ def diagnose(
         final_map,
         s.time_budget_s,
         tuple(budget.skipped),
+        time.monotonic() - budget.started,
     )
 
 
@@ -1098,14 +1127,16 @@ def _rounds(
     restarts = 0
     k = 0
     while k < s.max_rounds:
+        started = time.monotonic()
         say(f"round {k + 1}: screening candidates and simulating the null")
         rd = _round(current, data, theta, names, g, s, g2_sd, rounds[0].map.bands if rounds else None)
         if not rd.detection.detected:
             rounds.append(rd)
             final = rd.baseline
             break
-        if rounds and _spent(budget, "the refits of the rounds after the first", whole_round=True):
-            rounds.append(rd)  # its misfit is reported as remaining; the last accepted fit is the final one
+        if rounds and _spent(budget, SKIPPED_LATER_REFITS, whole_round=True):
+            rounds.append(rd)  # its misfit is reported as remaining
+            final = rd.baseline  # the last accepted model's fit (at a better basin when a restart found one)
             break
         if second is not None and not rounds:
             better_fit, second = second(theta), None
@@ -1115,7 +1146,6 @@ def _rounds(
                 continue
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
         restart = restarts < _MAX_RESTARTS
-        started = time.monotonic()
         rd, after, better = _select(rd, data, g, s, g2_sd, restart=restart, peak=peak, hops=hops, budget=budget)
         if budget is not None:
             budget.round_s = max(budget.round_s, time.monotonic() - started)

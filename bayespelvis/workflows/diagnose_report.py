@@ -18,8 +18,8 @@ import numpy as np
 from bayespelvis._format import format_sd, format_with_sd
 from bayespelvis.diagnose.select import LOG_BF_THRESHOLD, Refit
 from bayespelvis.frf.data import KIND_UNITS
-from bayespelvis.io.files import REPORT_TITLE, save_figure, write_text
-from bayespelvis.workflows.diagnose import Diagnosis
+from bayespelvis.io.files import REPORT_TITLE, output_folder, save_figure, write_text
+from bayespelvis.workflows.diagnose import SKIPPED_LATER_REFITS, Diagnosis
 
 __all__ = ["verdict_paragraph", "write_diagnosis_report"]
 
@@ -116,11 +116,16 @@ def _verdict_text(result: Diagnosis) -> str:
             if strong
             else f"none of the {len(first.refits)} refitted candidates reaches the Bayes-factor threshold"
         )
+        causes = (
+            "Optional steps that can find a candidate's better fit were skipped for time (below): run again with more"
+            " time before reading this as physics outside the library."
+            if result.skipped
+            else "Physics outside the library, several effects at once, or a recording problem are the likely causes."
+        )
         return (
             f"The recording disagrees with the model (p = {det.p_value:.3g} < {det.alpha:g}), but no candidate of "
             f"the library explains the misfit: {why}. The misfit is located in {where} (residual map below); "
-            f"chi^2 per degree of freedom {chi_before:.4g} (1 for noise alone). Physics outside the library, several "
-            "effects at once, or a recording problem are the likely causes."
+            f"chi^2 per degree of freedom {chi_before:.4g} (1 for noise alone). " + causes
         )
     accepted = [rd.accepted for rd in result.rounds if rd.accepted is not None]
     names = " then ".join(f"{r.candidate.family} ({r.candidate.label}; {_added_text(r)})" for r in accepted)
@@ -136,7 +141,7 @@ def _verdict_text(result: Diagnosis) -> str:
 
 def _remaining_why(result: Diagnosis) -> str:
     """Why the misfit that remains after the named candidates is not explained (the end of a sentence)."""
-    if len(result.rounds) > 1 and not result.rounds[-1].refits:  # a later round's refits skipped for time
+    if SKIPPED_LATER_REFITS in result.skipped:
         return ", whose candidates were not refitted for want of time"
     return " that no further candidate explains"
 
@@ -233,6 +238,8 @@ def _pm(row: dict[str, Any], key: str, sd_key: str, factor: float = 1.0) -> str:
 
 
 def _modal_table(modes: dict[str, Any]) -> str:
+    if "error" in modes:
+        return f"<p>Not computed: {_e(modes['error'])}.</p>"
     if not modes or not modes.get("before"):
         return "<p>Skipped (<code>--no-identify</code>).</p>"
     after = {row["mode"]: row for row in modes.get("after", [])}
@@ -298,7 +305,7 @@ def write_diagnosis_report(result: Diagnosis, out: str | Path) -> Path:
     from bayespelvis.plots.diagnose import plot_added_parameters, plot_candidates, plot_modal_table, plot_residual_map
 
     d = Path(out)
-    d.mkdir(parents=True, exist_ok=True)
+    output_folder(d)
     first = result.rounds[0]
     det = first.detection
     after_map = result.final_map

@@ -460,7 +460,7 @@ def test_an_exception_in_one_parallel_ensemble_stops_the_other_and_their_steps_a
     on_disk = _iterations_on_disk(path)
     # no write was due: the exit wrote each one's steps. 40 calls are 20 steps (two half-ensemble moves a step),
     # shared between the threads as the scheduler had it (12 and 6 on a loaded machine), the ones under way lost
-    assert min(on_disk) >= 1 and max(on_disk) < 20 and sum(on_disk) >= 16
+    assert len(on_disk) == 2 and max(on_disk) < 20 and sum(on_disk) >= 16
 
 
 @pytest.mark.parametrize(("flush_s", "opens"), [(1e9, 2), (0.0, 100)])

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from bayespelvis.cli.diagnose import check_recording
+from bayespelvis.cli.diagnose import TIME_BUDGET_S, check_recording
 from bayespelvis.cli.main import main
 from bayespelvis.errors import DataError
 from bayespelvis.frf.data import FRFData, simulate
@@ -118,7 +118,9 @@ def test_diagnose_json_has_the_keys_and_types_of_the_issue(diagnosed, recording)
     assert imp["chi2_per_dof_before"] > 0.0 and imp["chi2_per_dof_after"] > 0.0
     assert imp["chi2_per_dof_after"] <= imp["chi2_per_dof_before"] * (1 + 1e-9)
     assert_allclose(obj["noise_g"], recording.noise_g, rtol=1e-12)  # the file's g (UFF ID line), unchanged
-    assert obj["time_budget"] == {"seconds": 480.0, "reached": False, "skipped": []}  # the default, not reached
+    tb = obj["time_budget"]  # the CLI's default, not reached
+    assert tb["seconds"] == TIME_BUDGET_S == 480.0 and not tb["reached"] and tb["skipped"] == []
+    assert 0 < tb["elapsed_s"] < TIME_BUDGET_S
     assert obj["noise_g_source"] == "file"
     assert isinstance(obj["baseline_at_prior_bound"], list) and set(obj["baseline_at_prior_bound"]) <= set(
         build_model(load_model(PELVIS)).parameters.names

@@ -24,6 +24,7 @@ import pyuff
 
 from bayespelvis.cli.main import main
 from bayespelvis.frf.data import simulate
+from bayespelvis.io.files import OUTPUT_MARKER, check_report_folder
 from bayespelvis.io.uff import read_uff, write_uff
 from bayespelvis.model.cases import CASES
 
@@ -245,7 +246,7 @@ def test_a_non_finite_value_in_the_file_is_refused(capsys, files, value, part):
     f = files["dir"] / "nonfinite.uff"
     f.write_bytes(raw.replace(old, struct.pack("<d", value), 1 if part != "frequency" else -1))
     code, err = identify(capsys, f)
-    named = {"frequency": rf"dataset 58 number 1 has frequency {value} at its line 6$"}  # the line of 50 Hz
+    named = {"frequency": rf"dataset 58 number 1 has frequency {value} as its abscissa value 6 of 56$"}  # 50 Hz
     # pyuff itself cannot read an infinite imaginary part of a binary dataset: where, then
     at = r"NaN or infinite value at 50.0 Hz|cannot be read at dataset 4 \(type 58, line \d+\)"
     assert_one_line_error(code, err, named.get(part, at))
@@ -644,7 +645,7 @@ FINDINGS = [
         (
             f"{cmd} --out into someone's folder",
             lambda d, f, cmd=cmd: _out_at(_page(d / "mine"), cmd, f),
-            r"--out .*mine' holds an index\.html that bayespelvis did not write; give another folder",
+            r"--out .*mine' holds files bayespelvis did not write \('index\.html'\); give a new or empty folder",
         )
         for cmd in ("diagnose DATA", "report DATA", "demo")
     ],
@@ -664,7 +665,7 @@ FINDINGS = [
     (
         "identify a NaN frequency",
         lambda d, f: ["identify", _edited(f["ascii"], d / "nanf.uff", _nan_frequency)],
-        r"dataset 58 number 2 has frequency nan at its line 1$",
+        r"dataset 58 number 2 has frequency nan as its abscissa value 1 of 56$",
     ),
     (
         "identify a garbled number",
@@ -741,6 +742,27 @@ def test_a_band_beyond_the_data_is_used_inside_it_and_said(capsys, files):
         err,
         re.M,
     ), err
+
+
+def test_a_folder_of_the_users_is_never_written_into_and_the_packages_own_is(capsys, tmp_path, files):
+    """A folder holding files the package did not write is refused before any work, whatever the files are; a
+    folder it wrote (its marker) is written again (``make run`` twice)."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "index.md").write_text("the user's notes\n")
+    (mine / "trace.png").write_bytes(b"the user's figure")
+    for argv in (["demo", "--no-sample"], ["report", files["binary"]], ["diagnose", files["binary"]]):
+        code, err = cli(capsys, *argv, "--out", mine)
+        assert_one_line_error(code, err, r"holds files bayespelvis did not write \('index\.md', 'trace\.png'\)")
+    assert sorted(p.name for p in mine.iterdir()) == ["index.md", "trace.png"]
+    assert (mine / "index.md").read_text() == "the user's notes\n"
+    ours = tmp_path / "ours"
+    for _ in range(2):
+        code, err = cli(capsys, "demo", "--no-sample", "--out", ours)
+        assert code == 0, err
+    assert (ours / OUTPUT_MARKER).is_file() and (ours / "case7_noisy.uff").is_file()
+    (tmp_path / "empty").mkdir()
+    assert check_report_folder(tmp_path / "empty") == tmp_path / "empty"
 
 
 def test_the_users_files_are_left_as_they_were_when_a_command_is_refused(capsys, tmp_path):

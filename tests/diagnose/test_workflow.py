@@ -18,6 +18,7 @@ from bayespelvis.diagnose.select import MIN_RELATIVE_ESS
 from bayespelvis.frf.data import simulate
 from bayespelvis.frf.noise import eq8_noise, noise_scale
 from bayespelvis.workflows.diagnose import DiagnoseSettings, diagnose, select_lines
+from bayespelvis.workflows.diagnose_report import verdict_paragraph
 from tests.conftest import specimen
 
 #: Laplace and importance-sampling log Bayes factors agree within this (nats).
@@ -93,17 +94,14 @@ def test_a_spent_time_budget_skips_the_optional_steps_and_says_so(model, truth, 
     d = diagnose(model, rec, replace(FAST, peak_search=True, time_budget_s=0.0), progress=said.append)
     assert not ran  # neither the baseline's second search nor any hop started
     assert d.skipped[0] == "the second baseline search"
+    assert "the search for a better baseline from the final fit" in d.skipped  # _base_from_final not run
     out = d.to_json()
-    assert out["time_budget"] == {"seconds": 0.0, "reached": True, "skipped": list(d.skipped)}
+    assert out["time_budget"]["seconds"] == 0.0 and out["time_budget"]["skipped"] == list(d.skipped)
     assert out["missing_physics"] == "sensor_mass"  # the verdict's own steps ran
-    # round 2 screens and tests the fit with the sensor mass (the final map), and refits nothing when it detects
-    assert len(d.rounds) == 2 and d.rounds[1].accepted is None and not d.rounds[1].refits
-    assert d.rounds[1].detection.detected == ("the refits of the rounds after the first" in d.skipped)
-    from bayespelvis.workflows.diagnose_report import verdict_paragraph
-
-    text = verdict_paragraph(d)
-    assert "The time budget of 0 s was spent before these optional steps" in text
-    assert ("not refitted for want of time" in text) == d.rounds[1].detection.detected
+    # round 2 screens and tests the fit with the sensor mass (the final map); here it detects nothing
+    assert len(d.rounds) == 2 and not d.rounds[1].detection.detected and workflow.SKIPPED_LATER_REFITS not in d.skipped
+    assert "The time budget of 0 s was spent before these optional steps" in verdict_paragraph(d)
+    assert out["time_budget"]["reached"] and out["time_budget"]["elapsed_s"] > 0
     assert any(m.startswith("time budget of 0 s spent; not run: the second baseline search") for m in said)
     # unlimited: nothing is skipped
     assert workflow._Budget(None).spent("x", 1e9) is False and workflow._Budget(None).skipped == []
@@ -113,6 +111,48 @@ def test_a_spent_time_budget_skips_the_optional_steps_and_says_so(model, truth, 
     budget.round_s = 150.0
     assert not workflow._spent(budget, "a hop") and workflow._spent(budget, "a round", whole_round=True)
     assert budget.skipped == ["a round"]
+
+
+def test_a_later_round_detected_after_the_budget_is_spent_refits_nothing_and_its_misfit_remains(
+    model, truth, monkeypatch
+):
+    """Round 2 detects (forced here) when the budget is spent: it is kept without refits, its misfit reported as
+    remaining for want of time, and the final fit is that round's (the accepted model's, where the final map is)."""
+    import bayespelvis.workflows.diagnose as workflow
+
+    cand, thr = _threshold(model, truth, "sensor_mass")
+    ext = extended_model(model, cand)
+    t = extended_theta(ext, truth, model, cand)
+    t[ext.parameters.index("m_sensor")] = 3 * thr
+    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    real_round, calls = workflow._round, []
+
+    def forced(*args, **kwargs):  # every round after the first detects
+        rd = real_round(*args, **kwargs)
+        calls.append(rd)
+        return rd if len(calls) == 1 else replace(rd, detection=replace(rd.detection, detected=True))
+
+    monkeypatch.setattr(workflow, "_round", forced)
+    d = diagnose(model, rec, replace(FAST, time_budget_s=0.0))
+    assert d.verdict == "sensor_mass" and len(d.rounds) == 2
+    later = d.rounds[1]
+    assert later.detection.detected and later.refits == () and later.accepted is None
+    assert workflow.SKIPPED_LATER_REFITS in d.skipped
+    assert d.final is later.baseline and d.final_map is later.map  # the final fit is where the final map is
+    assert d.final.model is d.rounds[0].accepted.model
+    out = d.to_json()
+    assert out["improvement"]["remaining_misfit"] and out["missing_physics"] == "sensor_mass"
+
+    assert "a misfit remains, whose candidates were not refitted for want of time" in verdict_paragraph(d)
+
+
+def test_budget_values_are_checked():
+    import bayespelvis.workflows.diagnose as workflow
+    from bayespelvis.errors import ParameterError
+
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ParameterError, match=r"time_budget_s .*: must be a finite number of seconds >= 0"):
+            workflow._Budget(bad)
 
 
 def test_clean_recording_is_clean(model, truth, monkeypatch):
