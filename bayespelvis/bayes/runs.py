@@ -110,6 +110,18 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
     for what, values in (("draws", run.draws), ("frequencies", run.frequency_hz), ("observed FRFs", run.observed)):
         if not np.all(np.isfinite(values)):
             raise DataError(f"run file {str(p)!r}: its {what} are not all finite (a damaged file?)")
+    if run.draws.ndim != 3 or run.draws.shape[0] * run.draws.shape[1] < 2 or run.draws.shape[2] != len(run.names):
+        raise DataError(
+            f"run file {str(p)!r}: draws of shape {run.draws.shape}, too few for a report (a damaged file?)"
+        )
+    try:
+        truth = run.truth
+    except (TypeError, ValueError):
+        truth = np.zeros(0)
+    if truth is not None and (truth.shape != (len(run.names),) or not np.all(np.isfinite(truth))):
+        raise DataError(
+            f"run file {str(p)!r}: its truth ({run.meta.get('truth')!r:.60}) is not {len(run.names)} finite values"
+        )
     return run
 
 

@@ -236,6 +236,8 @@ def parse_assignments(text: str | None, model: PelvisModel, option: str) -> dict
             raise ParameterError(f"{option} {text!r}: expected name=value pairs separated by commas, got {item!r}")
         if name not in model.parameters.names:
             raise ParameterError(f"{option}: {name!r} is not a parameter of the model; known: {model.parameters.names}")
+        if name in out:
+            raise ParameterError(f"{option} {text!r}: {name} is given twice")
         try:
             x = float(value)
         except ValueError:

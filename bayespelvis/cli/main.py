@@ -89,8 +89,13 @@ def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.run(args))
     except SpectrumError as exc:  # the values give no structure of the model's kind: name those the user gave
-        given = _given(args) if args.command in _EVALUATES_THE_VALUES_GIVEN else None  # not a fit's own values
-        at = "" if given is None else f" at {given}: check those values"
+        given = _given(args)
+        if given is None:
+            at = ""
+        elif args.command in _EVALUATES_THE_VALUES_GIVEN:
+            at = f" at {given}: check those values"
+        else:  # at a fit's values, with those the user held or started from
+            at = f" (at the fit's values, with {given})"
         print(f"bayespelvis {args.command}: error: {first_line(exc)}{at}", file=sys.stderr)
         return 2
     except BayespelvisError as exc:

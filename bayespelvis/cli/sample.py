@@ -114,10 +114,15 @@ def _start(path: str | None, model: PelvisModel) -> NDArray[np.float64] | None:
     if not p.is_file():
         raise ParameterError(f"--start {path!r} does not exist")
     try:
-        obj = json.loads(p.read_text())
+        obj = json.loads(p.read_text(encoding="utf-8"))
         values = obj["parameters"]
-    except (json.JSONDecodeError, KeyError, TypeError):
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, OSError):
         raise ParameterError(f"--start {path!r} is not a JSON object with 'parameters': {{name: value}}") from None
+    if not isinstance(values, dict):
+        raise ParameterError(f"--start {path!r}: 'parameters' must be an object {{name: value}}, got {values!r:.60}")
+    for k, v in values.items():
+        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+            raise ParameterError(f"--start {path!r}: parameters.{k}: expected a finite number, got {v!r:.60}")
     return model.parameters.vector({k: float(v) for k, v in values.items()})
 
 
@@ -198,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
     if args.walkers < 2 * len(names):
         raise ParameterError(f"--walkers {args.walkers}: must be at least twice the {len(names)} free parameters")
     meta: dict[str, object] = {"seed": args.seed, "version": label}
+    start = _start(args.start, model)  # checked before the recording is read (its notes), as the other options
     truth = None
     if args.case is None and (args.specimen is not None or args.set_values):
         raise ParameterError("--specimen and --set apply to --case only")
@@ -208,7 +214,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         data = _recording(args, model, meta)
     noise = _noise_model(args, data, model)
-    start = _start(args.start, model)
     if start is not None:
         meta["start"] = str(args.start)
     result = run_study(

@@ -73,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--seed {args.seed}: must be >= 0")
     if not args.noise and args.noise_factor != PAPER_NOISE_FACTOR:
         raise ParameterError(f"--noise-factor {args.noise_factor} applies with --noise only")
-    if not 0 < args.noise_factor < 1:
-        raise ParameterError(f"--noise-factor {args.noise_factor}: must lie in (0, 1) (g / max|alpha|)")
+    if not 1e-14 <= args.noise_factor < 1:  # below, g is the values' round-off and the file is refused when read
+        raise ParameterError(f"--noise-factor {args.noise_factor}: must lie in [1e-14, 1) (g / max|alpha|)")
     model = model_from_args(args)
     case: Case | None = case_for_model(args.case, model)  # a model without f_k, f_c: its own values
     theta, meta = truth_from_args(args, model, case)

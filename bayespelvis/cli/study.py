@@ -26,8 +26,12 @@ def parse_cases(text: str) -> list[int]:
             raise ParameterError(f"--cases {text!r}: expected e.g. 1-7 or 1,3,5") from None
         if not 1 <= lo <= hi <= 7:
             raise ParameterError(f"--cases {text!r}: cases run from 1 to 7")
+        if set(range(lo, hi + 1)) & set(out):
+            raise ParameterError(
+                f"--cases {text!r}: case {sorted(set(range(lo, hi + 1)) & set(out))[0]} is given twice"
+            )
         out += list(range(lo, hi + 1))
-    return sorted(set(out))
+    return sorted(out)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
@@ -59,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
     versions = [v.strip() for v in args.versions.split(",") if v.strip()]
     model = build_model(load_model(args.model))
     bad = [v for v in versions if v not in model.versions]
+    if len(set(versions)) != len(versions):
+        raise ParameterError(f"--versions {args.versions!r}: a version is given twice")
     if bad or not versions:
         raise ParameterError(
             f"--versions {args.versions!r}: each must be a version of the model file {list(model.versions)}"

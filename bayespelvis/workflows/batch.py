@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bayespelvis.bayes.sampler import SamplerSettings
-from bayespelvis.errors import first_line
+from bayespelvis.errors import ParameterError, first_line
 from bayespelvis.io.files import write_text
 
 __all__ = ["format_summary", "run_batch", "study_task"]
@@ -160,7 +160,10 @@ def run_batch(
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0")
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=30)
+        except (ValueError, OSError, TimeoutError) as exc:  # a malformed address, or no scheduler there
+            raise ParameterError(f"--scheduler {scheduler!r}: cannot connect ({first_line(exc)})") from None
     rows: list[dict[str, Any]] = []
     failed: list[dict[str, Any]] = []
     try:

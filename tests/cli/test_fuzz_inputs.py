@@ -662,6 +662,58 @@ FINDINGS = [
         lambda d, f: [_dangling(d / "dl2"), "simulate", "--out", d / "dl2"][1:],
         r"--out .*dl2': folder .*nowhere' does not exist",
     ),
+    # the fourth pass' findings (helper, 2026-12-24)
+    (
+        "sample --start with a word for a value",
+        lambda d, f: [
+            "sample",
+            f["binary"],
+            "--start",
+            _json(d / "w.json", '{"parameters": {"m_sac": "x"}}'),
+            "--out",
+            d / "w.h5",
+        ],
+        r"--start .*w\.json': parameters\.m_sac: expected a finite number, got 'x'",
+    ),
+    (
+        "sample --start with null parameters",
+        lambda d, f: [
+            "sample",
+            f["binary"],
+            "--start",
+            _json(d / "n.json", '{"parameters": null}'),
+            "--out",
+            d / "n.h5",
+        ],
+        r"--start .*n\.json': 'parameters' must be an object",
+    ),
+    (
+        "simulate --set a name twice",
+        lambda d, f: ["simulate", "--set", "m_sac=0.3,m_sac=0.4", "--out", d / "t.uff"],
+        r"--set 'm_sac=0\.3,m_sac=0\.4': m_sac is given twice",
+    ),
+    ("study --cases 7,7", lambda d, f: ["study", "--cases", "7,7", "--out", d / "st"], r"case 7 is given twice"),
+    (
+        "study --versions B,B",
+        lambda d, f: ["study", "--versions", "B,B", "--out", d / "st"],
+        r"a version is given twice",
+    ),
+    (
+        "simulate --noise-factor 1e-30",
+        lambda d, f: ["simulate", "--noise", "--seed", "1", "--noise-factor", "1e-30", "--out", d / "t.uff"],
+        r"--noise-factor 1e-30: must lie in \[1e-14, 1\)",
+    ),
+    *[
+        (
+            f"beam {old} -> {new}",
+            lambda d, f, old=old, new=new: ["modes", "--model", _beam_file(d, old, new)],
+            match,
+        )
+        for old, new, match in [
+            ("length = 1.0", "length = 1e300", r"geometry\.length: 1e\+300 m lies beyond 1000 m"),
+            ("elements = 40", "elements = 500", r"geometry\.elements: expected an integer in \[1, 200\], got 500"),
+        ]
+    ],
     (
         "identify a NaN frequency",
         lambda d, f: ["identify", _edited(f["ascii"], d / "nanf.uff", _nan_frequency)],
@@ -678,6 +730,21 @@ FINDINGS = [
 def _out_at(out: Path, cmd: str, f: dict) -> list:
     """``cmd`` (``DATA``: the binary recording) with ``--out out``."""
     return [*cmd.replace("DATA", str(f["binary"])).split(), "--out", out]
+
+
+def _json(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def _beam_file(d: Path, old: str, new: str) -> Path:
+    from bayespelvis.model.spec import default_model_path
+
+    text = (default_model_path().parent / "beam-freefree.toml").read_text()
+    assert text.count(old) == 1, old
+    path = d / f"beam_{abs(hash(new))}.toml"
+    path.write_text(text.replace(old, new))
+    return path
 
 
 def _page(folder: Path) -> Path:

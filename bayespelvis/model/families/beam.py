@@ -109,6 +109,10 @@ _REQUIRED = ("bending_stiffness", "mass_per_length")
 SPRING_KINDS: dict[str, str] = {"translational": "stiffness", "rotational": "rotational_stiffness"}
 END_SUPPORTS = ("free", "clamped", "pinned", "elastic")
 LAYOUTS = ("roving_hammer", "roving_accelerometer", "fixed")
+#: Most elements a beam may have: 200 take minutes for ``modes`` on 2 cores, 500 run out of 24 GB (a fuzz pass).
+MAX_ELEMENTS = 200
+#: Longest beam (the pelvis file's bound on coordinates); 1e10 m gave 0 Hz modes and 1e300 m an overflow.
+MAX_LENGTH_M = 1000.0
 _GEOMETRY_KEYS = ("units", "length", "elements", "direction", "sections", "ends", "points", "measurement", "x_offset")
 _AXES = "xyz"
 # Gauss-Legendre points on [0, 1]: 5 points integrate degree 9 exactly (the Hermite products are degree 6).
@@ -293,9 +297,11 @@ def parse_geometry(g: Mapping[str, Any]) -> BeamGeometry:
     if units != "m":
         raise ModelError(f"geometry.units: must be 'm' (SI), got {units!r}")
     length = _positive(_get(g, "length", "geometry"), "geometry.length")
+    if not length <= MAX_LENGTH_M:
+        raise ModelError(f"geometry.length: {length:g} m lies beyond {MAX_LENGTH_M:g} m")
     elements = g.get("elements", 20)
-    if isinstance(elements, bool) or not isinstance(elements, int) or not 1 <= elements <= 2000:
-        raise ModelError(f"geometry.elements: expected an integer in [1, 2000], got {elements!r}")
+    if isinstance(elements, bool) or not isinstance(elements, int) or not 1 <= elements <= MAX_ELEMENTS:
+        raise ModelError(f"geometry.elements: expected an integer in [1, {MAX_ELEMENTS}], got {elements!r}")
     direction = _string(g.get("direction", "z"), "geometry.direction")
     if direction not in ("y", "z"):
         raise ModelError(
