@@ -22,6 +22,7 @@ from bayespelvis.bayes.fine_grid import FineGridBands
 from bayespelvis.bayes.modal_posterior import ModalPosterior
 from bayespelvis.bayes.prior_predictive import PriorPredictive
 from bayespelvis.bayes.runs import RunData
+from bayespelvis.errors import first_line
 from bayespelvis.frf.data import KIND_UNITS
 from bayespelvis.io.files import REPORT_TITLE, output_folder, save_figure, write_text
 from bayespelvis.plots.bayes import (
@@ -117,7 +118,10 @@ def coverage_sentence(run: RunData) -> str:
         return ""
     from scipy import stats
 
-    cov = coverage(run.flat(), run.truth, run.names)
+    try:
+        cov = coverage(run.flat(), run.truth, run.names)
+    except np.linalg.LinAlgError:  # a covariance of draws that do not vary in some direction
+        return "The truth's place in the posterior is not computed: the draws' covariance is singular."
     n = len(run.names)
     bound = float(stats.chi2.ppf(0.999, n))
     verdict = "inside" if cov.mahalanobis2 <= bound else "OUTSIDE"
@@ -266,8 +270,12 @@ def write_report(
     """
     d = Path(out)
     output_folder(d)
-    figures = {
-        "corner.png": ("Corner plot", plot_corner(run)),
+    figures, not_drawn = {}, []
+    try:
+        figures["corner.png"] = ("Corner plot", plot_corner(run))
+    except (ValueError, AssertionError) as exc:  # corner refuses draws without range (walkers that never moved)
+        not_drawn.append(f"Corner plot not drawn ({first_line(exc)}): a parameter's draws do not vary.")
+    figures |= {
         "trace.png": ("Traces", plot_trace(run)),
         "rank.png": ("Rank plots", plot_rank(run)),
         "ppc.png": ("Posterior predictive (the lines of the posterior)", plot_ppc(run, outputs)),
@@ -283,7 +291,7 @@ def write_report(
     for name, (_, fig) in figures.items():
         save_figure(fig, d / name, dpi=110)
     header, cells = _display_rows(parameter_table(run))
-    notes = ["Values in SI units, rounded to two significant digits of their posterior SD."]
+    notes = ["Values in SI units, rounded to two significant digits of their posterior SD.", *not_drawn]
     if run.truth is not None:
         notes.append(Z_DEFINITION)
     tables = [("Parameters", header, cells, notes)]

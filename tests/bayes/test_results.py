@@ -144,6 +144,29 @@ def test_a_run_file_with_nan_draws_is_refused(tmp_path, short_run, posterior7):
     assert np.all(np.isfinite(load_run(path).draws))  # the file it was copied from is read
 
 
+@pytest.mark.filterwarnings("ignore")  # arviz and numpy on draws without spread
+def test_a_run_whose_draws_do_not_vary_is_reported_with_notes_not_an_error(tmp_path, short_run, posterior7):
+    """Walkers that never moved: corner refuses the draws and their covariance is singular; the report says so."""
+    import xarray as xr
+
+    from bayespelvis.plots.report import write_report
+
+    path = save_datatree(
+        to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=4), tmp_path / "r.nc"
+    )
+    dt = xr.open_datatree(path, engine="h5netcdf").load()
+    post = dt["posterior"].dataset.copy()
+    for name in post.data_vars:
+        post[name] = (post[name].dims, np.full_like(post[name].values, post[name].values.flat[0]))
+    dt["posterior"] = xr.DataTree(post)
+    dt.to_netcdf(tmp_path / "still.nc", engine="h5netcdf")
+    run = load_run(tmp_path / "still.nc")
+    page = write_report(run, tmp_path / "rep", outputs=[run.outputs[0]]).read_text()
+    assert "Corner plot not drawn" in page and not (tmp_path / "rep" / "corner.png").exists()
+    if run.truth is not None:
+        assert "covariance is singular" in page
+
+
 def test_load_run_rejects_other_files(tmp_path):
     f = tmp_path / "x.nc"
     f.write_text("not netcdf")
