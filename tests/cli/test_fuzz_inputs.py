@@ -505,12 +505,13 @@ def _absurd_files(d: Path, data) -> dict[str, Path]:
     }
 
 
-def _geometry_file(d: Path, old: str, new: str) -> Path:
+def _geometry_file(d: Path, old: str, new: str, shipped: str = "pelvis.toml") -> Path:
+    """A shipped model file (the pelvis by default) with ``old`` replaced by ``new``."""
     from bayespelvis.model.spec import default_model_path
 
-    text = default_model_path().read_text()
+    text = (default_model_path().parent / shipped).read_text()
     assert text.count(old) == 1, old
-    path = d / f"geometry_{abs(hash(new))}.toml"
+    path = d / f"{Path(shipped).stem}_{abs(hash(new))}.toml"
     path.write_text(text.replace(old, new))
     return path
 
@@ -706,7 +707,7 @@ FINDINGS = [
     *[
         (
             f"beam {old} -> {new}",
-            lambda d, f, old=old, new=new: ["modes", "--model", _beam_file(d, old, new)],
+            lambda d, f, old=old, new=new: ["modes", "--model", _geometry_file(d, old, new, "beam-freefree.toml")],
             match,
         )
         for old, new, match in [
@@ -734,16 +735,6 @@ def _out_at(out: Path, cmd: str, f: dict) -> list:
 
 def _json(path: Path, text: str) -> Path:
     path.write_text(text)
-    return path
-
-
-def _beam_file(d: Path, old: str, new: str) -> Path:
-    from bayespelvis.model.spec import default_model_path
-
-    text = (default_model_path().parent / "beam-freefree.toml").read_text()
-    assert text.count(old) == 1, old
-    path = d / f"beam_{abs(hash(new))}.toml"
-    path.write_text(text.replace(old, new))
     return path
 
 

@@ -47,6 +47,16 @@ def _threshold(model, truth, family: str) -> tuple[object, float]:
     return subs[i], z_crit / float(scr.norm[i])
 
 
+@pytest.fixture(scope="module")
+def sensor_mass_3x(model, truth):
+    """The sensor mass at 3 x its threshold (kg) and its recording (Eq. 8 noise, seed 4)."""
+    cand, thr = _threshold(model, truth, "sensor_mass")
+    ext = extended_model(model, cand)
+    t = extended_theta(ext, truth, model, cand)
+    t[ext.parameters.index("m_sensor")] = 3 * thr
+    return thr, simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+
+
 def _record_second_searches(monkeypatch, better: bool = False, hops: list | None = None) -> list:
     """Record the line sets of each call of the baseline's second search, replaced by one that finds nothing
     better, or (``better``) one that returns the fit it was given as a better one (the round is then run again).
@@ -71,16 +81,12 @@ def _record_second_searches(monkeypatch, better: bool = False, hops: list | None
     return calls
 
 
-def test_a_spent_time_budget_skips_the_optional_steps_and_says_so(model, truth, monkeypatch):
+def test_a_spent_time_budget_skips_the_optional_steps_and_says_so(model, sensor_mass_3x, monkeypatch):
     """At ``time_budget_s=0`` no second search, hop, second chance, restart or later round runs; the verdict's own
     steps do, and the result names what was skipped (the CLI's --time-budget)."""
     import bayespelvis.workflows.diagnose as workflow
 
-    cand, thr = _threshold(model, truth, "sensor_mass")
-    ext = extended_model(model, cand)
-    t = extended_theta(ext, truth, model, cand)
-    t[ext.parameters.index("m_sensor")] = 3 * thr
-    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    _, rec = sensor_mass_3x
     ran: list[str] = []
     monkeypatch.setattr(workflow, "_peak_fit", lambda *a, **k: ran.append("second search"))
     real_local_fit = workflow._mode_hops
@@ -114,17 +120,13 @@ def test_a_spent_time_budget_skips_the_optional_steps_and_says_so(model, truth, 
 
 
 def test_a_later_round_detected_after_the_budget_is_spent_refits_nothing_and_its_misfit_remains(
-    model, truth, monkeypatch
+    model, sensor_mass_3x, monkeypatch
 ):
     """Round 2 detects (forced here) when the budget is spent: it is kept without refits, its misfit reported as
     remaining for want of time, and the final fit is that round's (the accepted model's, where the final map is)."""
     import bayespelvis.workflows.diagnose as workflow
 
-    cand, thr = _threshold(model, truth, "sensor_mass")
-    ext = extended_model(model, cand)
-    t = extended_theta(ext, truth, model, cand)
-    t[ext.parameters.index("m_sensor")] = 3 * thr
-    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    _, rec = sensor_mass_3x
     real_round, calls = workflow._round, []
 
     def forced(*args, **kwargs):  # every round after the first detects
@@ -168,12 +170,8 @@ def test_clean_recording_is_clean(model, truth, monkeypatch):
     assert 0.9 < out["improvement"]["chi2_per_dof_before"] < 1.1
 
 
-def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, truth, monkeypatch):
-    cand, thr = _threshold(model, truth, "sensor_mass")
-    ext = extended_model(model, cand)
-    t = extended_theta(ext, truth, model, cand)
-    t[ext.parameters.index("m_sensor")] = 3 * thr
-    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+def test_sensor_mass_at_three_times_its_threshold_is_named_and_estimated(model, sensor_mass_3x, monkeypatch):
+    thr, rec = sensor_mass_3x
     hops: list = []
     second = _record_second_searches(monkeypatch, better=True, hops=hops)
     import bayespelvis.workflows.diagnose as workflow
@@ -289,14 +287,10 @@ def test_a_4_g_sensor_mass_at_40x_noise_is_named_at_the_defaults(model, tmp_path
 
 
 @pytest.mark.slow
-def test_the_final_two_weighed_by_nested_sampling(model, truth):
+def test_the_final_two_weighed_by_nested_sampling(model, sensor_mass_3x):
     """``nested=True``: the named refit and the baseline by nested sampling in a box about each MAP; at the paper's
     noise the posterior is near Gaussian, and the three estimates of log B agree."""
-    cand, thr = _threshold(model, truth, "sensor_mass")
-    ext = extended_model(model, cand)
-    t = extended_theta(ext, truth, model, cand)
-    t[ext.parameters.index("m_sensor")] = 3 * thr
-    rec = simulate(ext, t, "modal", noise=True, rng=np.random.default_rng(4))
+    _, rec = sensor_mass_3x
     out = diagnose(model, rec, replace(FAST, nested=True)).to_json()
     assert out["missing_physics"] == "sensor_mass"
     named = next(c for c in out["candidates"] if c["name"] == "sensor_mass")
