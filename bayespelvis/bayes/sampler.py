@@ -294,6 +294,18 @@ def _settings_json(settings: SamplerSettings, names: tuple[str, ...]) -> str:
     return json.dumps({"settings": asdict(settings), "names": list(names)}, sort_keys=True)
 
 
+def _settings_diff(stored: str, settings: SamplerSettings, names: tuple[str, ...]) -> str:
+    """What differs between a checkpoint's settings and these: ``"max_steps 20 there, 40 here; ..."``."""
+    try:
+        there = json.loads(stored)
+        there = {**there["settings"], "free parameters": there["names"]}
+    except (ValueError, TypeError, KeyError):
+        return "unreadable settings"
+    here = {**asdict(settings), "free parameters": list(names)}
+    diff = [f"{k} {there.get(k)!r} there, {v!r} here" for k, v in here.items() if there.get(k) != v]
+    return "; ".join(diff) or "settings of another version of bayespelvis"
+
+
 _LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all
 
 
@@ -517,8 +529,10 @@ def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...],
     if stored is None:
         raise ParameterError(f"checkpoint file {str(path)!r} was not written by bayespelvis sample")
     if stored != _settings_json(settings, names):
+        diff = _settings_diff(stored, settings, names)
         raise ParameterError(
-            f"checkpoint file {str(path)!r} holds a run with other settings; use another --out or the same settings"
+            f"checkpoint file {str(path)!r} holds a run with other settings ({diff}); use another --out or the same "
+            "settings"
         )
     if stored_data is not None and stored_data != data:  # checkpoints before 2026-12-17 carry no fingerprint
         raise ParameterError(

@@ -31,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--case",
         type=parse_case,
         default=None,
-        help="case of Table 2, 1-7 (default 7; none for a model without the paper's factors f_k, f_c)",
+        help="case of Table 2, 1-7 (default 7; a model without the paper's factors f_k, f_c: its own values)",
     )
     p.add_argument(
         "--exact", action="store_true", help="also the exact poles of the complex quadratic and the differences"

@@ -133,6 +133,7 @@ def check_recording(model: PelvisModel, data: FRFData, source: str) -> Recording
                 f"{source}: FRF {lab!r} is at node {int(node)}, model {name!r} has it at node {node_of[lab]} "
                 f"(a recording of another structure, or another node numbering)"
             )
+    _check_drive(model, data, source)
     reversed_ = _check_directions(model, data, source)
     if data.kind not in KIND_POWER:
         raise DataError(f"{source}: FRF kind {data.kind!r} is not a receptance, mobility or accelerance")
@@ -375,6 +376,35 @@ def lines_from_args(
 
 #: UFF direction codes of the translations: 1, 2, 3 = x, y, z (negative: the sensor's axis reversed).
 _AXES = "xyz"
+
+
+def _check_drive(model: PelvisModel, data: FRFData, source: str) -> None:
+    """The file's reference (the force) against the model's drive: its node, and its axis where both are global.
+
+    A file that gives no reference node (0) is not checked; the axis is checked as the responses' are
+    (:func:`_check_directions`): where the model's drive lies along a global axis and the file lists the node
+    (dataset 2411) without a frame of its own.
+    """
+    node, code = int(data.reference_node), int(data.reference_dir)
+    drive = model.drive
+    if node == 0:
+        return
+    if node != drive.node:
+        raise DataError(
+            f"{source}: its FRFs are driven at node {node}, model {model.spec.name!r} has its drive at node "
+            f"{drive.node} (a recording with another drive point, or another node numbering)"
+        )
+    frame = data.node_directions.get(node)
+    expected = drive.axis_code
+    if node not in data.node_coordinates or code == 0 or expected == 0:  # no node table: an older file of ours
+        return
+    if frame is not None and not np.allclose(frame, np.eye(3)):
+        return
+    if abs(code) != abs(expected):
+        raise DataError(
+            f"{source}: its FRFs are driven along direction {code} in the file, model {model.spec.name!r} drives"
+            f" along {_AXES[abs(expected) - 1]} (direction {expected}): another drive direction"
+        )
 
 
 def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[str]:

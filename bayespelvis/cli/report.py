@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -149,8 +150,14 @@ def run(args: argparse.Namespace) -> int:
         from bayespelvis.model.paper import table4_percent
 
         table4 = np.asarray(table4_percent()[:, case - 1])
-    index = write_report(
-        data, out, modal=data.modal, outputs=outputs, table4_percent=table4, fine_grid=fine, recording=recording
-    )
+    created = not out.exists()
+    try:
+        index = write_report(
+            data, out, modal=data.modal, outputs=outputs, table4_percent=table4, fine_grid=fine, recording=recording
+        )
+    except BaseException:
+        if created:  # a folder this run made holds only what it wrote: a failed report leaves none behind
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     print(f"report: {index}")
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.cli.common import check_count, check_sampler_counts
@@ -32,6 +33,51 @@ def parse_cases(text: str) -> list[int]:
             )
         out += list(range(lo, hi + 1))
     return sorted(out)
+
+
+def _check_cases_fit(cases: list[int], model: Any) -> None:
+    """Each case's ``f_k, f_c`` (Table 2) must be parameters of the model: a study runs the paper's cases."""
+    from bayespelvis.model.cases import get_case
+
+    for c in cases:
+        missing = sorted(set(get_case(c).settings) - set(model.parameters.names))
+        if missing:
+            raise ParameterError(
+                f"--cases: case {c} sets {missing}, which model {model.spec.name!r} does not have (a study runs "
+                "the paper's cases; for this model use sample or diagnose on a recording)"
+            )
+
+
+#: The file in a study's folder that holds the options its runs depend on (checked when the study is run again).
+STUDY_OPTIONS = "study-options.json"
+_RUN_OPTIONS = ("seed", "grid", "walkers", "ensembles", "max_steps")
+
+
+def _check_study_folder(args: argparse.Namespace, model: Any) -> None:
+    """A study run again into its folder must have the options its checkpoints were made with (else refused)."""
+    import json
+    from pathlib import Path
+
+    from bayespelvis.io.files import write_text
+
+    here = {f"--{k.replace('_', '-')}": getattr(args, k) for k in _RUN_OPTIONS}
+    here["--model"] = model.spec.name
+    path = Path(args.out) / STUDY_OPTIONS
+    if path.is_file():
+        try:
+            there = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ParameterError(f"--out {args.out!r}: {STUDY_OPTIONS} cannot be read ({exc})") from None
+        diff = [f"{k} {there.get(k)!r} there, {v!r} here" for k, v in here.items() if there.get(k) != v]
+        if diff and isinstance(there, dict):
+            raise ParameterError(
+                f"--out {args.out!r} holds a study with other options ({'; '.join(diff)}): use another --out, or "
+                "the same options to resume it"
+            )
+    elif Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    write_text(path, json.dumps(here, indent=1) + "\n")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg, unused-ignore]
@@ -69,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(
             f"--versions {args.versions!r}: each must be a version of the model file {list(model.versions)}"
         )
+    _check_cases_fit(cases, model)
     check_count(args.workers, "--workers")
     if args.seed < 0:
         raise ParameterError(f"--seed {args.seed}: must be >= 0 (case c draws its specimen and noise with seed + c)")
@@ -78,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         )
     counts = argparse.Namespace(**{**vars(args), "chunk": max(10, min(500, args.max_steps))})
     check_sampler_counts(counts, len(model.parameters.names))
+    _check_study_folder(args, model)
     settings = SamplerSettings(
         n_walkers=args.walkers,
         n_ensembles=args.ensembles,

@@ -301,11 +301,14 @@ def simulate(
         if rng is None:
             raise DataError("noise=True needs an explicit rng (numpy.random.Generator)")
         h, g_used = _noisy(model, theta, g, h, rng, noise_factor, noise_g, noise_reference)
-    nodes = {c.node: c.point for c in model.outputs}
+    drive = model.drive
+    nodes = {c.node: c.point for c in model.outputs} | {drive.node: drive.point}
     directions = {c.node: np.eye(3) for c in model.outputs if c.label != "drive"}
-    directions[model.drive.node] = _frame(model.drive.direction)
-    # the drive's node has the drive's own frame (its direction is the frame's first axis); the others the global
-    dirs = np.array([1 if c.label == "drive" else c.axis_code for c in model.outputs])
+    # a drive along a global axis has its code in the global frame; an oblique one its own frame (its direction
+    # the frame's first axis, code 1); the outputs the global frame
+    ref_dir = drive.axis_code or 1
+    directions[drive.node] = np.eye(3) if drive.axis_code else _frame(drive.direction)
+    dirs = np.array([ref_dir if c.label == "drive" else c.axis_code for c in model.outputs])
     info = {"model": model.spec.name, "grid": g.name}
     if noise:
         info["noise_reference"] = "grid" if noise_reference == "grid" and g.name != MODAL_GRID.name else "recording"
@@ -317,8 +320,8 @@ def simulate(
         labels=tuple(c.label for c in model.outputs),
         response_nodes=np.array([c.node for c in model.outputs]),
         response_dirs=dirs,
-        reference_node=model.drive.node,
-        reference_dir=1,
+        reference_node=drive.node,
+        reference_dir=ref_dir,
         node_coordinates=nodes,
         node_directions=directions,
         noise_g=g_used,

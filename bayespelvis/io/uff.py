@@ -20,6 +20,25 @@ dataset without its closing ``-1``, fewer values than a header says, fewer FRFs 
 values that are not finite or absurd, and a ``g=`` that is not a positive finite
 number below the largest ``|H|``. An unknown (0) abscissa or denominator type is
 accepted as frequency / force with a warning that says so.
+
+Units. What is returned is SI (frequency in Hz; m/N, (m/s)/N, (m/s^2)/N), whatever the file's units, each dataset
+58 converted by its own factor:
+
+- The axis units labels (records 8-10, field 6) decide when given. Frequency: Hz, kHz, rad/s (rad/sec), cpm or
+  rpm. Response: a length (m, mm, cm, um/µm/micron, in, ft), over s for a velocity, over s^2 (s2, s**2, sec^2)
+  for an acceleration, or g (9.80665 m/s^2); its dimension must be the ordinate type's. Force: N, kN, mN, lbf
+  (lb). A writer may put the whole FRF unit in the ordinate label (``mm/N``, ``(m/s^2)/N``, ``g/N``) and ``NONE``
+  in the denominator. Labels are read case-blind; an empty or ``NONE`` part is SI, so files without labels (and
+  the ``m`` / ``N`` / ``Hz`` files written here) read as before, without a warning.
+- A dataset 164 (units system) whose length or force factor is not 1 converts the datasets 58 without labels
+  through their unit exponents, ``H_SI = H_file L^den_len F^den_force / (L^ord_len F^ord_force)`` (the spec: a
+  file value divided by its factor is SI); with all four exponents 0 that cannot be derived and the file is
+  refused. Labels win over dataset 164, with a warning when they disagree with it.
+- A label not in these lists, a response whose dimension is not the ordinate type's, or a ``g=`` over datasets
+  in different units is refused in one line naming the label; never guessed.
+
+Every conversion is named in one warning (``FRFs in mm/N (x 0.001) converted to m/N, frequency in kHz (x 1000)
+to Hz``), ``g=`` is converted with the FRFs, and ``meta["units"]`` records the file's units.
 """
 
 from __future__ import annotations
@@ -36,13 +55,21 @@ import pyuff
 from bayespelvis.errors import DataError, first_line
 from bayespelvis.frf.data import FRFData, check_frequency_axis
 from bayespelvis.io.files import atomic_output, check_output_path
+from bayespelvis.io.uff_units import (
+    DATA_TYPES,
+    KIND_OF_TYPE,
+    UNITS,
+    Scale,
+    code_name,
+    dataset_scale,
+    units_note,
+    units_system,
+)
 
 __all__ = ["read_uff", "write_uff"]
 
 # UFF specific data types (record 8-10 field 1)
 _ORDINATE_TYPE = {"receptance": 8, "mobility": 11, "accelerance": 12}
-_KIND_OF_TYPE = {8: "receptance", 11: "mobility", 12: "accelerance"}
-_UNITS = {"receptance": "m", "mobility": "m/s", "accelerance": "m/s^2"}
 _FREQUENCY = 18
 _FORCE = 13
 
@@ -75,7 +102,7 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
     Raises
     ------
     DataError
-        If the FRF kind cannot be written (``"unknown"``).
+        If the FRF kind cannot be written (``"unknown"``), or pyuff fails to write a dataset.
     ParameterError
         If ``path`` exists and is not a regular file (a device, a folder), or cannot be written.
     """
@@ -87,7 +114,14 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
         # pyuff 2.5 reopens the file for each binary 58b block and drops the handle, which CPython
         # closes (and flushes) at once when the call returns, with a ResourceWarning; nothing is lost.
         warnings.simplefilter("ignore", ResourceWarning)
-        pyuff.UFF(str(tmp)).write_sets(sets, mode="overwrite")
+        try:
+            pyuff.UFF(str(tmp)).write_sets(sets, mode="overwrite")
+        except Exception as exc:  # pyuff's bare excepts turn anything, Ctrl-C included, into Exception("Error ...")
+            cause = exc.__context__
+            if isinstance(cause, KeyboardInterrupt):
+                raise KeyboardInterrupt from None
+            why = f" ({first_line(cause)})" if cause is not None else ""
+            raise DataError(f"UFF file {str(path)!r} cannot be written: pyuff: {first_line(exc)}{why}") from None
         gc.collect()
     return Path(path)
 
@@ -128,7 +162,7 @@ def _datasets(data: FRFData, binary: bool) -> list[dict[str, Any]]:
     line2 = _meta_line({k: meta.get(k) for k in ("model", "case")})  # provenance; the truth is never written here
     line3 = _meta_line({"g": repr(float(data.noise_g)) if data.noise_g is not None else None, "seed": meta.get("seed")})
     line4 = _meta_line({"grid": meta.get("grid"), "kind": data.kind, "n_frf": data.n_out})
-    unit = _UNITS[data.kind]
+    unit = UNITS[data.kind]
     for i in range(data.n_out):
         sets.append(
             pyuff.prepare_58(
@@ -244,9 +278,6 @@ def _unreadable_set(uff: Any, raw: bytes) -> str:
 
 _FUNCTION_TYPES = {0: "general or unknown", 1: "time response", 2: "auto spectrum", 3: "cross spectrum"}
 _FUNCTION_TYPES.update({5: "transmissibility", 6: "coherence", 9: "power spectral density", 12: "spectrum"})
-_DATA_TYPES = {0: "unknown", 1: "general", 2: "stress", 3: "strain", 5: "temperature", 6: "heat flux"}
-_DATA_TYPES.update({8: "displacement", 9: "reaction force", 11: "velocity", 12: "acceleration", 13: "force"})
-_DATA_TYPES.update({15: "pressure", 16: "mass", 17: "time", 18: "frequency", 19: "rpm", 20: "order"})
 _FRF_FUNCTION = 4
 _COMPLEX_ORDINATES = (5, 6)  # ord_data_type: 5 complex single, 6 complex double; 2 and 4 are real
 _ABSCISSA_UNKNOWN = 0
@@ -259,27 +290,27 @@ def _int_field(p: Path, i: int, s: dict[str, Any], key: str) -> int:
         raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has no valid {key!r}") from None
 
 
-def _name(code: int, table: dict[int, str]) -> str:
-    return f"{code} ({table[code]})" if code in table else str(code)
-
-
 _ASSUMED = {
     "abscissa": "abscissa type 0 (unknown) taken as frequency in Hz",
     "denominator": "ordinate denominator type 0 (unknown) taken as force (13)",
 }
 
 
+def _where(p: Path, i: int, s: dict[str, Any]) -> str:
+    return f"UFF file {str(p)!r}: dataset 58 number {i} ({str(s.get('id1', '')).strip()!r})"
+
+
 def _check_dataset(p: Path, i: int, s: dict[str, Any]) -> set[str]:
     """Refuse a dataset 58 that is not a complex FRF over frequency; returns the assumptions made (keys of _ASSUMED)."""
-    where = f"UFF file {str(p)!r}: dataset 58 number {i} ({str(s.get('id1', '')).strip()!r})"
+    where = _where(p, i, s)
     func = _int_field(p, i, s, "func_type")
     if func != _FRF_FUNCTION:
-        kind = _name(func, _FUNCTION_TYPES)
+        kind = code_name(func, _FUNCTION_TYPES)
         raise DataError(f"{where} has function type {kind}, not 4 (frequency response function)")
     ordinate = _int_field(p, i, s, "ordinate_spec_data_type")
-    if ordinate not in _KIND_OF_TYPE:
+    if ordinate not in KIND_OF_TYPE:
         raise DataError(
-            f"{where} has ordinate type {_name(ordinate, _DATA_TYPES)}, not displacement (8), velocity (11) or "
+            f"{where} has ordinate type {code_name(ordinate, DATA_TYPES)}, not displacement (8), velocity (11) or "
             f"acceleration (12): not a receptance, mobility or accelerance"
         )
     assumed = set()
@@ -287,12 +318,12 @@ def _check_dataset(p: Path, i: int, s: dict[str, Any]) -> set[str]:
     if abscissa == _ABSCISSA_UNKNOWN:
         assumed.add("abscissa")
     elif abscissa != _FREQUENCY:
-        raise DataError(f"{where} has abscissa type {_name(abscissa, _DATA_TYPES)}, not 18 (frequency)")
+        raise DataError(f"{where} has abscissa type {code_name(abscissa, DATA_TYPES)}, not 18 (frequency)")
     denominator = _int_field(p, i, s, "orddenom_spec_data_type")
     if denominator == 0:
         assumed.add("denominator")
     elif denominator != _FORCE:
-        raise DataError(f"{where} has ordinate denominator type {_name(denominator, _DATA_TYPES)}, not 13 (force)")
+        raise DataError(f"{where} has ordinate denominator type {code_name(denominator, DATA_TYPES)}, not 13 (force)")
     if _int_field(p, i, s, "ord_data_type") not in _COMPLEX_ORDINATES:
         raise DataError(f"{where} holds real-only values (ordinate data type {s['ord_data_type']}); an FRF is complex")
     n_pts = _int_field(p, i, s, "num_pts")
@@ -300,6 +331,28 @@ def _check_dataset(p: Path, i: int, s: dict[str, Any]) -> set[str]:
     if x.ndim != 1 or h.shape != x.shape or x.size != n_pts:
         raise DataError(f"{where} holds {h.size} values where its header says {n_pts} (a truncated or damaged file)")
     return assumed
+
+
+def _frequency_axis(p: Path, frfs: list[dict[str, Any]], scales: list[Scale]) -> np.ndarray:
+    """The one frequency axis (Hz) of the datasets 58: finite, the same for all (to 1e-12 across units)."""
+    axes = []
+    for i, (s, scale) in enumerate(zip(frfs, scales, strict=True), start=1):
+        xi = np.asarray(s["x"], dtype=float)
+        if not np.all(np.isfinite(xi)):
+            k = int(np.flatnonzero(~np.isfinite(xi))[0])
+            raise DataError(
+                f"UFF file {str(p)!r}: dataset 58 number {i} has frequency {xi[k]} as its abscissa value {k + 1} of"
+                f" {xi.size}"
+            )
+        axes.append(xi * scale.frequency)
+    x = axes[0]
+    for i, (xi, scale) in enumerate(zip(axes[1:], scales[1:], strict=True), start=2):
+        other_unit = scale.frequency != scales[0].frequency
+        if xi.shape != x.shape or not (
+            np.array_equal(xi, x) or (other_unit and np.allclose(xi, x, rtol=1e-12, atol=0))
+        ):
+            raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has another frequency axis than the first")
+    return x
 
 
 def _roving_hammer(frfs: list[dict[str, Any]]) -> bool:
@@ -370,16 +423,22 @@ def _geometry(p: Path, sets: list[dict[str, Any]]) -> tuple[dict[int, np.ndarray
     return coords, {n: frames.get(cs, np.eye(3)) for n, cs in disp_cs.items()}
 
 
-def _noise_g(p: Path, frfs: list[dict[str, Any]], h: np.ndarray) -> float | None:
-    """The Eq. 8 noise amplitude ``g=`` of the ID lines: one positive finite value below the largest ``|H|``."""
+def _noise_g(p: Path, frfs: list[dict[str, Any]], h: np.ndarray, scales: list[Scale]) -> float | None:
+    """The Eq. 8 noise amplitude ``g=`` of the ID lines (in the FRFs' unit), in SI: one positive finite value below
+    the largest ``|H|`` (SI)."""
     values = {str(_parse_meta([s.get(f"id{j}", "") for j in (2, 3, 4)]).get("g")) for s in frfs}
     if len(values) > 1:
         raise DataError(f"UFF file {str(p)!r}: the datasets disagree on the noise amplitude: g={sorted(values)}")
     text = values.pop()
     if text == "None":
         return None
+    if len({s.frf for s in scales}) > 1:
+        raise DataError(
+            f"UFF file {str(p)!r}: noise amplitude g={text} cannot be converted to SI: the datasets 58 are in "
+            f"different units ({', '.join(sorted({s.frf_unit for s in scales}))})"
+        )
     try:
-        g = float(text)
+        g = float(text) * scales[0].frf
     except ValueError:
         raise DataError(f"UFF file {str(p)!r}: noise amplitude g={text} on the ID line is not a number") from None
     if not np.isfinite(g) or g <= 0:
@@ -440,7 +499,9 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     Only complex FRFs over frequency are taken: function type 4, ordinate
     displacement (8: receptance), velocity (11: mobility) or acceleration (12:
     accelerance) over force (13), abscissa frequency (18). An unknown abscissa or
-    denominator type (0) is taken as frequency / force with a warning.
+    denominator type (0) is taken as frequency / force with a warning. Values in other
+    units (axis unit labels, or a dataset 164 units system) are converted to SI, see the
+    module docstring.
 
     Parameters
     ----------
@@ -449,7 +510,10 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     Returns
     -------
     FRFData
-        ``noise_g`` from the ``g=`` item of the ID lines (m/N for receptances), when present.
+        In SI: frequency in Hz, ``H`` in m/N, (m/s)/N or (m/s^2)/N. ``noise_g`` from the
+        ``g=`` item of the ID lines (in the FRFs' unit, converted with them), when present.
+        ``meta["units"]`` names the file's units when they were converted (``"FRF mm/N;
+        frequency Hz"``).
 
     Raises
     ------
@@ -460,12 +524,20 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
         references; repeats a channel or label; the FRFs do not share one frequency axis;
         values are not finite, zero, real-only or absurd (``|H| > 1e100``, ``f > 1e9``
         Hz); or the noise amplitude ``g=`` is not a positive finite number below the
-        largest ``|H|``.
+        largest ``|H|``. Also, naming the value, if a unit label is not one of the
+        module docstring's (frequency, response, force), a response unit is not of the
+        ordinate type's dimension, the ordinate and denominator labels both give a force
+        and they differ, datasets 164 disagree or have factors that are not positive, a
+        dataset without labels in a non-SI dataset 164 system has no unit exponents (all 0)
+        or exponents that are not a length over a force, or a ``g=`` is given for datasets
+        in different units.
 
     Warns
     -----
     UserWarning
-        Naming what was assumed for an unknown (0) abscissa or denominator type.
+        Naming what was assumed for an unknown (0) abscissa or denominator type; one
+        naming the unit conversions applied (units, factors, how many datasets); one
+        when unit labels disagree with the units system of a dataset 164 (the labels are used).
     """
     p = Path(path)
     if not p.is_file():
@@ -475,30 +547,22 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     if not frfs:
         raise DataError(f"UFF file {str(p)!r} holds no dataset 58 (FRF)")
     assumed = [_check_dataset(p, i, s) for i, s in enumerate(frfs, start=1)]
-    for i, s in enumerate(frfs, start=1):
-        xi = np.asarray(s["x"], dtype=float)
-        if not np.all(np.isfinite(xi)):
-            k = int(np.flatnonzero(~np.isfinite(xi))[0])
-            raise DataError(
-                f"UFF file {str(p)!r}: dataset 58 number {i} has frequency {xi[k]} as its abscissa value {k + 1} of"
-                f" {xi.size}"
-            )
-    x = np.asarray(frfs[0]["x"], dtype=float)
-    for i, s in enumerate(frfs[1:], start=2):
-        xi = np.asarray(s["x"], dtype=float)
-        if xi.shape != x.shape or not np.array_equal(xi, x):
-            raise DataError(f"UFF file {str(p)!r}: dataset 58 number {i} has another frequency axis than the first")
-    kinds = {_KIND_OF_TYPE[int(s["ordinate_spec_data_type"])] for s in frfs}
+    system = units_system(p, sets)
+    scales = [dataset_scale(_where(p, i, s), s, system) for i, s in enumerate(frfs, start=1)]
+    x = _frequency_axis(p, frfs, scales)
+    kinds = {KIND_OF_TYPE[int(s["ordinate_spec_data_type"])] for s in frfs}
     if len(kinds) != 1:
         raise DataError(f"UFF file {str(p)!r} mixes FRF types {sorted(kinds)}")
     labels = tuple(str(s.get("id1", "")).strip() or f"frf{i + 1}" for i, s in enumerate(frfs))
     _check_channels(p, frfs, labels)
-    h = np.array([np.asarray(s["data"], dtype=complex) for s in frfs])
+    h = np.array([np.asarray(s["data"], dtype=np.complex128) for s in frfs])
+    factor = np.array([[c.frf] for c in scales])
+    h.real, h.imag = h.real * factor, h.imag * factor  # real factors: an infinite part stays one (no inf * 0j)
     _check_values(p, x, h, labels)
     coords, directions = _geometry(p, sets)
     raw_meta = _parse_meta([frfs[0].get(f"id{j}", "") for j in (2, 3, 4)])
     _declared_count(p, raw_meta, len(frfs))
-    g = _noise_g(p, frfs, h)
+    g = _noise_g(p, frfs, h, scales)
     meta = {k: _coerce(v) for k, v in raw_meta.items() if k not in ("g", "kind", "n_frf")}
     meta["source"] = str(p)
     rsp, ref = ("rsp", "ref") if not _roving_hammer(frfs) else ("ref", "rsp")
@@ -508,11 +572,15 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
         n = sum(key in a for a in assumed)
         if n:
             warnings.warn(f"UFF file {str(p)!r}: {text} ({n} of {len(frfs)} datasets 58)", UserWarning, stacklevel=2)
+    kind = kinds.pop()
+    units = units_note(p, scales, kind, system)
+    if units is not None:
+        meta["units"] = units
     try:
         return FRFData(
             frequency_hz=x,
             H=h,
-            kind=kinds.pop(),
+            kind=kind,
             labels=labels,
             response_nodes=np.array([int(s[f"{rsp}_node"]) for s in frfs]),
             response_dirs=np.array([int(s[f"{rsp}_dir"]) for s in frfs]),

@@ -148,6 +148,10 @@ NOISE_KINDS = ("receptance", "mobility", "accelerance")
 _LINE_KEYS = ("band", "max_lines")
 #: Most lines a band rule may ask for by default (a 28 x 20000-line Jacobian of 40 parameters is ~360 MB).
 MAX_RULE_LINES = 20000
+#: ``[model] f_max_hz`` range (Hz): the modal grid's 0.05 Hz lines from 0 to ``f_max_hz`` hold 21 to 400001 lines.
+F_MAX_RANGE_HZ = (1.0, 20000.0)
+#: Least share of a normal prior's mass inside its kind's support (below it the truncated prior is an exponential tail).
+MIN_NORMAL_MASS = 1e-6
 _PARAMETER_KEYS = ("value", "unit", "prior", "fixed", "description")
 _MAX_EXTENDS = 8
 
@@ -402,7 +406,9 @@ def load_model(path: str | Path | None = None) -> ModelSpec:
     keys and ``[parameters.NAME]`` entries override or add, ``[[terms]]`` and
     ``[[output_laws]]`` append, ``[versions.NAME]`` override; the base's versions
     that the file does not redefine gain every parameter the file adds that is
-    not ``fixed`` (an added physical effect is free in every version).
+    not ``fixed`` (an added physical effect is free in every version) and lose
+    every parameter the file marks ``fixed``; a version of the file itself that
+    names a fixed parameter is refused.
 
     Parameters
     ----------
@@ -489,13 +495,14 @@ def merge_raw(base: Mapping[str, Any], child: Mapping[str, Any]) -> dict[str, An
         for n, e in (child.get("parameters") or {}).items()
         if n not in (base.get("parameters") or {}) and not (isinstance(e, Mapping) and e.get("fixed") is True)
     ]
+    held = [n for n, e in (child.get("parameters") or {}).items() if isinstance(e, Mapping) and e.get("fixed") is True]
     own_versions = child.get("versions") or {}
-    if added and isinstance(out.get("versions"), Mapping):
+    if (added or held) and isinstance(out.get("versions"), Mapping):
         versions = dict(out["versions"])
         for name, v in versions.items():
             if name in own_versions or not isinstance(v, Mapping) or not isinstance(v.get("free"), list):
                 continue
-            versions[name] = {**v, "free": [*v["free"], *added]}
+            versions[name] = {**v, "free": [*(n for n in v["free"] if n not in held), *added]}
         out["versions"] = versions
     return out
 
@@ -520,10 +527,8 @@ def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
             raise ModelError(f"model.{key}: unknown key, expected one of {list(_MODEL_KEYS)}")
     family_name = _string(model.get("family", "pelvis"), "model.family")
     family = get_family(family_name, "model.family")
-    f_max = _positive(_get(model, "f_max_hz", "model"), "model.f_max_hz")
-    grounding = _number(model.get("grounding_factor", 1.0), "model.grounding_factor")
-    if not grounding >= 1.0:
-        raise ModelError(f"model.grounding_factor: must be >= 1 (1.01 in the paper), got {grounding}")
+    f_max = _f_max(_get(model, "f_max_hz", "model"))
+    grounding = _grounding(model.get("grounding_factor", 1.0), family)
     geometry = family.parse_geometry(_table(raw, "geometry"))
     parameters = _parse_parameters(_table(raw, "parameters"))
     declared = {p.name: p for p in parameters}
@@ -557,6 +562,30 @@ def parse_model(raw: Mapping[str, Any], path: str = "") -> ModelSpec:
         reproduction=_parse_reproduction(raw.get("reproduction", {})),
         raw=copy.deepcopy(dict(raw)),
     )
+
+
+def _f_max(value: Any) -> float:
+    f_max = _positive(value, "model.f_max_hz")
+    lo, hi = F_MAX_RANGE_HZ
+    if not lo <= f_max <= hi:
+        raise ModelError(
+            f"model.f_max_hz: {f_max:g} Hz is outside [{lo:g}, {hi:g}] Hz (omega_max of Eqs. 2-3 and the top of "
+            f"the 0.05 Hz recording grid)"
+        )
+    return f_max
+
+
+def _grounding(value: Any, family: Any) -> float:
+    """``grounding_factor``: >= 1; > 1 for a family grounded by it (the pelvis: at 1 it is free, modes at 0 Hz)."""
+    grounding = _number(value, "model.grounding_factor")
+    if not grounding >= 1.0:
+        raise ModelError(f"model.grounding_factor: must be >= 1 (1.01 in the paper), got {grounding}")
+    if getattr(family, "GROUNDED_BY_FACTOR", False) and not grounding > 1.0:
+        raise ModelError(
+            f"model.grounding_factor: must be > 1 (1.01 in the paper), got {grounding}: at 1 the structure is "
+            "not grounded and its rigid-body modes are at 0 Hz"
+        )
+    return grounding
 
 
 def extended(spec: ModelSpec, fragment: Mapping[str, Any], name: str | None = None) -> ModelSpec:
@@ -662,9 +691,22 @@ def _parse_prior(value: Any, kind: str, path: str) -> Prior:
         _positive(params["sigma"], f"{path}.sigma")
     elif dist == "normal":
         _positive(params["sd"], f"{path}.sd")
+        _check_normal_mass(params["mean"], params["sd"], kind, path)
     else:
         _positive(params["scale"], f"{path}.scale")
     return Prior(dist, params)
+
+
+def _check_normal_mass(mean: float, sd: float, kind: str, path: str) -> None:
+    """A normal prior truncated to ``[lower, inf)`` of its kind must hold some of its mass there."""
+    lower, _ = KIND_LOWER[kind]
+    z = (lower - mean) / sd
+    inside = 0.5 * math.erfc(z / math.sqrt(2.0))
+    if not inside >= MIN_NORMAL_MASS:
+        raise ModelError(
+            f"{path}: a normal prior of mean {mean:g} and sd {sd:g} holds {inside:.1e} of its mass above a {kind}'s "
+            f"bound {lower:g} ({z:.1f} sd above its mean): give a mean inside the support"
+        )
 
 
 def _parse_versions(value: Any, parameters: tuple[ParameterSpec, ...]) -> tuple[VersionSpec, ...]:
@@ -694,6 +736,11 @@ def _parse_versions(value: Any, parameters: tuple[ParameterSpec, ...]) -> tuple[
                     raise ModelError(f"{path}.free[{i}]: {n!r} is not a declared parameter")
                 if free_names.index(n) != i:
                     raise ModelError(f"{path}.free[{i}]: {n!r} is listed twice")
+                if n not in not_fixed:
+                    raise ModelError(
+                        f"{path}.free[{i}]: {n!r} is declared fixed = true (parameters.{n}); remove it from the "
+                        "list or the mark"
+                    )
         else:
             raise ModelError(f'{path}.free: expected a list of parameter names or "all", got {free!r}')
         if not free_names:

@@ -273,3 +273,27 @@ def test_the_predictive_draws_fit_their_size_budget(short_run, posterior7):
     some = to_datatree(short_run, posterior7, np.random.default_rng(0), predictive_mb=1.0)
     assert some.attrs["n_predictive"] == 2**20 // (16 * 28 * 56)
     assert some["posterior_predictive"]["frf_re"].shape == (1, 41, 28, 56)
+
+
+@pytest.mark.parametrize("existing", [False, True], ids=["new-folder", "own-folder"])
+def test_a_report_that_fails_leaves_no_folder_it_made(tmp_path, short_run, posterior7, monkeypatch, capsys, existing):
+    """A report that fails half-way removes the folder it made (an empty --out was a fuzz finding), not an older one."""
+    import bayespelvis.plots.report as report_module
+    from bayespelvis.io.files import output_folder
+
+    path = save_datatree(
+        to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=4), tmp_path / "r.nc"
+    )
+    out = tmp_path / "rep"
+    if existing:
+        output_folder(out)
+
+    def failing(run, folder, **kwargs):
+        output_folder(folder)
+        (folder / "half.png").write_bytes(b"")
+        raise DataError("the figure failed")
+
+    monkeypatch.setattr(report_module, "write_report", failing)
+    assert main(["report", str(path), "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == "bayespelvis report: error: the figure failed"
+    assert out.exists() == existing

@@ -147,7 +147,7 @@ def test_resume_with_other_settings_is_refused(tmp_path, posterior7, map7):
     from dataclasses import replace
 
     sample_posterior(posterior7, map7, replace(FAST, max_steps=100), path=tmp_path / "r.h5")
-    with pytest.raises(ParameterError, match=r"holds a run with other settings"):
+    with pytest.raises(ParameterError, match=rf"holds a run with other settings \(seed {FAST.seed} there, 4 here\)"):
         sample_posterior(posterior7, map7, replace(FAST, max_steps=100, seed=4), path=tmp_path / "r.h5")
 
 

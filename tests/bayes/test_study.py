@@ -67,3 +67,35 @@ def test_one_failed_run_does_not_take_the_study_down(tmp_path, capsys):
     assert "was not written by bayespelvis sample" in failed["error"]
     captured = capsys.readouterr()
     assert "FAILED: case 7 version A" in captured.out and "1 run(s) failed" in captured.err
+
+
+def _tiny_study(out, *extra):
+    args = ["study", "--cases", "7", "--versions", "A", "--grid", "screening", "--walkers", "40", "--max-steps", "20"]
+    return main([*args, "--modal-draws", "0", "--no-report", "--workers", "1", "--out", str(out), *extra])
+
+
+def test_a_study_run_again_with_other_options_is_refused_before_any_work(tmp_path, capsys):
+    assert _tiny_study(tmp_path) == 0
+    summary = (tmp_path / "summary.md").read_text()
+    capsys.readouterr()
+    assert _tiny_study(tmp_path, "--seed", "5") == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err.endswith(
+            "holds a study with other options (--seed 1000 there, 5 here): use another --out, or the same "
+            "options to resume it"
+        )
+        and "\n" not in err
+    )
+    assert (tmp_path / "summary.md").read_text() == summary  # the study's summary is kept
+    assert _tiny_study(tmp_path) == 0  # the same options resume it
+
+
+def test_a_study_of_a_model_without_the_cases_factors_is_refused_up_front(tmp_path, capsys):
+    code = main(
+        ["study", "--model", "beam-ruler.toml", "--versions", "EB", "--cases", "1", "--out", str(tmp_path / "s")]
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--cases: case 1 sets ['f_c', 'f_k'], which model 'beam-ruler' does not have" in err
+    assert not (tmp_path / "s").exists()

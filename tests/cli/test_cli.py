@@ -104,3 +104,20 @@ def test_bad_model_file_exits_2(capsys, tmp_path):
     code, _, err = run(capsys, "modes", "--model", str(f))
     assert code == 2
     assert err.strip() == "bayespelvis modes: error: broken.toml: model.f_max_hz: must be positive, got -1"
+
+
+@pytest.mark.parametrize("delay_s", [0.05, 0.4], ids=["while-it-loads", "later"])
+def test_ctrl_c_at_any_time_gives_one_line_and_130(delay_s):
+    """The console script takes Ctrl-C as the interrupt of a command even while its modules load (about a second)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = "import sys; from bayespelvis.cli import entry; sys.argv[1:] = ['modes', '--case', '1']; sys.exit(entry())"
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1].decode()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and err.strip().endswith("interrupted")

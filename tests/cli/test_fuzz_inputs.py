@@ -217,7 +217,12 @@ SEMANTIC_ERRORS = [
     ("another reference direction", _one(28, ref_dir=3), r"different references"),
     ("duplicated channel", _one(3, rsp_node=lambda s: 1, rsp_dir=lambda s: 1), r"repeats the response node 1 dir 1"),
     ("duplicated label", _one(4, id1="ilium_L.p1.x"), r"repeats the label 'ilium_L\.p1\.x'"),
-    ("mixed kinds", _one(7, ordinate_spec_data_type=12), r"mixes FRF types \['accelerance', 'receptance'\]"),
+    (
+        "mixed kinds",
+        _one(7, ordinate_spec_data_type=12, ordinate_axis_units_lab="m/s^2"),
+        r"mixes FRF types \['accelerance', 'receptance'\]",
+    ),
+    ("type and unit disagree", _one(7, ordinate_spec_data_type=12), r"type 12 \(acceleration\) but ordinate unit 'm'"),
     ("another axis", _one(9, x=lambda s: s["x"] * 1.001), r"dataset 58 number 9 has another frequency axis"),
     ("absurd |H|", _one(2, data=lambda s: s["data"] * 1e300), r"reaches \|H\| = .* above 1e\+100"),
     ("zero FRF", _one(6, data=lambda s: 0 * s["data"]), r"is zero at every line"),

@@ -236,3 +236,26 @@ def test_sample_on_a_recording_states_its_lines_and_writes_a_small_run(capsys, f
 
 def test_read_back_recording_matches_the_simulated_one(files, recording):
     assert np.array_equal(read_uff(files["receptance"]).H, recording.H)
+
+
+def test_a_recording_driven_elsewhere_is_refused(model, recording):
+    """The file's reference (the force) is the model's drive: another node, or another axis there, is refused."""
+    from dataclasses import replace
+
+    other = replace(recording, reference_node=recording.response_nodes[0])
+    with pytest.raises(DataError, match=rf"^r: its FRFs are driven at node {recording.response_nodes[0]}, model "):
+        check_recording(model, other, "r")
+    assert check_recording(model, replace(recording, reference_node=0), "r").data.n_out == 28  # no node given
+
+
+def test_a_beam_recording_driven_along_another_axis_is_refused():
+    from dataclasses import replace
+
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+
+    beam = build_model(load_model("beam-freefree.toml"))
+    data = simulate(beam, beam.parameters.nominal, "modal")
+    assert data.reference_dir == 3 and check_recording(beam, data, "b").data.n_out == 3
+    with pytest.raises(DataError, match=r"driven along direction 1 in the file, model 'beam-freefree' drives along z"):
+        check_recording(beam, replace(data, reference_dir=1), "b")

@@ -157,6 +157,15 @@ BROKEN = [
     ("model.f_max_hz", -550.0, r"model\.f_max_hz: must be positive, got -550"),
     ("model.f_max_hz", "550", r"model\.f_max_hz: expected a number, got '550'"),
     ("model.grounding_factor", 0.5, r"model\.grounding_factor: must be >= 1"),
+    ("model.grounding_factor", 1.0, r"model\.grounding_factor: must be > 1 .*rigid-body modes are at 0 Hz"),
+    ("model.f_max_hz", 1e-9, r"model\.f_max_hz: 1e-09 Hz is outside \[1, 20000\] Hz"),
+    ("model.f_max_hz", 1e12, r"model\.f_max_hz: 1e\+12 Hz is outside \[1, 20000\] Hz"),
+    (
+        "parameters.m_sac.prior",
+        {"distribution": "normal", "mean": -0.5, "sd": 0.1},
+        r"parameters\.m_sac\.prior: a normal prior of mean -0\.5 and sd 0\.1 holds 2\.9e-07 of its mass above",
+    ),
+    ("parameters.m_sac.fixed", True, r"versions\.A\.free\[2\]: 'm_sac' is declared fixed = true"),
     ("geometry.units", "mm", r"geometry\.units: must be 'm' \(SI\), got 'mm'"),
     ("geometry.cg.sacrum", [0.0, 1.0], r"geometry\.cg\.sacrum: expected 3 numbers \[x, y, z\], got \[0\.0, 1\.0\]"),
     ("geometry.cg.ilium_L", _DELETE, r"geometry\.cg\.ilium_L: missing"),
@@ -352,6 +361,18 @@ def test_a_model_without_inertia_is_refused():
     raw = _set(_raw(), "terms.0", _DELETE)
     with pytest.raises(ModelError, match=r"terms: the model has no inertia term"):
         build_model(parse_model(raw))
+
+
+def test_a_parameter_an_extending_file_fixes_leaves_the_inherited_versions(tmp_path):
+    f = _extended(tmp_path, '[parameters.k_ph]\nvalue = 1e5\nunit = "N/m"\nfixed = true\n')
+    spec = load_model(f)
+    assert "k_ph" not in spec.version("A").free and len(spec.version("A").free) == 17
+    assert spec.version("B").free == tuple(n for n in PAPER_PARAMETERS_20 if n != "k_ph")
+    own = _extended(
+        tmp_path, '[parameters.k_ph]\nvalue = 1e5\nunit = "N/m"\nfixed = true\n[versions.C]\nfree = ["k_ph"]\n'
+    )
+    with pytest.raises(ModelError, match=r"versions\.C\.free\[0\]: 'k_ph' is declared fixed = true"):
+        load_model(own)
 
 
 def test_an_extending_file_adds_its_parameters_to_every_version(tmp_path):

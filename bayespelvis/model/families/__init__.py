@@ -15,7 +15,8 @@ and optionally ``candidates(model) -> list of dict``: the family's own candidate
 ``diagnose`` (model-file fragments, e.g. the beam's rotary inertia), see
 :func:`bayespelvis.diagnose.candidates.library`, and ``structure_mass(model) -> float``: the
 structure's mass at the nominal parameters (kg), which scales the prior of the ``sensor_mass``
-candidate (:func:`bayespelvis.diagnose.candidates.sensor_mass_upper`).
+candidate (:func:`bayespelvis.diagnose.candidates.sensor_mass_upper`); ``GROUNDED_BY_FACTOR = True``
+when the family is grounded by ``[model] grounding_factor`` (which must then exceed 1).
 
 The terms and output laws of the file (:mod:`bayespelvis.model.terms`,
 :mod:`bayespelvis.model.outputs`) are the same for every family.

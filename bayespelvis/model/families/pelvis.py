@@ -62,6 +62,8 @@ SYMPHYSIS_LIGAMENTS: dict[str, str] = {
     "symphysis_vertical": "pv",
 }
 _MASSES = ("m_ili_L", "m_ili_R", "m_sac")
+#: The sacrum is grounded by ``grounding_factor`` (Section 4.1): the model file needs one > 1.
+GROUNDED_BY_FACTOR = True
 _DAMPERS = ("c_s_L", "c_s_R", "c_p")
 
 
