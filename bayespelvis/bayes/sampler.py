@@ -31,7 +31,9 @@ Checkpoints: each ensemble writes its steps to its group ``ensemble_<k>`` of
 an HDF5 file (emcee's ``HDFBackend``, which stores the random state with each
 step), in batches: at least every second, and before anything reads the file.
 A run whose file exists resumes where it stopped and, with the same seed and
-settings, continues exactly the chain an uninterrupted run would have made.
+settings, continues exactly the chain an uninterrupted run would have made; only
+its stopping rule (``max_steps``, ``min_steps``, ``chunk``) may change, so that a
+run that stopped at ``max_steps`` unconverged is extended by a larger one.
 SIGINT/SIGTERM stop the run between two steps and write every step taken, so
 the file is always consistent; a run killed outright loses at most its last
 second of steps. An interruption before every ensemble has a step leaves no
@@ -95,7 +97,7 @@ MOVES = ("de", "stretch")
 
 @dataclass(frozen=True)
 class SamplerSettings:
-    """Settings of :func:`sample_posterior` (stored with the run; a resume must use the same).
+    """Settings of :func:`sample_posterior` (stored with the run; a resume must use the same, but the stopping rule).
 
     Attributes
     ----------
@@ -294,16 +296,25 @@ def _settings_json(settings: SamplerSettings, names: tuple[str, ...]) -> str:
     return json.dumps({"settings": asdict(settings), "names": list(names)}, sort_keys=True)
 
 
+#: Settings a resumed run may change: its stopping rule (a run stopped at max_steps is extended by a larger one).
+_EXTENSIBLE = ("max_steps", "min_steps", "chunk")
+
+
 def _settings_diff(stored: str, settings: SamplerSettings, names: tuple[str, ...]) -> str:
-    """What differs between a checkpoint's settings and these: ``"max_steps 20 there, 40 here; ..."``."""
+    """What differs between a checkpoint's settings and these, but the step budget; ``""`` when nothing does.
+
+    E.g. ``"seed 1010 there, 15 here; n_walkers 40 there, 64 here"``.
+    """
     try:
         there = json.loads(stored)
         there = {**there["settings"], "free parameters": there["names"]}
     except (ValueError, TypeError, KeyError):
         return "unreadable settings"
     here = {**asdict(settings), "free parameters": list(names)}
-    diff = [f"{k} {there.get(k)!r} there, {v!r} here" for k, v in here.items() if there.get(k) != v]
-    return "; ".join(diff) or "settings of another version of bayespelvis"
+    if set(there) != set(here):
+        return "settings of another version of bayespelvis"
+    diff = [f"{k} {there[k]!r} there, {v!r} here" for k, v in here.items() if k not in _EXTENSIBLE and there[k] != v]
+    return "; ".join(diff)
 
 
 _LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all
@@ -528,8 +539,8 @@ def _check_resume(path: Path, settings: SamplerSettings, names: tuple[str, ...],
         raise ParameterError(f"checkpoint file {str(path)!r} cannot be read: {exc}") from None
     if stored is None:
         raise ParameterError(f"checkpoint file {str(path)!r} was not written by bayespelvis sample")
-    if stored != _settings_json(settings, names):
-        diff = _settings_diff(stored, settings, names)
+    diff = _settings_diff(stored, settings, names)
+    if diff:
         raise ParameterError(
             f"checkpoint file {str(path)!r} holds a run with other settings ({diff}); use another --out or the same "
             "settings"

@@ -50,7 +50,7 @@ def _check_cases_fit(cases: list[int], model: Any) -> None:
 
 #: The file in a study's folder that holds the options its runs depend on (checked when the study is run again).
 STUDY_OPTIONS = "study-options.json"
-_RUN_OPTIONS = ("seed", "grid", "walkers", "ensembles", "max_steps")
+_RUN_OPTIONS = ("seed", "grid", "walkers", "ensembles")  # not --max-steps: a study may be extended
 
 
 def _check_study_folder(args: argparse.Namespace, model: Any) -> None:

@@ -151,6 +151,19 @@ def test_resume_with_other_settings_is_refused(tmp_path, posterior7, map7):
         sample_posterior(posterior7, map7, replace(FAST, max_steps=100, seed=4), path=tmp_path / "r.h5")
 
 
+def test_a_run_stopped_at_its_step_budget_is_extended_by_a_larger_one(tmp_path, posterior7, map7):
+    """Only the stopping rule may change on a resume: the chain continues where it stopped, as one run would."""
+    from dataclasses import replace
+
+    path = tmp_path / "ext.h5"
+    first = sample_posterior(posterior7, map7, replace(FAST, max_steps=100), path=path)
+    assert first.n_steps == 100 and not first.converged
+    longer = sample_posterior(posterior7, map7, replace(FAST, max_steps=150), path=path)
+    assert longer.resumed_at == 100 and longer.n_steps == 150
+    straight = sample_posterior(posterior7, map7, replace(FAST, max_steps=150))
+    np.testing.assert_array_equal(longer.log_prob, straight.log_prob)
+
+
 def test_in_memory_run_reports_diagnostics(posterior7, map7):
     res = sample_posterior(posterior7, map7, FAST)
     assert res.draws.shape[0] == 80 and res.draws.shape[2] == 20
