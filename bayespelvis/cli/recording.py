@@ -407,6 +407,23 @@ def _check_drive(model: PelvisModel, data: FRFData, source: str) -> None:
         )
 
 
+def _reference_sign(model: PelvisModel, data: FRFData) -> int:
+    """+1 when the file's force acts along the model's drive, -1 when against it.
+
+    A drive along a global axis (code ``+-1, +-2, +-3``) is compared with the file's code where the file lists the
+    reference node (dataset 2411) without a frame of its own; otherwise the code is taken in the drive's own frame
+    (``+1``: along it), as this package writes an oblique drive and wrote every drive before 2026-12-25.
+    """
+    code, node = int(data.reference_dir), int(data.reference_node)
+    sign = -1 if code < 0 else 1
+    frame = data.node_directions.get(node)
+    drive = model.drive.axis_code
+    own_frame = frame is not None and not np.allclose(frame, np.eye(3))
+    if drive and node in data.node_coordinates and not own_frame:
+        return sign * (1 if drive > 0 else -1)
+    return sign
+
+
 def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[str]:
     """Each FRF's response direction against its output's axis (``DataError`` naming both); the labels of the FRFs
     whose file gives the model's axis reversed.
@@ -414,13 +431,14 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
     Checked where the model's channel lies along a global axis, the file gives the FRF's node no frame of its own
     (dataset 2420; then its codes are local) and a direction at all (code 0: a scalar), and not in a file read as a
     roving hammer's (``meta["reciprocal"]``: its response codes are the hammer's). The axis decides; the sign of
-    the FRF is that of the response code times the reference code: a reversed one (``-1`` for ``+x`` over a
-    reference along its own ``+``, a sensor mounted the other way round) is returned for its sign to be changed.
+    the FRF is that of the response code times the reference's sign (:func:`_reference_sign`): a reversed one
+    (``-1`` for ``+x`` over a reference along the model's drive, a sensor mounted the other way round) is returned
+    for its sign to be changed.
     """
     if data.meta.get("reciprocal"):
         return []
     channel = {c.label: c for c in model.outputs}
-    ref_sign = -1 if int(data.reference_dir) < 0 else 1
+    ref_sign = _reference_sign(model, data)
     flipped: list[str] = []
     for lab, code, node in zip(data.labels, data.response_dirs, data.response_nodes, strict=True):
         c = channel.get(lab)

@@ -63,13 +63,15 @@ def _check_study_folder(args: argparse.Namespace, model: Any) -> None:
     here = {f"--{k.replace('_', '-')}": getattr(args, k) for k in _RUN_OPTIONS}
     here["--model"] = model.spec.name
     path = Path(args.out) / STUDY_OPTIONS
-    if path.is_file():
+    if path.is_file() and any(Path(args.out).glob("case*_*.h5")):  # only runs made with them hold it to them
         try:
             there = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
             raise ParameterError(f"--out {args.out!r}: {STUDY_OPTIONS} cannot be read ({exc})") from None
+        if not isinstance(there, dict):
+            raise ParameterError(f"--out {args.out!r}: {STUDY_OPTIONS} holds {type(there).__name__}, not the options")
         diff = [f"{k} {there.get(k)!r} there, {v!r} here" for k, v in here.items() if there.get(k) != v]
-        if diff and isinstance(there, dict):
+        if diff:
             raise ParameterError(
                 f"--out {args.out!r} holds a study with other options ({'; '.join(diff)}): use another --out, or "
                 "the same options to resume it"

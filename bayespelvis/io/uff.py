@@ -32,8 +32,9 @@ Units. What is returned is SI (frequency in Hz; m/N, (m/s)/N, (m/s^2)/N), whatev
   the ``m`` / ``N`` / ``Hz`` files written here) read as before, without a warning.
 - A dataset 164 (units system) whose length or force factor is not 1 converts the datasets 58 without labels
   through their unit exponents, ``H_SI = H_file L^den_len F^den_force / (L^ord_len F^ord_force)`` (the spec: a
-  file value divided by its factor is SI); with all four exponents 0 that cannot be derived and the file is
-  refused. Labels win over dataset 164, with a warning when they disagree with it.
+  file value divided by its factor is SI); all four exponents 0 (not given) are those the UFF definition implies
+  for an FRF, a length over a force. Node coordinates (2411) are converted by the length factor. Labels win over
+  dataset 164, with a warning when they disagree with it.
 - A label not in these lists, a response whose dimension is not the ordinate type's, or a ``g=`` over datasets
   in different units is refused in one line naming the label; never guessed.
 
@@ -528,9 +529,9 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
         module docstring's (frequency, response, force), a response unit is not of the
         ordinate type's dimension, the ordinate and denominator labels both give a force
         and they differ, datasets 164 disagree or have factors that are not positive, a
-        dataset without labels in a non-SI dataset 164 system has no unit exponents (all 0)
-        or exponents that are not a length over a force, or a ``g=`` is given for datasets
-        in different units.
+        dataset without labels in a non-SI dataset 164 system has unit exponents that are
+        not a length over a force (or beyond +-3), or a ``g=`` is given for datasets in
+        different units.
 
     Warns
     -----
@@ -560,6 +561,8 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     h.real, h.imag = h.real * factor, h.imag * factor  # real factors: an infinite part stays one (no inf * 0j)
     _check_values(p, x, h, labels)
     coords, directions = _geometry(p, sets)
+    if system is not None:  # node coordinates in the file's length unit: metres
+        coords = {n: xyz / system.length for n, xyz in coords.items()}
     raw_meta = _parse_meta([frfs[0].get(f"id{j}", "") for j in (2, 3, 4)])
     _declared_count(p, raw_meta, len(frfs))
     g = _noise_g(p, frfs, h, scales)

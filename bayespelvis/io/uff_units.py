@@ -160,8 +160,8 @@ def _label_units(where: str, ordinate: int, kind: str, s: dict[str, Any]) -> tup
         if whole and value != force:
             raise DataError(f"{where} has ordinate unit {num_label!r} over denominator unit {den_label!r}: two forces")
         force = value
-    top = num_label or UNITS[kind]
-    unit = num_label if whole else f"({top})/{den_label or 'N'}" if "/" in top else f"{top}/{den_label or 'N'}"
+    top, bottom = (num_label if num else UNITS[kind]), (den_label if den else "N")
+    unit = num_label if whole else f"({top})/{bottom}" if "/" in top else f"{top}/{bottom}"
     return response, 1.0 if force is None else force, unit, is_length
 
 
@@ -204,6 +204,10 @@ def units_system(p: Path, sets: list[dict[str, Any]]) -> System | None:
     return System(name, length, force)
 
 
+#: Largest unit exponent of records 9-10 that a length over a force can need (larger ones overflow the factors).
+_MAX_EXPONENT = 3
+
+
 def _system_units(where: str, s: dict[str, Any], system: System) -> tuple[float, str]:
     """(H_SI / H_file, the unit) of a dataset 58 without unit labels in the non-SI units system of dataset 164.
 
@@ -219,6 +223,11 @@ def _system_units(where: str, s: dict[str, Any], system: System) -> tuple[float,
     unit = f"units system {system.name!r} of dataset 164 (length factor {system.length:g}, force {system.force:g})"
     if not any((o_len, o_force, d_len, d_force)):  # the UFF definition: for data types 8, 11, 12 over 13 the
         o_len, d_force = 1, 1  # exponents are implied (length over force), and writers leave them 0
+    if max(abs(o_len), abs(o_force), abs(d_len), abs(d_force)) > _MAX_EXPONENT:
+        raise DataError(
+            f"{where} has unit exponents length {o_len}/{d_len}, force {o_force}/{d_force} (ordinate/denominator): "
+            f"beyond +-{_MAX_EXPONENT}"
+        )
     if (o_len - d_len, o_force - d_force) != (1, -1):
         raise DataError(
             f"{where} has unit exponents length {o_len}/{d_len}, force {o_force}/{d_force} (ordinate/denominator): "

@@ -148,8 +148,9 @@ NOISE_KINDS = ("receptance", "mobility", "accelerance")
 _LINE_KEYS = ("band", "max_lines")
 #: Most lines a band rule may ask for by default (a 28 x 20000-line Jacobian of 40 parameters is ~360 MB).
 MAX_RULE_LINES = 20000
-#: ``[model] f_max_hz`` range (Hz): the modal grid's 0.05 Hz lines from 0 to ``f_max_hz`` hold 21 to 400001 lines.
-F_MAX_RANGE_HZ = (1.0, 20000.0)
+#: ``[model] f_max_hz`` range (Hz): the modal grid's 0.05 Hz lines from 0 to ``f_max_hz`` hold 21 to 1024001 lines
+#: (51.2 kHz: an analyser's widest common band).
+F_MAX_RANGE_HZ = (1.0, 51200.0)
 #: Least share of a normal prior's mass inside its kind's support (below it the truncated prior is an exponential tail).
 MIN_NORMAL_MASS = 1e-6
 _PARAMETER_KEYS = ("value", "unit", "prior", "fixed", "description")
@@ -472,7 +473,11 @@ def _read_raw(p: Path, depth: int) -> dict[str, Any]:
         base_path = builtin_model_path(base_name)
     if not base_path.is_file():
         raise ModelError(f"{p.name}: model.extends: {base_name!r} is neither beside the file nor a built-in model")
-    return merge_raw(_read_raw(base_path, depth + 1), raw)
+    base = _read_raw(base_path, depth + 1)
+    try:
+        return merge_raw(base, raw)
+    except ModelError as exc:
+        raise ModelError(f"{p.name}: {exc}") from None
 
 
 def merge_raw(base: Mapping[str, Any], child: Mapping[str, Any]) -> dict[str, Any]:
@@ -502,7 +507,13 @@ def merge_raw(base: Mapping[str, Any], child: Mapping[str, Any]) -> dict[str, An
         for name, v in versions.items():
             if name in own_versions or not isinstance(v, Mapping) or not isinstance(v.get("free"), list):
                 continue
-            versions[name] = {**v, "free": [*(n for n in v["free"] if n not in held), *added]}
+            free = [*(n for n in v["free"] if n not in held), *added]
+            if not free:
+                raise ModelError(
+                    f"versions.{name}: every parameter it frees is marked fixed = true here ({', '.join(held)}); "
+                    f"redefine [versions.{name}]"
+                )
+            versions[name] = {**v, "free": free}
         out["versions"] = versions
     return out
 

@@ -99,3 +99,17 @@ def test_a_study_of_a_model_without_the_cases_factors_is_refused_up_front(tmp_pa
     err = capsys.readouterr().err
     assert "--cases: case 1 sets ['f_c', 'f_k'], which model 'beam-ruler' does not have" in err
     assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("content", ["[1, 2]", "7"], ids=["list", "number"])
+def test_study_options_that_are_not_a_table_are_refused(tmp_path, capsys, content):
+    (tmp_path / "case7_A.h5").write_bytes(b"")  # a run made with the options
+    (tmp_path / "study-options.json").write_text(content)
+    assert _tiny_study(tmp_path) == 2
+    assert "study-options.json holds " in capsys.readouterr().err
+
+
+def test_study_options_without_a_run_do_not_hold_a_new_study(tmp_path, capsys):
+    """A study that failed before any run (a scheduler out of reach) leaves its options; a corrected one is free."""
+    (tmp_path / "study-options.json").write_text('{"--seed": 7}')
+    assert _tiny_study(tmp_path, "--seed", "8") == 0

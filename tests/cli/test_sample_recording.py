@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +24,8 @@ from bayespelvis.frf.grids import UPDATING_GRID, FrequencyGrid
 from bayespelvis.io.uff import read_uff, write_uff
 from bayespelvis.model.spec import LineRule
 from tests.conftest import specimen
+
+ROOT = Path(__file__).resolve().parents[2]
 
 ERROR = re.compile(r"^bayespelvis [a-z]+: error: \S.*$")
 
@@ -259,3 +262,22 @@ def test_a_beam_recording_driven_along_another_axis_is_refused():
     assert data.reference_dir == 3 and check_recording(beam, data, "b").data.n_out == 3
     with pytest.raises(DataError, match=r"driven along direction 1 in the file, model 'beam-freefree' drives along z"):
         check_recording(beam, replace(data, reference_dir=1), "b")
+
+
+def test_a_drive_along_a_negative_axis_keeps_the_signs_of_its_own_recording(tmp_path):
+    """simulate writes the drive's code (-3 for -z); the channels along their axes are not taken as reversed."""
+    from bayespelvis.model.assembly import build_model
+    from bayespelvis.model.spec import load_model
+
+    text = (ROOT / "models" / "pelvis.toml").read_text()
+    start = text.index("[geometry.drive]")
+    line = text.index("direction", start)
+    end = text.index("\n", line)
+    f = tmp_path / "pneg.toml"
+    f.write_text(text[:line] + "direction = [0.0, 0.0, -1.0]" + text[end:])
+    model = build_model(load_model(f))
+    data = read_uff(write_uff(tmp_path / "neg.uff", simulate(model, model.parameters.nominal, "updating")))
+    assert data.reference_dir == -3
+    rec = check_recording(model, data, "neg.uff")
+    assert not any("reversed" in n for n in rec.notes)
+    np.testing.assert_array_equal(rec.data.H, data.H)

@@ -405,6 +405,12 @@ def test_unit_label_spellings(tmp_path, kind, ordinate, si_value):
         ),
         pytest.param(
             "receptance",
+            {**NONE, "units": [MM_N], "exps": {"ordinate_len": 120, "orddenom_len": 119, "orddenom_force": 1}},
+            r"has unit exponents length 120/119, force 0/1 \(ordinate/denominator\): beyond \+-3",
+            id="164-exponents-that-overflow",
+        ),
+        pytest.param(
+            "receptance",
             {"units": [{**MM_N, "length": 0.0}]},
             r"164 'mm N' has length factor 0\.0 and force factor 1\.0",
         ),

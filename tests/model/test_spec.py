@@ -158,8 +158,8 @@ BROKEN = [
     ("model.f_max_hz", "550", r"model\.f_max_hz: expected a number, got '550'"),
     ("model.grounding_factor", 0.5, r"model\.grounding_factor: must be >= 1"),
     ("model.grounding_factor", 1.0, r"model\.grounding_factor: must be > 1 .*rigid-body modes are at 0 Hz"),
-    ("model.f_max_hz", 1e-9, r"model\.f_max_hz: 1e-09 Hz is outside \[1, 20000\] Hz"),
-    ("model.f_max_hz", 1e12, r"model\.f_max_hz: 1e\+12 Hz is outside \[1, 20000\] Hz"),
+    ("model.f_max_hz", 1e-9, r"model\.f_max_hz: 1e-09 Hz is outside \[1, 51200\] Hz"),
+    ("model.f_max_hz", 1e12, r"model\.f_max_hz: 1e\+12 Hz is outside \[1, 51200\] Hz"),
     (
         "parameters.m_sac.prior",
         {"distribution": "normal", "mean": -0.5, "sd": 0.1},
@@ -373,6 +373,14 @@ def test_a_parameter_an_extending_file_fixes_leaves_the_inherited_versions(tmp_p
     )
     with pytest.raises(ModelError, match=r"versions\.C\.free\[0\]: 'k_ph' is declared fixed = true"):
         load_model(own)
+    child = tmp_path / "all-fixed.toml"
+    fixed = "".join(
+        f'[parameters.{n}]\nvalue = {v}\nunit = "{u}"\nfixed = true\n'
+        for n, v, u in (("EI", 4187.0, "N m^2"), ("rho_A", 20.0, "kg/m"), ("eta", 0.0006, "1"))
+    )
+    child.write_text('[model]\nextends = "beam-freefree.toml"\n' + fixed)
+    with pytest.raises(ModelError, match=r"^all-fixed\.toml: versions\.EB: every parameter it frees is marked fixed"):
+        load_model(child)
 
 
 def test_an_extending_file_adds_its_parameters_to_every_version(tmp_path):
