@@ -130,11 +130,14 @@ def _parse_response(text: str) -> tuple[str, float, float | None, bool] | None:
     return (("displacement", "velocity", "acceleration")[power], factor, force, True) if power <= 2 else None
 
 
-def _label_units(where: str, ordinate: int, kind: str, s: dict[str, Any]) -> tuple[float, float, str, bool] | None:
+def _label_units(
+    where: str, ordinate: int, kind: str, s: dict[str, Any], system: System | None
+) -> tuple[float, float, str, bool] | None:
     """(SI value of the response unit, of the force unit, the FRF unit as written, whether the response is a length)
     from the ordinate and denominator labels; None when both are empty or ``NONE``.
 
-    An empty part is SI: the response in the ordinate type's SI unit, the force in N.
+    An empty part is in the units system of dataset 164 when the file has one, else SI: the response in the
+    ordinate type's SI unit, the force in N.
     """
     num_label = str(s.get("ordinate_axis_units_lab", "")).strip()
     den_label = str(s.get("orddenom_axis_units_lab", "")).strip()
@@ -162,6 +165,10 @@ def _label_units(where: str, ordinate: int, kind: str, s: dict[str, Any]) -> tup
         force = value
     top, bottom = (num_label if num else UNITS[kind]), (den_label if den else "N")
     unit = num_label if whole else f"({top})/{bottom}" if "/" in top else f"{top}/{bottom}"
+    if system is not None and (not num or force is None):  # the part not labelled: the 164 system's unit
+        response = response if num else 1.0 / system.length
+        force = force if force is not None else 1.0 / system.force
+        unit += f" (the unlabelled part in units system {system.name!r} of dataset 164)"
     return response, 1.0 if force is None else force, unit, is_length
 
 
@@ -242,7 +249,7 @@ def dataset_scale(where: str, s: dict[str, Any], system: System | None) -> Scale
     ordinate = int(s["ordinate_spec_data_type"])
     kind = KIND_OF_TYPE[ordinate]
     frequency, frequency_unit = _frequency_scale(where, s)
-    labels = _label_units(where, ordinate, kind, s)
+    labels = _label_units(where, ordinate, kind, s, system)
     if labels is None:
         if system is None:
             return Scale(1.0, _SI_FRF_UNIT[kind], True, frequency, frequency_unit, False)

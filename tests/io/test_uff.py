@@ -319,6 +319,12 @@ LENGTH_OVER_FORCE = {"ordinate_len": 1, "orddenom_force": 1}  # the unit exponen
             id="164-agreeing-labels",
         ),
         pytest.param(
+            "receptance",
+            {"ordinate": "ft", "denominator": "NONE", "units": [BG], "h": LBF / 0.3048},
+            r"FRFs in ft/N \(the unlabelled part in units system 'BG' of dataset 164\) \(x 0\.0685218\) converted",
+            id="164-an-unlabelled-force",
+        ),
+        pytest.param(
             "receptance", {**NONE, "units": [{**MM_N, "length": 1.0, "units_code": 1}]}, None, id="164-SI-no-exponents"
         ),
         pytest.param(
