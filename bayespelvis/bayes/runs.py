@@ -87,8 +87,8 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
     Raises
     ------
     DataError
-        If the file is missing, not netCDF, lacks a group or variable the report needs, or its draws, frequencies
-        or observed FRFs are not finite (a damaged file).
+        If the file is missing, not netCDF, lacks a group or variable the report needs, or its draws, frequencies,
+        observed FRFs, truth or held values are not finite (a damaged file).
     """
     p = Path(path)
     if not p.is_file():
@@ -114,6 +114,13 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
         raise DataError(
             f"run file {str(p)!r}: draws of shape {run.draws.shape}, too few for a report (a damaged file?)"
         )
+    fixed = run.attrs.get("fixed_theta")
+    try:
+        held = None if fixed is None else np.asarray(fixed, dtype=float)
+    except (TypeError, ValueError):
+        held = np.array([np.nan])
+    if held is not None and (held.ndim != 1 or not np.all(np.isfinite(held))):
+        raise DataError(f"run file {str(p)!r}: its held values fixed_theta ({fixed!r:.60}) are not finite numbers")
     try:
         truth = run.truth
     except (TypeError, ValueError):

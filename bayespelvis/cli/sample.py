@@ -118,7 +118,7 @@ def _start(path: str | None, model: PelvisModel) -> NDArray[np.float64] | None:
         values = obj["parameters"]
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, OSError):
         raise ParameterError(f"--start {path!r} is not a JSON object with 'parameters': {{name: value}}") from None
-    if not isinstance(values, dict):
+    if not isinstance(values, dict) or not values:
         raise ParameterError(f"--start {path!r}: 'parameters' must be an object {{name: value}}, got {values!r:.60}")
     for k, v in values.items():
         if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):

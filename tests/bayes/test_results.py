@@ -144,6 +144,20 @@ def test_a_run_file_with_nan_draws_is_refused(tmp_path, short_run, posterior7):
     assert np.all(np.isfinite(load_run(path).draws))  # the file it was copied from is read
 
 
+@pytest.mark.parametrize("value", ["[1,2", '["a"]', "[[1.0]]", "[NaN]"], ids=["cut", "word", "nested", "nan"])
+def test_a_run_file_with_damaged_held_values_is_refused(tmp_path, short_run, posterior7, value):
+    import xarray as xr
+
+    path = save_datatree(
+        to_datatree(short_run, posterior7, np.random.default_rng(0), n_predictive=4), tmp_path / "r.nc"
+    )
+    dt = xr.open_datatree(path, engine="h5netcdf").load()
+    dt.attrs["fixed_theta"] = value
+    dt.to_netcdf(tmp_path / "held.nc", engine="h5netcdf")
+    with pytest.raises(DataError, match=r"held\.nc': its held values fixed_theta .* are not finite numbers"):
+        load_run(tmp_path / "held.nc")
+
+
 @pytest.mark.filterwarnings("ignore")  # arviz and numpy on draws without spread
 def test_a_run_whose_draws_do_not_vary_is_reported_with_notes_not_an_error(tmp_path, short_run, posterior7):
     """Walkers that never moved: corner refuses the draws and their covariance is singular; the report says so."""

@@ -693,6 +693,19 @@ FINDINGS = [
         ],
         r"--start .*n\.json': 'parameters' must be an object",
     ),
+    # the fifth pass' findings (helper, 2026-12-25)
+    (
+        "sample --start naming no parameter",
+        lambda d, f: [
+            "sample",
+            f["binary"],
+            "--start",
+            _json(d / "e.json", '{"parameters": {}}'),
+            "--out",
+            d / "e.h5",
+        ],
+        r"--start .*e\.json': 'parameters' must be an object \{name: value\}, got \{\}",
+    ),
     (
         "simulate --set a name twice",
         lambda d, f: ["simulate", "--set", "m_sac=0.3,m_sac=0.4", "--out", d / "t.uff"],
