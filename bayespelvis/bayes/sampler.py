@@ -313,8 +313,19 @@ def _settings_diff(stored: str, settings: SamplerSettings, names: tuple[str, ...
     here = {**asdict(settings), "free parameters": list(names)}
     if set(there) != set(here):
         return "settings of another version of bayespelvis"
-    diff = [f"{k} {there[k]!r} there, {v!r} here" for k, v in here.items() if k not in _EXTENSIBLE and there[k] != v]
+    diff = [_differs(k, there[k], v) for k, v in here.items() if k not in _EXTENSIBLE and there[k] != v]
     return "; ".join(diff)
+
+
+def _differs(key: str, there: Any, here: Any) -> str:
+    """``"seed 1 there, 2 here"``; for the free parameters the names that differ (``"+ tau, - f_k"``)."""
+    if isinstance(there, list) and isinstance(here, list):
+        added = [n for n in here if n not in there]
+        dropped = [n for n in there if n not in here]
+        if added or dropped:
+            return f"{key}: " + ", ".join([*(f"+ {n}" for n in added), *(f"- {n}" for n in dropped)]) + " here"
+        return f"{key} in another order"
+    return f"{key} {there!r} there, {here!r} here"
 
 
 _LOCK_WAIT_S = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)  # ~40 s in all

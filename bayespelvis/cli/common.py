@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -120,8 +121,19 @@ def case_for_model(number: int | None, model: PelvisModel) -> Any:
     return None
 
 
-def output_path(text: str, option: str = "--out") -> Path:
-    """Check an output file before any work: its folder exists and is writable, and it is not a device or folder.
+#: Options naming files a command reads (``args`` attribute -> option), which no output may replace.
+_INPUTS = {
+    "data": "the recording",
+    "model": "the model file (--model)",
+    "start": "the start file (--start)",
+    "truth": "the truth file (--truth)",
+    "run_file": "the run file",
+}
+
+
+def output_path(text: str, option: str = "--out", args: argparse.Namespace | None = None) -> Path:
+    """Check an output file before any work: its folder exists and is writable, it is not a device or folder, and
+    (given the command's ``args``) it is none of the files the command reads.
 
     Returns
     -------
@@ -134,7 +146,12 @@ def output_path(text: str, option: str = "--out") -> Path:
         Naming the option and the value (:func:`bayespelvis.io.files.check_output_path`).
     """
     check_output_path(text, option)
-    return Path(text)
+    out = Path(text)
+    for attr, what in _INPUTS.items():
+        given = getattr(args, attr, None) if args is not None else None
+        if given and out.exists() and Path(given).exists() and os.path.samefile(out, given):
+            raise ParameterError(f"{option} {text!r} is {what} ({given!s}), which it reads: give another file")
+    return out
 
 
 def figure_path(text: str, option: str = "--plot") -> Path:
@@ -264,10 +281,16 @@ def free_from_args(args: argparse.Namespace, model: PelvisModel) -> tuple[tuple[
     label : str
         The version name, or ``"custom"`` when ``--free`` or ``--fix`` changed it.
     """
-    if args.free and args.version:
+    if args.free is not None and args.version:
         raise ParameterError("give --version or --free, not both")
-    if args.free:
-        names = model.free_parameters([n.strip() for n in args.free.split(",") if n.strip()])
+    if args.free is not None:
+        given = [n.strip() for n in args.free.split(",") if n.strip()]
+        if not given:
+            raise ParameterError(f"--free {args.free!r}: names no parameter (e.g. --free m_sac,k_ph)")
+        if len(set(given)) != len(given):
+            twice = next(n for n in given if given.count(n) > 1)
+            raise ParameterError(f"--free {args.free!r}: {twice} is given twice")
+        names = model.free_parameters(given)
         label = "custom"
     else:
         names = model.free_parameters(args.version)

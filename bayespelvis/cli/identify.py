@@ -200,5 +200,5 @@ def run(args: argparse.Namespace) -> int:
             print(rejected)
         for w in result.warnings:
             if ModeWarning.of(w).kind not in REJECTION_KINDS:
-                print(f"warning: {w}", file=sys.stderr)
+                print(f"bayespelvis identify: warning: {w}", file=sys.stderr)
     return 0 if np.all(np.isfinite(result.frequency_hz)) else 1

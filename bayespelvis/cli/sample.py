@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(
             f"--band {args.band[0]:g} {args.band[1]:g}: must be two frequencies 0 <= F_MIN < F_MAX, Hz"
         )
-    out = output_path(args.out)
+    out = output_path(args.out, args=args)
     netcdf = _netcdf_path(out)
     check_sampler_counts(args)
     if args.seed < 0:

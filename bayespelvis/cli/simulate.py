@@ -64,7 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def run(args: argparse.Namespace) -> int:
-    out = output_path(args.out)
+    out = output_path(args.out, args=args)
     if args.record_truth:  # checked before anything is written: a refused truth file leaves the recording alone
         output_path(f"{out}.truth.json", "truth file")
     if args.noise and args.seed is None:

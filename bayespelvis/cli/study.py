@@ -58,10 +58,11 @@ def _check_study_folder(args: argparse.Namespace, model: Any) -> None:
     import json
     from pathlib import Path
 
-    from bayespelvis.io.files import write_text
+    from bayespelvis.io.files import check_report_folder, output_folder, write_text
 
     here = {f"--{k.replace('_', '-')}": getattr(args, k) for k in _RUN_OPTIONS}
     here["--model"] = model.spec.name
+    check_report_folder(args.out, "--out")
     path = Path(args.out) / STUDY_OPTIONS
     if path.is_file() and any(Path(args.out).glob("case*_*.h5")):  # only runs made with them hold it to them
         try:
@@ -76,9 +77,7 @@ def _check_study_folder(args: argparse.Namespace, model: Any) -> None:
                 f"--out {args.out!r} holds a study with other options ({'; '.join(diff)}): use another --out, or "
                 "the same options to resume it"
             )
-    elif Path(args.out).exists() and not Path(args.out).is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
-    Path(args.out).mkdir(parents=True, exist_ok=True)
+    output_folder(args.out)
     write_text(path, json.dumps(here, indent=1) + "\n")
 
 

@@ -171,9 +171,30 @@ def result_record(result: UpdateResult, model: PelvisModel) -> dict[str, Any]:
     }
 
 
+#: Cost over the noise floor above which the fit is said not to reach the recording's noise. The cost of the truth
+#: under Eq. 8 noise is the floor within a few per cent (relative SD sqrt(1.67 / n) with weights (1, 10): 3.3 % on
+#: 28 x 56 lines), so 1.5 is beyond any noise draw: a missing physics, a wrong sign or unit, a local optimum.
+MISFIT_RATIO = 1.5
+
+
+def _misfit_note(result: UpdateResult) -> None:
+    """Warn when the fit leaves a misfit beyond the recording's noise (its ``g=``): the search's "success" is then
+    that of the optimiser, not of the model."""
+    floor = result.noise_floor
+    if floor is None or not floor > 0 or not result.cost > MISFIT_RATIO * floor:
+        return
+    warnings.warn(
+        f"the fit's cost is {result.cost / floor:.3g} times the noise floor of the recording's g: the model does not "
+        "describe it within its noise (a local optimum, or physics, units or signs the model lacks: bayespelvis "
+        "diagnose locates it)",
+        UserWarning,
+        stacklevel=2,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     _check(args)
-    out: Path | None = output_path(args.out) if args.out else None
+    out: Path | None = output_path(args.out, args=args) if args.out else None
     model = model_from_args(args)
     names, held, label = free_from_args(args, model)
     data, truth = _load(args, model)
@@ -186,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         result = global_search(model, data, version, n_starts=args.starts, rng=rng, fixed=fixed)
     record = result_record(result, model)
+    _misfit_note(result)
     if truth is not None:
         cmp = compare_to_truth(model, result.theta, truth)
         record["case"] = int(args.case)

@@ -106,8 +106,8 @@ def check_report_folder(folder: str | os.PathLike[str], what: str = "--out") -> 
 
     It may not exist yet (it is created, with its parents), be empty, or be a folder the package wrote (it holds
     :data:`OUTPUT_MARKER`, or, written before the marker existed, a report page whose title starts with
-    :data:`REPORT_TITLE`, in it or in its ``report`` folder). A folder of the user's own is refused: its files are
-    never replaced.
+    :data:`REPORT_TITLE`, in it or in its ``report`` folder, or a study's ``summary.json`` and checkpoints). A
+    folder of the user's own is refused: its files are never replaced.
 
     Raises
     ------
@@ -128,14 +128,18 @@ def check_report_folder(folder: str | os.PathLike[str], what: str = "--out") -> 
         names = sorted(x.name for x in p.iterdir())
     except OSError as exc:
         raise ParameterError(f"{what} {text!r}: {exc.strerror or exc}") from None
-    if names and not (
-        OUTPUT_MARKER in names or _report_page(p / "index.html") or _report_page(p / "report" / "index.html")
-    ):
+    ours = OUTPUT_MARKER in names or _report_page(p / "index.html") or _report_page(p / "report" / "index.html")
+    if names and not (ours or _study_folder(p, names)):
         shown = ", ".join(repr(n) for n in names[:3]) + (" ..." if len(names) > 3 else "")
         raise ParameterError(
             f"{what} {text!r} holds files bayespelvis did not write ({shown}); give a new or empty folder"
         )
     return p
+
+
+def _study_folder(p: Path, names: list[str]) -> bool:
+    """Whether ``p`` is a study folder written before the marker existed: its summary and a run's checkpoint."""
+    return "summary.json" in names and any(n.startswith("case") and n.endswith(".h5") for n in names)
 
 
 def _report_page(path: Path) -> bool:

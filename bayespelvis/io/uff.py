@@ -103,13 +103,19 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
     Raises
     ------
     DataError
-        If the FRF kind cannot be written (``"unknown"``), or pyuff fails to write a dataset.
+        If the FRF kind cannot be written (``"unknown"``), the values are ones :func:`read_uff` refuses
+        (not finite, ``|H| > 1e100``, an FRF zero at every line, every imaginary part zero: an undamped
+        model's), or pyuff fails to write a dataset.
     ParameterError
         If ``path`` exists and is not a regular file (a device, a folder), or cannot be written.
     """
     if data.kind not in _ORDINATE_TYPE:
         raise DataError(f"cannot write FRFs of kind {data.kind!r} to UFF 58")
     check_output_path(path, "UFF file")
+    try:  # what the reader would refuse is not written (an undamped model's real FRFs, |H| beyond 1e100, zeros)
+        _check_values(Path(path), data.frequency_hz, data.H, data.labels)
+    except DataError as exc:
+        raise DataError(f"{str(exc).replace('UFF file', 'UFF file not written:', 1)}") from None
     sets = _datasets(data, binary)
     with atomic_output(path, "UFF file") as tmp, warnings.catch_warnings():
         # pyuff 2.5 reopens the file for each binary 58b block and drops the handle, which CPython
@@ -197,12 +203,15 @@ def _datasets(data: FRFData, binary: bool) -> list[dict[str, Any]]:
     return sets
 
 
-def _parse_meta(lines: list[str]) -> dict[str, str]:
+def _parse_meta(lines: list[str], p: Path) -> dict[str, str]:
+    """The ``key=value`` items of the ID lines; a key given twice with two values is refused (which one holds?)."""
     out: dict[str, str] = {}
     for line in lines:
         for token in str(line).split():
             if "=" in token:
                 k, v = token.split("=", 1)
+                if out.get(k, v) != v:
+                    raise DataError(f"UFF file {str(p)!r}: its ID lines give {k}= twice ({out[k]} and {v})")
                 out[k] = v
     return out
 
@@ -427,7 +436,7 @@ def _geometry(p: Path, sets: list[dict[str, Any]]) -> tuple[dict[int, np.ndarray
 def _noise_g(p: Path, frfs: list[dict[str, Any]], h: np.ndarray, scales: list[Scale]) -> float | None:
     """The Eq. 8 noise amplitude ``g=`` of the ID lines (in the FRFs' unit), in SI: one positive finite value below
     the largest ``|H|`` (SI)."""
-    values = {str(_parse_meta([s.get(f"id{j}", "") for j in (2, 3, 4)]).get("g")) for s in frfs}
+    values = {str(_parse_meta([s.get(f"id{j}", "") for j in (2, 3, 4)], p).get("g")) for s in frfs}
     if len(values) > 1:
         raise DataError(f"UFF file {str(p)!r}: the datasets disagree on the noise amplitude: g={sorted(values)}")
     text = values.pop()
@@ -563,7 +572,7 @@ def read_uff(path: str | os.PathLike[str]) -> FRFData:
     coords, directions = _geometry(p, sets)
     if system is not None:  # node coordinates in the file's length unit: metres
         coords = {n: xyz / system.length for n, xyz in coords.items()}
-    raw_meta = _parse_meta([frfs[0].get(f"id{j}", "") for j in (2, 3, 4)])
+    raw_meta = _parse_meta([frfs[0].get(f"id{j}", "") for j in (2, 3, 4)], p)
     _declared_count(p, raw_meta, len(frfs))
     g = _noise_g(p, frfs, h, scales)
     meta = {k: _coerce(v) for k, v in raw_meta.items() if k not in ("g", "kind", "n_frf")}

@@ -9,6 +9,7 @@ import pytest
 from bayespelvis.cli.main import main
 from bayespelvis.cli.study import parse_cases
 from bayespelvis.errors import ParameterError
+from bayespelvis.io.files import output_folder
 
 
 def test_parse_cases():
@@ -56,6 +57,7 @@ def test_study_runs_both_versions_on_a_local_cluster(tmp_path, capsys):
 def test_one_failed_run_does_not_take_the_study_down(tmp_path, capsys):
     import h5py
 
+    output_folder(tmp_path)  # a study's folder (a folder of the user's own is refused before any run)
     h5py.File(tmp_path / "case7_A.h5", "w").close()  # a foreign checkpoint where run 7-A wants to write
     args = ["study", "--cases", "7", "--versions", "A,B", "--grid", "screening", "--walkers", "40"]
     args += ["--max-steps", "100", "--modal-draws", "0", "--no-report", "--workers", "2", "--out", str(tmp_path)]
@@ -103,6 +105,7 @@ def test_a_study_of_a_model_without_the_cases_factors_is_refused_up_front(tmp_pa
 
 @pytest.mark.parametrize("content", ["[1, 2]", "7"], ids=["list", "number"])
 def test_study_options_that_are_not_a_table_are_refused(tmp_path, capsys, content):
+    output_folder(tmp_path)
     (tmp_path / "case7_A.h5").write_bytes(b"")  # a run made with the options
     (tmp_path / "study-options.json").write_text(content)
     assert _tiny_study(tmp_path) == 2
@@ -111,5 +114,13 @@ def test_study_options_that_are_not_a_table_are_refused(tmp_path, capsys, conten
 
 def test_study_options_without_a_run_do_not_hold_a_new_study(tmp_path, capsys):
     """A study that failed before any run (a scheduler out of reach) leaves its options; a corrected one is free."""
+    output_folder(tmp_path)
     (tmp_path / "study-options.json").write_text('{"--seed": 7}')
     assert _tiny_study(tmp_path, "--seed", "8") == 0
+
+
+def test_a_study_into_a_folder_of_the_users_own_is_refused(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert _tiny_study(tmp_path) == 2
+    assert "holds files bayespelvis did not write ('notes.txt')" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]

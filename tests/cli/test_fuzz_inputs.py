@@ -229,6 +229,7 @@ SEMANTIC_ERRORS = [
     ("absurd frequencies", _field(lambda s: {"x": s["x"] * 1e10}), r"above 1e\+09 Hz"),
     ("decreasing axis", _field(lambda s: {"x": s["x"][::-1].copy()}), r"not strictly increasing"),
     ("27 of 28 declared", _drop(28), r"holds 27 FRFs where its ID line declares n_frf=28"),
+    ("g= given twice", _field(lambda s: {"id3": "g=1e-07 g=2e-07"}), r"its ID lines give g= twice \(1e-07 and 2e-07\)"),
 ]
 
 
@@ -695,6 +696,21 @@ FINDINGS = [
     ),
     # the fifth pass' findings (helper, 2026-12-25)
     (
+        "update --out the recording",
+        lambda d, f: ["update", _copy(f["binary"], d / "own.uff"), "--out", d / "own.uff"],
+        r"--out '.*own\.uff' is the recording \(.*own\.uff\), which it reads: give another file",
+    ),
+    (
+        "update --free ''",
+        lambda d, f: ["update", f["binary"], "--free", "", "--out", d / "f.json"],
+        r"--free '': names no parameter",
+    ),
+    (
+        "update --free a name twice",
+        lambda d, f: ["update", f["binary"], "--free", "m_sac,m_sac", "--out", d / "f.json"],
+        r"--free 'm_sac,m_sac': m_sac is given twice",
+    ),
+    (
         "sample --start naming no parameter",
         lambda d, f: [
             "sample",
@@ -749,6 +765,11 @@ FINDINGS = [
 def _out_at(out: Path, cmd: str, f: dict) -> list:
     """``cmd`` (``DATA``: the binary recording) with ``--out out``."""
     return [*cmd.replace("DATA", str(f["binary"])).split(), "--out", out]
+
+
+def _copy(src: Path, dest: Path) -> Path:
+    dest.write_bytes(src.read_bytes())
+    return dest
 
 
 def _json(path: Path, text: str) -> Path:
@@ -878,6 +899,7 @@ def test_a_case_factor_set_otherwise_is_recorded_as_set(capsys, tmp_path):
     assert summary["case"] == 7 and summary["f_k"] == 0.5 and summary["f_c"] == 1.0  # case 7's f_c, the f_k set
 
 
+@pytest.mark.filterwarnings("ignore:the fit's cost is:UserWarning")  # one free mass cannot fit case 7: said
 @pytest.mark.parametrize(
     ("swap", "refused"),
     [((0, 2), True), ((0, 1), True), ((0, 0), False)],  # x and z of one point swapped, x and y; as the model

@@ -206,6 +206,7 @@ def test_sample_refuses_a_recording_before_any_heavy_work(capsys, files, which, 
     assert time.perf_counter() - t0 < 20 and not out.exists()
 
 
+@pytest.mark.filterwarnings("ignore:the fit's cost is:UserWarning")  # version A on case 7's data: said
 def test_update_on_an_accelerance_file_uses_the_grid_lines_it_has(capsys, files):
     """Once 'the data have no line at 0.0 Hz ... (use --lines all)' after the conversion: now 55 lines, stated."""
     code, out, err = cli(capsys, "update", files["accelerance"], "--version", "A", "--starts", "0", "--json")

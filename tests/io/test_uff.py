@@ -51,6 +51,23 @@ def test_binary_round_trip_is_exact(tmp_path, noisy, model):
 
 
 @pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda h: h.real + 0j, r"every imaginary part is zero"),  # an undamped model's FRFs
+        (lambda h: h * 1e300, r"reaches \|H\| = .* above 1e\+100"),
+        (lambda h: np.where(np.arange(h.shape[0])[:, None] == 2, 0j, h), r"is zero at every line"),
+    ],
+    ids=["real", "huge", "zero"],
+)
+def test_values_the_reader_refuses_are_not_written(tmp_path, noisy, edit, message):
+    from dataclasses import replace
+
+    with pytest.raises(DataError, match=r"^UFF file not written: '.*w\.uff': .*" + message):
+        write_uff(tmp_path / "w.uff", replace(noisy, H=edit(noisy.H)))
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
     ("cause", "raised", "message"),
     [
         (KeyboardInterrupt(), KeyboardInterrupt, None),

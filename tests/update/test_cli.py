@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -76,12 +77,15 @@ def test_update_text_output_names_the_specimen(capsys):
     assert "f_c" in out and "truth" in out.splitlines()[1]
 
 
+@pytest.mark.filterwarnings("always::UserWarning")
 def test_update_exits_1_when_the_search_does_not_succeed(capsys):
     """The paper's threshold (1e-13) is below the recording's noise floor: one start set is never accepted."""
     code, out, err = run(capsys, "update", "--case", "1", "--method", "paper", "--max-trials", "1")
     assert code == 1
     assert "case 1, nominal parameters (Eq. 8 noise, seed 0)" in out and "NOT successful (no full fit was made)" in out
-    assert "did not succeed" in err and "exit status 1" in err and len(err.strip().splitlines()) == 1
+    warning, failure = err.strip().splitlines()  # the screening's cost is beyond the noise: said, then the status
+    assert re.fullmatch(r"bayespelvis update: warning: the fit's cost is [\d.]+ times the noise floor .*", warning)
+    assert "did not succeed" in failure and "exit status 1" in failure
     code, out, _ = run(capsys, "update", "--case", "1", "--method", "paper", "--max-trials", "1", "--json")
     assert code == 1 and json.loads(out)["success"] is False
 
@@ -149,3 +153,38 @@ def test_update_paper_method(capsys):
     code, out, _ = run(capsys, "update", "--case", "3", "--noise-free", "--method", "paper", "--max-trials", "20")
     assert code == 0 and "paper search on case 3, nominal parameters (noise-free)" in out and "; success (" in out
     assert np.isfinite(float(out.split("cost ")[1].split()[0]))
+
+
+@pytest.mark.filterwarnings("always::UserWarning")
+def test_a_fit_beyond_the_recordings_noise_is_said(capsys, tmp_path):
+    """Conjugated FRFs (a sign convention the model does not have): the search "succeeds" at 1e4 x the noise floor;
+    the command says that the model does not describe the recording. Its own recording: nothing said."""
+    from dataclasses import replace
+
+    from bayespelvis.io.uff import read_uff, write_uff
+
+    assert (
+        main(
+            [
+                "simulate",
+                "--grid",
+                "updating",
+                "--specimen",
+                "2",
+                "--noise",
+                "--seed",
+                "1",
+                "--out",
+                str(tmp_path / "r.uff"),
+            ]
+        )
+        == 0
+    )
+    data = read_uff(tmp_path / "r.uff")
+    write_uff(tmp_path / "conj.uff", replace(data, H=np.conj(data.H)))
+    capsys.readouterr()
+    code, _, err = run(capsys, "update", str(tmp_path / "r.uff"), "--starts", "0")
+    assert code == 0 and "noise floor of the recording" not in err
+    code, _, err = run(capsys, "update", str(tmp_path / "conj.uff"), "--starts", "0")
+    ratio = float(re.search(r"warning: the fit's cost is ([\d.e+]+) times the noise floor", err).group(1))
+    assert ratio > 100
