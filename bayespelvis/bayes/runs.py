@@ -114,6 +114,9 @@ def load_run(path: str | os.PathLike[str]) -> RunData:
         raise DataError(
             f"run file {str(p)!r}: draws of shape {run.draws.shape}, too few for a report (a damaged file?)"
         )
+    g = run.attrs.get("noise_g")
+    if g is not None and (isinstance(g, bool) or not isinstance(g, int | float) or (np.isfinite(g) and not g > 0)):
+        raise DataError(f"run file {str(p)!r}: its noise amplitude noise_g ({g!r:.40}) is not a positive number")
     fixed = run.attrs.get("fixed_theta")
     try:
         held = None if fixed is None else np.asarray(fixed, dtype=float)

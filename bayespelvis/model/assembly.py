@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -269,9 +270,16 @@ def build_model(spec: ModelSpec | None = None) -> PelvisModel:
         If a term or output law refers to a point, direction or channel the structure does not have.
     """
     spec = load_model() if spec is None else spec
-    structure = get_family(spec.family).assemble(spec)
+    try:
+        structure = get_family(spec.family).assemble(spec)
+        terms, matrices, modal = build_terms(spec.terms, structure, 2.0 * np.pi * spec.f_max_hz)
+        output_laws = build_output_laws(spec.output_laws, structure.outputs)
+    except ModelError as exc:  # a term's point, direction or channel: named in the file it was read from
+        name = Path(spec.path).name if spec.path else ""
+        if not name or str(exc).startswith(f"{name}: "):
+            raise
+        raise ModelError(f"{name}: {exc}") from None
     omega_max = 2.0 * np.pi * spec.f_max_hz
-    terms, matrices, modal = build_terms(spec.terms, structure, omega_max)
     space = ParameterSpace(
         names=tuple(p.name for p in spec.parameters),
         kinds=tuple(p.kind for p in spec.parameters),
@@ -289,7 +297,7 @@ def build_model(spec: ModelSpec | None = None) -> PelvisModel:
         outputs=structure.outputs,
         drive=structure.drive,
         omega_max=omega_max,
-        output_laws=build_output_laws(spec.output_laws, structure.outputs),
+        output_laws=output_laws,
         versions={v.name: v.free for v in spec.versions},
         default_version=spec.default_version,
         dof_labels=structure.dof_labels,

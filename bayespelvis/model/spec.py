@@ -473,6 +473,8 @@ def _read_raw(p: Path, depth: int) -> dict[str, Any]:
         base_path = builtin_model_path(base_name)
     if not base_path.is_file():
         raise ModelError(f"{p.name}: model.extends: {base_name!r} is neither beside the file nor a built-in model")
+    if base_path.resolve() == p.resolve():
+        raise ModelError(f"{p.name}: model.extends: {base_name!r} is the file itself")
     base = _read_raw(base_path, depth + 1)
     try:
         return merge_raw(base, raw)

@@ -156,6 +156,11 @@ def test_a_run_file_with_damaged_held_values_is_refused(tmp_path, short_run, pos
     dt.to_netcdf(tmp_path / "held.nc", engine="h5netcdf")
     with pytest.raises(DataError, match=r"held\.nc': its held values fixed_theta .* are not finite numbers"):
         load_run(tmp_path / "held.nc")
+    del dt.attrs["fixed_theta"]
+    dt.attrs["noise_g"] = -1.0
+    dt.to_netcdf(tmp_path / "g.nc", engine="h5netcdf")
+    with pytest.raises(DataError, match=r"g\.nc': its noise amplitude noise_g \(-1\.0\) is not a positive number"):
+        load_run(tmp_path / "g.nc")
 
 
 @pytest.mark.filterwarnings("ignore")  # arviz and numpy on draws without spread

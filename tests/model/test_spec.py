@@ -312,6 +312,13 @@ def test_unparseable_model_file(tmp_path, content, suffix, message):
         load_model(f)
 
 
+def test_a_file_that_extends_itself_is_named(tmp_path):
+    f = tmp_path / "self.toml"
+    f.write_text('[model]\nextends = "self.toml"\n')
+    with pytest.raises(ModelError, match=r"^self\.toml: model\.extends: 'self\.toml' is the file itself$"):
+        load_model(f)
+
+
 def test_missing_model_file():
     with pytest.raises(ModelError, match=r"model file '/no/such\.toml' does not exist"):
         load_model("/no/such.toml")
@@ -350,7 +357,7 @@ ASSEMBLY_ERRORS = [
 def test_bad_terms_and_output_laws_name_the_field(tmp_path, text, message):
     from bayespelvis.model.assembly import build_model
 
-    with pytest.raises(ModelError, match=message) as info:
+    with pytest.raises(ModelError, match=r"^extended\.toml: " + message) as info:
         build_model(load_model(_extended(tmp_path, text)))
     assert "\n" not in str(info.value)
 
