@@ -138,8 +138,11 @@ def check_report_folder(folder: str | os.PathLike[str], what: str = "--out") -> 
 
 
 def _study_folder(p: Path, names: list[str]) -> bool:
-    """Whether ``p`` is a study folder written before the marker existed: its summary and a run's checkpoint."""
-    return "summary.json" in names and any(n.startswith("case") and n.endswith(".h5") for n in names)
+    """Whether ``p`` is a study folder written before the marker existed, finished or not: its options, its
+    summary or a run's checkpoint (``case<c>_<version>.h5``)."""
+    return bool({"summary.json", "study-options.json"} & set(names)) or any(
+        n.startswith("case") and "_" in n and n.endswith(".h5") for n in names
+    )
 
 
 def _report_page(path: Path) -> bool:

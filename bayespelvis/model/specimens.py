@@ -7,8 +7,9 @@ coefficient, a frequency: the kinds scaled by their nominal) as
 
     theta_i = nominal_i x U(1 - spread, 1 + spread),
 
-and leaves the dimensionless factors and the absolute parameters (delays) at
-their nominal values, for the case or the study to set. The fit knows only the
+and leaves the dimensionless factors, the absolute parameters (delays) and the
+parameters the model file marks ``fixed`` at their nominal values, for the case or
+the study to set. The fit knows only the
 model file (nominal and prior), never the specimen.
 """
 
@@ -32,10 +33,14 @@ SCALED_KINDS = (*POSITIVE_KINDS, "frequency")
 
 
 def specimen_parameters(model: PelvisModel) -> tuple[str, ...]:
-    """The parameters a specimen draws: those of :data:`SCALED_KINDS` with a nominal > 0."""
+    """The parameters a specimen draws: those of :data:`SCALED_KINDS` with a nominal > 0 that the model file does
+    not mark ``fixed`` (a value it declares known, e.g. a beam's soft support: no version could fit another)."""
     space = model.parameters
+    fixed = {p.name for p in model.spec.parameters if p.fixed}
     return tuple(
-        n for n, k, v in zip(space.names, space.kinds, space.nominal, strict=True) if k in SCALED_KINDS and v > 0
+        n
+        for n, k, v in zip(space.names, space.kinds, space.nominal, strict=True)
+        if k in SCALED_KINDS and v > 0 and n not in fixed
     )
 
 

@@ -124,3 +124,12 @@ def test_a_study_into_a_folder_of_the_users_own_is_refused(tmp_path, capsys):
     assert _tiny_study(tmp_path) == 2
     assert "holds files bayespelvis did not write ('notes.txt')" in capsys.readouterr().err
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_a_study_folder_cut_short_before_the_marker_is_resumed(tmp_path, capsys):
+    """A study interrupted before the output marker existed left its options and checkpoints, no summary."""
+    assert _tiny_study(tmp_path) == 0
+    for name in (".bayespelvis-output", "summary.json", "summary.md"):
+        (tmp_path / name).unlink()
+    assert _tiny_study(tmp_path) == 0  # not refused as a folder of the user's own
+    assert (tmp_path / "summary.json").exists() and (tmp_path / ".bayespelvis-output").exists()
