@@ -76,8 +76,13 @@ def run_model(run_data: RunData, path: str | None) -> PelvisModel | None:
             _log.info(f"the run's model file cannot be read ({first_line(exc)}); give it with --model")
             return None
         if name is not None and model.spec.name != name:
+            where = (
+                f"{recorded!r} now holds model {model.spec.name!r}"
+                if recorded and Path(str(recorded)).is_file()
+                else f"{recorded!r} is not at hand"
+            )
             _log.info(
-                f"the run's model file {recorded!r} is not at hand: the fine-grid figure is left out (give --model)"
+                f"the run is of model {name!r}, its model file {where}: the fine-grid figure is left out (give --model)"
             )
             return None
     missing = [n for n in run_data.names if n not in model.parameters.names]
