@@ -394,11 +394,8 @@ def _check_drive(model: PelvisModel, data: FRFData, source: str) -> None:
             f"{source}: its FRFs are driven at node {node}, model {model.spec.name!r} has its drive at node "
             f"{drive.node} (a recording with another drive point, or another node numbering)"
         )
-    frame = data.node_directions.get(node)
     expected = drive.axis_code
-    if node not in data.node_coordinates or code == 0 or expected == 0:  # no node table: an older file of ours
-        return
-    if frame is not None and not np.allclose(frame, np.eye(3)):
+    if not _global_codes(data, node, listed=True) or code == 0 or expected == 0:  # no node table: an older file
         return
     if abs(code) != abs(expected):
         raise DataError(
@@ -416,12 +413,18 @@ def _reference_sign(model: PelvisModel, data: FRFData) -> int:
     """
     code, node = int(data.reference_dir), int(data.reference_node)
     sign = -1 if code < 0 else 1
-    frame = data.node_directions.get(node)
     drive = model.drive.axis_code
-    own_frame = frame is not None and not np.allclose(frame, np.eye(3))
-    if drive and node in data.node_coordinates and not own_frame:
+    if drive and _global_codes(data, node, listed=True):
         return sign * (1 if drive > 0 else -1)
     return sign
+
+
+def _global_codes(data: FRFData, node: int, listed: bool = False) -> bool:
+    """Whether the file's direction codes at ``node`` are global axes: it gives the node no frame of its own
+    (dataset 2420) and, with ``listed``, lists it (dataset 2411)."""
+    frame = data.node_directions.get(node)
+    own_frame = frame is not None and not np.allclose(frame, np.eye(3))
+    return not own_frame and (not listed or node in data.node_coordinates)
 
 
 def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[str]:
@@ -445,8 +448,7 @@ def _check_directions(model: PelvisModel, data: FRFData, source: str) -> list[st
         if c is None:
             continue
         expected = c.axis_code
-        frame = data.node_directions.get(int(node))
-        if int(code) == 0 or expected == 0 or (frame is not None and not np.allclose(frame, np.eye(3))):
+        if int(code) == 0 or expected == 0 or not _global_codes(data, int(node)):
             continue
         if abs(int(code)) != abs(expected):
             raise DataError(

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from bayespelvis.bayes.sampler import SamplerSettings
 from bayespelvis.cli.common import check_count, check_sampler_counts
 from bayespelvis.errors import ParameterError
+from bayespelvis.io.files import check_report_folder, output_folder, write_text
 from bayespelvis.model.assembly import build_model
 from bayespelvis.model.spec import load_model
 
@@ -55,11 +58,6 @@ _RUN_OPTIONS = ("seed", "grid", "walkers", "ensembles")  # not --max-steps: a st
 
 def _check_study_folder(args: argparse.Namespace, model: Any) -> None:
     """A study run again into its folder must have the options its checkpoints were made with (else refused)."""
-    import json
-    from pathlib import Path
-
-    from bayespelvis.io.files import check_report_folder, output_folder, write_text
-
     here = {f"--{k.replace('_', '-')}": getattr(args, k) for k in _RUN_OPTIONS}
     here["--model"] = model.spec.name
     check_report_folder(args.out, "--out")

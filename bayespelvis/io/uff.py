@@ -112,10 +112,8 @@ def write_uff(path: str | os.PathLike[str], data: FRFData, binary: bool = True) 
     if data.kind not in _ORDINATE_TYPE:
         raise DataError(f"cannot write FRFs of kind {data.kind!r} to UFF 58")
     check_output_path(path, "UFF file")
-    try:  # what the reader would refuse is not written (an undamped model's real FRFs, |H| beyond 1e100, zeros)
-        _check_values(Path(path), data.frequency_hz, data.H, data.labels)
-    except DataError as exc:
-        raise DataError(f"{str(exc).replace('UFF file', 'UFF file not written:', 1)}") from None
+    # what the reader would refuse is not written (an undamped model's real FRFs, |H| beyond 1e100, zeros)
+    _check_values(Path(path), data.frequency_hz, data.H, data.labels, what="UFF file not written:")
     sets = _datasets(data, binary)
     with atomic_output(path, "UFF file") as tmp, warnings.catch_warnings():
         # pyuff 2.5 reopens the file for each binary 58b block and drops the handle, which CPython
@@ -473,26 +471,29 @@ _F_MAX_HZ = 1e9
 _G_MIN_RELATIVE = 1e-15
 
 
-def _check_values(p: Path, frequency_hz: np.ndarray, h: np.ndarray, labels: tuple[str, ...]) -> None:
+def _check_values(
+    p: Path, frequency_hz: np.ndarray, h: np.ndarray, labels: tuple[str, ...], what: str = "UFF file"
+) -> None:
+    """Refuse values no FRF file holds (messages start ``what 'path':``)."""
     try:
         check_frequency_axis(frequency_hz)
     except DataError as exc:
-        raise DataError(f"UFF file {str(p)!r}: {exc}") from None
+        raise DataError(f"{what} {str(p)!r}: {exc}") from None
     if np.max(frequency_hz) > _F_MAX_HZ:
         raise DataError(
-            f"UFF file {str(p)!r}: frequency up to {np.max(np.abs(frequency_hz)):.3g} Hz, above {_F_MAX_HZ:g} Hz"
+            f"{what} {str(p)!r}: frequency up to {np.max(np.abs(frequency_hz)):.3g} Hz, above {_F_MAX_HZ:g} Hz"
         )
     if not np.all(np.isfinite(h)):
         i, k = np.argwhere(~np.isfinite(h))[0]
-        raise DataError(f"UFF file {str(p)!r}: FRF {labels[i]!r} has a NaN or infinite value at {frequency_hz[k]} Hz")
+        raise DataError(f"{what} {str(p)!r}: FRF {labels[i]!r} has a NaN or infinite value at {frequency_hz[k]} Hz")
     peaks = np.max(np.abs(h), axis=1)
     if np.any(peaks > _H_MAX):
         i = int(np.argmax(peaks))
-        raise DataError(f"UFF file {str(p)!r}: FRF {labels[i]!r} reaches |H| = {peaks[i]:.3g}, above {_H_MAX:g}")
+        raise DataError(f"{what} {str(p)!r}: FRF {labels[i]!r} reaches |H| = {peaks[i]:.3g}, above {_H_MAX:g}")
     if np.any(peaks == 0):
-        raise DataError(f"UFF file {str(p)!r}: FRF {labels[int(np.argmin(peaks))]!r} is zero at every line")
+        raise DataError(f"{what} {str(p)!r}: FRF {labels[int(np.argmin(peaks))]!r} is zero at every line")
     if not np.any(h.imag):
-        raise DataError(f"UFF file {str(p)!r}: every imaginary part is zero (real-only data); an FRF is complex")
+        raise DataError(f"{what} {str(p)!r}: every imaginary part is zero (real-only data); an FRF is complex")
 
 
 def _declared_count(p: Path, meta: dict[str, str], n: int) -> None:

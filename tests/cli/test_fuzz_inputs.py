@@ -694,34 +694,6 @@ FINDINGS = [
         ],
         r"--start .*n\.json': 'parameters' must be an object",
     ),
-    # the fifth pass' findings (helper, 2026-12-25)
-    (
-        "update --out the recording",
-        lambda d, f: ["update", _copy(f["binary"], d / "own.uff"), "--out", d / "own.uff"],
-        r"--out '.*own\.uff' is the recording \(.*own\.uff\), which it reads: give another file",
-    ),
-    (
-        "update --free ''",
-        lambda d, f: ["update", f["binary"], "--free", "", "--out", d / "f.json"],
-        r"--free '': names no parameter",
-    ),
-    (
-        "update --free a name twice",
-        lambda d, f: ["update", f["binary"], "--free", "m_sac,m_sac", "--out", d / "f.json"],
-        r"--free 'm_sac,m_sac': m_sac is given twice",
-    ),
-    (
-        "sample --start naming no parameter",
-        lambda d, f: [
-            "sample",
-            f["binary"],
-            "--start",
-            _json(d / "e.json", '{"parameters": {}}'),
-            "--out",
-            d / "e.h5",
-        ],
-        r"--start .*e\.json': 'parameters' must be an object \{name: value\}, got \{\}",
-    ),
     (
         "simulate --set a name twice",
         lambda d, f: ["simulate", "--set", "m_sac=0.3,m_sac=0.4", "--out", d / "t.uff"],
@@ -758,6 +730,34 @@ FINDINGS = [
         "identify a garbled number",
         lambda d, f: ["identify", _edited(f["ascii"], d / "garbled.uff", _garbled_value)],
         r"cannot be read at dataset \d+ \(type 58, line \d+\)",
+    ),
+    # the fifth pass' findings (helper, 2026-12-25)
+    (
+        "update --out the recording",
+        lambda d, f: ["update", _copy(f["binary"], d / "own.uff"), "--out", d / "own.uff"],
+        r"--out '.*own\.uff' is the recording \(.*own\.uff\), which it reads: give another file",
+    ),
+    (
+        "update --free ''",
+        lambda d, f: ["update", f["binary"], "--free", "", "--out", d / "f.json"],
+        r"--free '': names no parameter",
+    ),
+    (
+        "update --free a name twice",
+        lambda d, f: ["update", f["binary"], "--free", "m_sac,m_sac", "--out", d / "f.json"],
+        r"--free 'm_sac,m_sac': m_sac is given twice",
+    ),
+    (
+        "sample --start naming no parameter",
+        lambda d, f: [
+            "sample",
+            f["binary"],
+            "--start",
+            _json(d / "e.json", '{"parameters": {}}'),
+            "--out",
+            d / "e.h5",
+        ],
+        r"--start .*e\.json': 'parameters' must be an object \{name: value\}, got \{\}",
     ),
 ]
 
