@@ -472,7 +472,8 @@ def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
 
 
 def _covered(rec: dict[str, Any]) -> bool | None:
-    """Whether the named candidate's 99.7 % (3 sd) Laplace intervals hold the truth of every added parameter."""
+    """Whether the named candidate's 99.7 % intervals hold the truth of every added parameter: ``mean -+ 3 sd``
+    (the JSON's ``interval_99_7`` is that interval, cut to the prior; a profile interval where one was taken)."""
     fam = rec["family"]
     cands = {c["name"]: c for c in rec["diagnosis"]["candidates"]}
     if rec["diagnosis"]["missing_physics"] != fam or not cands.get(fam, {}).get("parameters"):

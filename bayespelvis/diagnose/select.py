@@ -52,6 +52,7 @@ from bayespelvis.model.assembly import PelvisModel
 __all__ = [
     "LOG_BF_THRESHOLD",
     "MIN_RELATIVE_ESS",
+    "ParameterInterval",
     "Refit",
     "importance_check",
     "map_fit",
@@ -77,6 +78,46 @@ N_IMPORTANCE = 2000
 #: 1 by default, the one of largest score. 3 named a 21 g resonator at 40 x noise that 1 did not (docs/diagnose.md),
 #: but with them a 4 g sensor mass at 40 x took 10 min 33 s at the CLI defaults, over the 10 minutes allowed.
 N_HELD_REFITS = 1
+
+
+@dataclass(frozen=True)
+class ParameterInterval:
+    """An added parameter's estimate and interval (SI units).
+
+    Attributes
+    ----------
+    map, laplace_sd : float
+        The MAP and the Laplace SD.
+    lower, upper : float
+        The interval: ``map -+ half_width_sd laplace_sd`` within the prior (``method="laplace"``), or the profile
+        of the log posterior's ``half_width_sd^2 / 2``-nat drop (``"profile"``, :mod:`bayespelvis.diagnose.profile`).
+    method : str
+    half_width_sd : float
+        The interval's half-width in SD equivalents (3: 99.73 %).
+    """
+
+    map: float
+    laplace_sd: float
+    lower: float
+    upper: float
+    method: str = "laplace"
+    half_width_sd: float = 3.0
+
+    @classmethod
+    def laplace(cls, m: float, sd: float, bounds: tuple[float, float], k: float = 3.0) -> ParameterInterval:
+        """``m -+ k sd`` cut to the prior's ``bounds``."""
+        return cls(m, sd, max(m - k * sd, bounds[0]), min(m + k * sd, bounds[1]), "laplace", k)
+
+    @property
+    def mean(self) -> float:
+        """The estimate reported: the MAP (Laplace), the interval's centre (profile)."""
+        return self.map if self.method == "laplace" else 0.5 * (self.lower + self.upper)
+
+    @property
+    def sd(self) -> float:
+        """The SD reported: the Laplace SD, or the profile interval's half-width over ``half_width_sd``, so that
+        ``mean -+ half_width_sd sd`` is the interval."""
+        return self.laplace_sd if self.method == "laplace" else (self.upper - self.lower) / (2 * self.half_width_sd)
 
 
 @dataclass(frozen=True)
@@ -120,6 +161,9 @@ class Refit:
     log_bayes_factor_nested : float
         ``log B`` by nested sampling, the baseline's evidence by nested sampling too (NaN: not run, or either
         box held too little of its posterior): the decision takes it when it is there.
+    intervals : dict of str to ParameterInterval
+        The added parameters' intervals where they were taken (:func:`bayespelvis.diagnose.profile.profile_intervals`,
+        for the accepted refit; empty: the Laplace ``added``).
     """
 
     candidate: SubCandidate
@@ -139,6 +183,7 @@ class Refit:
     importance_reliable: bool = False
     nested: Evidence | None = None
     log_bayes_factor_nested: float = float("nan")
+    intervals: dict[str, ParameterInterval] = field(default_factory=dict)
 
     @property
     def log_bayes_factor_decision(self) -> float:
@@ -147,6 +192,18 @@ class Refit:
         if np.isfinite(self.log_bayes_factor_nested):
             return self.log_bayes_factor_nested
         return self.log_bayes_factor_importance if self.importance_reliable else self.log_bayes_factor
+
+    def interval(self, name: str) -> ParameterInterval:
+        """The added parameter's interval: the one taken (:attr:`intervals`), else ``MAP -+ 3`` Laplace SDs cut to
+        the prior."""
+        if name in self.intervals:
+            return self.intervals[name]
+        m, sd = self.added[name]
+        bounds = (-np.inf, np.inf)
+        if self.posterior is not None and self.posterior.prior is not None and name in self.names:
+            i = self.names.index(name)
+            bounds = (float(self.posterior.prior.lower[i]), float(self.posterior.prior.upper[i]))
+        return ParameterInterval.laplace(m, sd, bounds)
 
     @property
     def log_bayes_factor_2x(self) -> float:

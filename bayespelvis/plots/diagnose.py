@@ -210,7 +210,8 @@ def plot_added_parameters(refits: Sequence[Refit]) -> Figure:
     -------
     Figure
         One axis per added parameter: the prior's support on the x axis (SI units), the Gaussian posterior,
-        the MAP, and an inset zoomed on ``MAP +- 4 SD`` when the posterior is much narrower than the prior.
+        the MAP, its profile interval where one was taken (:meth:`Refit.interval`, shaded), and an inset zoomed
+        on ``MAP +- 4 SD`` when the posterior is much narrower than the prior.
 
     Raises
     ------
@@ -243,6 +244,9 @@ def plot_added_parameters(refits: Sequence[Refit]) -> Figure:
                 inset.tick_params(labelsize=5)
                 inset.set_yticks([])
                 inset.set_title("MAP +- 4 SD", fontsize=6)
+        iv = refit.interval(name)
+        if iv.method == "profile":
+            ax.axvspan(iv.lower, iv.upper, color="C1", alpha=0.15, label="99.7 % profile interval")
         if np.isfinite(lo) and np.isfinite(hi):
             ax.set_xlim(lo, hi)
         ax.set_xlabel(f"{name} ({unit})")

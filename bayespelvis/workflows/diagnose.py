@@ -20,6 +20,7 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -36,6 +37,7 @@ from bayespelvis.diagnose.candidates import FAMILIES, SubCandidate, library
 from bayespelvis.diagnose.consistency import Consistency, consistency_test
 from bayespelvis.diagnose.detect import DEFAULT_ALPHA, Detection, NullDraws, detect, null_draws, omnibus_p_value
 from bayespelvis.diagnose.localize import Bands, ResidualMap, cell_index, modal_bands, residual_map
+from bayespelvis.diagnose.profile import profile_intervals
 from bayespelvis.diagnose.screen import Screen, screen
 from bayespelvis.diagnose.select import (
     LOG_BF_THRESHOLD,
@@ -57,6 +59,8 @@ __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 
 #: How :attr:`Diagnosis.skipped` names the refits of a later round skipped for time.
 SKIPPED_LATER_REFITS = "the refits of the rounds after the first"
+#: The optional step of the profile intervals (:func:`_with_intervals`).
+PROFILES = "profile intervals of the named candidate's parameters"
 #: A refit-derived baseline better by more than this (log posterior, nats) replaces the baseline fit.
 _BASIN_NATS = 1.0
 #: Baselines replaced so at most per diagnosis.
@@ -269,12 +273,7 @@ class Diagnosis:
                     "log_bayes_factor_decision": None if r is None else _nan_none(r.log_bayes_factor_decision),
                     "nested_log_z_err": None if r is None or r.nested is None else _nan_none(r.nested.log_z_err),
                     "nested_edge_mass": None if r is None or r.nested is None else _nan_none(r.nested.edge_mass),
-                    "parameters": {}
-                    if r is None
-                    else {
-                        n: {"mean": m, "sd": s, "at_prior_bound": n in r.at_prior_bound}
-                        for n, (m, s) in r.added.items()
-                    },
+                    "parameters": {} if r is None else {n: _parameter_json(r, n) for n in r.added},
                     "refit_converged": None if r is None else bool(r.map.success),
                     "not_accepted_because": first.rejected.get(fam),
                 }
@@ -338,6 +337,20 @@ def _at_prior_bound(base: Baseline) -> tuple[str, ...]:
     tol = 1e-6 * np.where(np.isfinite(hi - lo), hi - lo, unit)
     near = (np.isfinite(lo) & (lo != 0.0) & (th - lo <= tol)) | (np.isfinite(hi) & (hi - th <= tol))
     return tuple(n for n, b in zip(base.names, near, strict=True) if b)
+
+
+def _parameter_json(r: Refit, name: str) -> dict[str, Any]:
+    """An added parameter in ``--json``: ``mean -+ 3 sd`` is its 99.73 % interval (:meth:`Refit.interval`)."""
+    iv = r.interval(name)
+    return {
+        "mean": iv.mean,
+        "sd": iv.sd,
+        "at_prior_bound": name in r.at_prior_bound,
+        "map": iv.map,
+        "laplace_sd": iv.laplace_sd,
+        "interval_99_7": [iv.lower, iv.upper],
+        "interval_method": iv.method,
+    }
 
 
 def _nan_none(x: float) -> float | None:
@@ -646,8 +659,12 @@ def _select(
         pool.refits, pool.base_nested = _nested(pool.refits, post, res, s)
     why: dict[str, str] = {}
     retry = peak
+
+    def judge(x: Refit) -> tuple[str | None, Baseline | None]:
+        return _verdict(x, data, g, s, g2_sd, pool.null_ll[x.candidate.family])
+
     for r in sorted(pool.refits, key=lambda r: -r.log_bayes_factor_decision):
-        reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[r.candidate.family])
+        reason, after = judge(r)
         second_chance = reason == _MISFIT_LEFT and retry is not None and searched_start(base.model, r.model)
         if second_chance and _spent(budget, "a refit's second chance"):
             reason = f"{_MISFIT_LEFT}; its second chance (a refit from the peak lines) was skipped for time"
@@ -660,19 +677,69 @@ def _select(
             if better is not None:
                 return replace(rd, refits=pool.refits, log_z=log_z), None, better
             if r is not judged:
-                reason, after = _verdict(r, data, g, s, g2_sd, pool.null_ll[r.candidate.family])
+                reason, after = judge(r)
         if reason is None:
-            simpler = _simpler_tie(
-                r, pool.refits, lambda x: _verdict(x, data, g, s, g2_sd, pool.null_ll[x.candidate.family]), why
-            )
+            simpler = _simpler_tie(r, pool.refits, judge, why)
             if simpler is not None:
                 why[r.candidate.family] = (
                     f"{simpler[0].candidate.family} adds fewer parameters and its log B is within {_TIE_NATS:g} nat"
                 )
                 r, after = simpler
+            r, after, better = _with_intervals(pool, r, after, rd.screen, log_z, budget, judge)
+            if better is not None:
+                return replace(rd, refits=pool.refits, log_z=log_z), None, better
+            pool.refits = tuple(r if x.candidate is r.candidate else x for x in pool.refits)
             return replace(rd, refits=pool.refits, accepted=r, log_z=log_z, rejected=why), after, None
         why[r.candidate.family] = reason
     return replace(rd, refits=pool.refits, log_z=log_z, rejected=why), None, None
+
+
+def _with_intervals(
+    pool: _Refits,
+    r: Refit,
+    after: Baseline | None,
+    scr: Screen,
+    log_z: float,
+    budget: _Budget | None,
+    judge: Callable[[Refit], tuple[str | None, Baseline | None]],
+) -> tuple[Refit, Baseline | None, NDArray[np.float64] | None]:
+    """The accepted refit with the intervals of its added parameters (:func:`profile_intervals`), its fit and
+    verdict again from a better basin when a profile point found one (:meth:`_Refits.adopt`; once), and a better
+    baseline when that refit gives one (the round is then run again).
+
+    The profiles are optional: not started once the time budget is spent (the Laplace intervals stand).
+    """
+    stop = functools.partial(_spent, budget, PROFILES)
+    if stop():
+        return r, after, None
+    grids = _held_grids(scr, r.candidate)
+    prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
+    if prof.better is not None:
+        kept, better = pool.adopt(r, refit_candidate(pool.base, scr, _index(scr, r), log_z, start=prof.better))
+        if better is not None:
+            return r, after, better
+        reason, after_kept = judge(kept) if kept is not r else (None, after)
+        if kept is not r and reason is None:
+            r, after = kept, after_kept
+            prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
+    return replace(r, intervals=prof.intervals), after, None
+
+
+def _held_grids(scr: Screen, cand: SubCandidate) -> dict[str, tuple[float, ...]]:
+    """The values the screen held each of the candidate's parameters at, over its sub-candidates of the same
+    terms and output laws (a resonator at the same point and direction: its frequency grid), where there are
+    several."""
+
+    def physics(c: SubCandidate) -> dict[str, Any]:
+        return {k: v for k, v in c.fragment.items() if k != "parameters"}
+
+    same = [c for c in scr.candidates if c.family == cand.family and physics(c) == physics(cand)]
+    out = {}
+    for name in cand.fragment["parameters"]:
+        values = sorted({float(c.held[name]) for c in same if name in c.held})
+        if len(values) > 1:
+            out[name] = tuple(values)
+    return out
 
 
 def _simpler_tie(

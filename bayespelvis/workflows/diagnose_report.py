@@ -61,12 +61,17 @@ def _at_bound(refit: Refit, name: str, mean: float) -> bool:
 
 
 def _added_text(refit: Refit) -> str:
+    """Each added parameter: MAP and Laplace SD, or MAP and its profile interval where the Laplace one is not."""
     units = _units(refit)
-    return ", ".join(
-        f"{n} = {m:.5g} +- {s:.2g}{' ' + units[n] if units[n] else ''}"
-        + (" (at its prior bound)" if _at_bound(refit, n, m) else "")
-        for n, (m, s) in refit.added.items()
-    )
+    out = []
+    for n, (m, s) in refit.added.items():
+        u = f" {units[n]}" if units[n] else ""
+        iv = refit.interval(n)
+        text = f"{n} = {m:.5g} +- {s:.2g}{u}"
+        if iv.method == "profile":
+            text = f"{n} = {m:.5g}{u} (MAP; 99.7 % profile interval {iv.lower:.4g} to {iv.upper:.4g})"
+        out.append(text + (" (at its prior bound)" if _at_bound(refit, n, m) else ""))
+    return ", ".join(out)
 
 
 def verdict_paragraph(result: Diagnosis) -> str:

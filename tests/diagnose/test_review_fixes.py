@@ -442,3 +442,53 @@ def test_a_simpler_candidate_within_a_nat_is_named(refits, passing, named) -> No
     refused = {x.candidate.family for x in fake[1:]} - passing - {"channel_gain"}
     tied = {f for f, k, b in refits[1:] if k < refits[0][1] and b > refits[0][2] - workflow._TIE_NATS}
     assert {f for f in why if f != "channel_gain"} == refused & tied
+
+
+def test_the_accepted_refit_carries_its_intervals_and_a_better_profile_point_is_refitted(monkeypatch, sensor_round):
+    """The accepted refit gets the intervals of its added parameters (:func:`profile_intervals`); a profile point
+    above its MAP (here, forced) is refitted from, and that refit (10 nats better, forced) is the one accepted,
+    with its own intervals."""
+    from dataclasses import replace
+
+    import bayespelvis.workflows.diagnose as workflow
+    from bayespelvis.diagnose.profile import Profile
+
+    rd, data, peak, s = sensor_round
+    real = workflow.refit_candidate
+    starts: list[np.ndarray] = []
+    profiled: list[float] = []
+
+    def refit(base, scr, index, log_z, search=None, start=None):
+        r = real(base, scr, index, log_z, search=search, start=start)
+        if start is None:
+            return r
+        starts.append(start)
+        return replace(r, map=replace(r.map, log_prob=r.map.log_prob + 10.0))
+
+    def profiles(r, data_, g, stop=None, grids=None):
+        profiled.append(r.map.log_prob)
+        iv = {n: select.ParameterInterval(m, sd, m - 4 * sd, m + 5 * sd, "profile") for n, (m, sd) in r.added.items()}
+        return Profile(iv, r.theta if len(profiled) == 1 else None, r.map.log_prob + 5.0, 4)
+
+    monkeypatch.setattr(workflow, "refit_candidate", refit)
+    monkeypatch.setattr(workflow, "profile_intervals", profiles)
+    monkeypatch.setattr(workflow, "_explains", lambda r, *args: (True, rd.baseline))
+    out, accepted, found = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=peak)
+    assert found is None and accepted is rd.baseline and out.accepted is not None
+    assert len(starts) == 1 and len(profiled) == 2 and profiled[1] == pytest.approx(profiled[0] + 10.0)
+    assert out.accepted.map.log_prob == profiled[1] and out.accepted in out.refits
+    name, (m, sd) = next(iter(out.accepted.added.items()))
+    assert out.accepted.interval(name).upper == pytest.approx(m + 5 * sd)
+
+
+def test_a_spent_time_budget_leaves_the_laplace_intervals(monkeypatch, sensor_round):
+    """No time left: the profiles do not run, the accepted refit's interval is the Laplace one."""
+    import bayespelvis.workflows.diagnose as workflow
+
+    rd, data, peak, s = sensor_round
+    monkeypatch.setattr(workflow, "profile_intervals", lambda *a, **k: pytest.fail("profiled with no time left"))
+    monkeypatch.setattr(workflow, "_explains", lambda r, *args: (True, rd.baseline))
+    budget = workflow._Budget(0.0)
+    out, _, _ = workflow._select(rd, data, rd.baseline.g, s, restart=False, peak=peak, budget=budget)
+    assert out.accepted is not None and not out.accepted.intervals
+    assert workflow.PROFILES in budget.skipped
