@@ -50,6 +50,7 @@ from bayespelvis.frf.data import FRFData
 from bayespelvis.model.assembly import PelvisModel
 
 __all__ = [
+    "INTERVAL_SD",
     "LOG_BF_THRESHOLD",
     "MIN_RELATIVE_ESS",
     "ParameterInterval",
@@ -80,6 +81,11 @@ N_IMPORTANCE = 2000
 N_HELD_REFITS = 1
 
 
+#: Half-width of an added parameter's interval in SD equivalents: 3, 99.73 % (the likelihood-ratio interval of
+#: ``chi2_1 = 9`` for a profile, :mod:`bayespelvis.diagnose.profile`).
+INTERVAL_SD = 3.0
+
+
 @dataclass(frozen=True)
 class ParameterInterval:
     """An added parameter's estimate and interval (SI units).
@@ -93,7 +99,7 @@ class ParameterInterval:
         of the log posterior's ``half_width_sd^2 / 2``-nat drop (``"profile"``, :mod:`bayespelvis.diagnose.profile`).
     method : str
     half_width_sd : float
-        The interval's half-width in SD equivalents (3: 99.73 %).
+        The interval's half-width in SD equivalents (``INTERVAL_SD``).
     """
 
     map: float
@@ -101,12 +107,27 @@ class ParameterInterval:
     lower: float
     upper: float
     method: str = "laplace"
-    half_width_sd: float = 3.0
+    half_width_sd: float = INTERVAL_SD
 
     @classmethod
-    def laplace(cls, m: float, sd: float, bounds: tuple[float, float], k: float = 3.0) -> ParameterInterval:
-        """``m -+ k sd`` cut to the prior's ``bounds``."""
-        return cls(m, sd, max(m - k * sd, bounds[0]), min(m + k * sd, bounds[1]), "laplace", k)
+    def laplace(cls, m: float, sd: float, bounds: tuple[float, float]) -> ParameterInterval:
+        """The Laplace interval.
+
+        Parameters
+        ----------
+        m, sd : float
+            MAP and Laplace SD (SI).
+        bounds : (float, float)
+            The prior's support.
+
+        Returns
+        -------
+        ParameterInterval
+            ``m -+ INTERVAL_SD sd`` cut to ``bounds`` (NaN ends where ``sd`` is not finite).
+        """
+        if not np.isfinite(sd):
+            return cls(m, sd, float("nan"), float("nan"), "laplace")
+        return cls(m, sd, max(m - INTERVAL_SD * sd, bounds[0]), min(m + INTERVAL_SD * sd, bounds[1]), "laplace")
 
     @property
     def mean(self) -> float:
@@ -194,8 +215,18 @@ class Refit:
         return self.log_bayes_factor_importance if self.importance_reliable else self.log_bayes_factor
 
     def interval(self, name: str) -> ParameterInterval:
-        """The added parameter's interval: the one taken (:attr:`intervals`), else ``MAP -+ 3`` Laplace SDs cut to
-        the prior."""
+        """An added parameter's interval.
+
+        Parameters
+        ----------
+        name : str
+            One of :attr:`added`.
+
+        Returns
+        -------
+        ParameterInterval
+            The one taken (:attr:`intervals`), else :meth:`ParameterInterval.laplace` within the prior.
+        """
         if name in self.intervals:
             return self.intervals[name]
         m, sd = self.added[name]

@@ -245,13 +245,17 @@ def plot_added_parameters(refits: Sequence[Refit]) -> Figure:
                 inset.set_yticks([])
                 inset.set_title("MAP +- 4 SD", fontsize=6)
         iv = refit.interval(name)
+        title = f"{refit.candidate.family}: {name} = {mean:.4g} +- {sd:.2g} {unit}"
         if iv.method == "profile":
             ax.axvspan(iv.lower, iv.upper, color="C1", alpha=0.15, label="99.7 % profile interval")
+            for inset in ax.child_axes:  # the zoom about the MAP
+                inset.axvspan(iv.lower, iv.upper, color="C1", alpha=0.15)
+            title = f"{refit.candidate.family}: {name} = {mean:.4g} {unit} (MAP), {iv.lower:.4g}-{iv.upper:.4g}"
         if np.isfinite(lo) and np.isfinite(hi):
             ax.set_xlim(lo, hi)
         ax.set_xlabel(f"{name} ({unit})")
         ax.set_ylabel("density")
-        ax.set_title(f"{refit.candidate.family}: {name} = {mean:.4g} +- {sd:.2g} {unit}", fontsize="small")
+        ax.set_title(title, fontsize="small")
         ax.legend(loc="upper left", fontsize="x-small")
     for ax in axes[len(items) :]:
         ax.set_visible(False)

@@ -20,7 +20,6 @@ Composes :mod:`bayespelvis.diagnose` with the updating search and the identifica
 
 from __future__ import annotations
 
-import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -61,6 +60,8 @@ __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 SKIPPED_LATER_REFITS = "the refits of the rounds after the first"
 #: The optional step of the profile intervals (:func:`_with_intervals`).
 PROFILES = "profile intervals of the named candidate's parameters"
+#: A refit from a better profile point is expected to take this many of the longest profile fit.
+_REFIT_FITS = 4
 #: A refit-derived baseline better by more than this (log posterior, nats) replaces the baseline fit.
 _BASIN_NATS = 1.0
 #: Baselines replaced so at most per diagnosis.
@@ -174,7 +175,8 @@ class _Budget:
     :meth:`spent` is asked before each optional step, with the time the step is expected to take; when it would
     end past the deadline it says so and records the step as skipped (each kind once, in the order first
     skipped). ``round_s``: the longest round so far, its screen and its refits (:func:`_rounds`), what a later
-    round's refits or a restart are expected to take. ``started``: when the diagnosis started.
+    round's refits or a restart are expected to take; ``aside_s``: the time the profile intervals took
+    (:func:`_with_intervals`), which ``round_s`` leaves out. ``started``: when the diagnosis started.
     """
 
     def __init__(self, seconds: float | None) -> None:
@@ -185,6 +187,7 @@ class _Budget:
         self.deadline = np.inf if seconds is None else self.started + seconds
         self.skipped: list[str] = []
         self.round_s = 0.0
+        self.aside_s = 0.0
 
     def over(self, expected_s: float = 0.0) -> bool:
         """Whether a step of ``expected_s`` seconds would end past the deadline (nothing recorded)."""
@@ -340,15 +343,17 @@ def _at_prior_bound(base: Baseline) -> tuple[str, ...]:
 
 
 def _parameter_json(r: Refit, name: str) -> dict[str, Any]:
-    """An added parameter in ``--json``: ``mean -+ 3 sd`` is its 99.73 % interval (:meth:`Refit.interval`)."""
+    """An added parameter in ``--json`` (:meth:`Refit.interval`): ``interval_99_7`` its 99.73 % interval within the
+    prior; ``mean, sd`` the MAP and Laplace SD (``"laplace"``), or the profile interval's centre and a third of
+    its half-width, so that ``mean -+ 3 sd`` is the interval (``"profile"``). NaN is written as null."""
     iv = r.interval(name)
     return {
-        "mean": iv.mean,
-        "sd": iv.sd,
+        "mean": _nan_none(iv.mean),
+        "sd": _nan_none(iv.sd),
         "at_prior_bound": name in r.at_prior_bound,
-        "map": iv.map,
-        "laplace_sd": iv.laplace_sd,
-        "interval_99_7": [iv.lower, iv.upper],
+        "map": _nan_none(iv.map),
+        "laplace_sd": _nan_none(iv.laplace_sd),
+        "interval_99_7": [_nan_none(iv.lower), _nan_none(iv.upper)],
         "interval_method": iv.method,
     }
 
@@ -707,22 +712,34 @@ def _with_intervals(
     verdict again from a better basin when a profile point found one (:meth:`_Refits.adopt`; once), and a better
     baseline when that refit gives one (the round is then run again).
 
-    The profiles are optional: not started once the time budget is spent (the Laplace intervals stand).
+    The profiles are optional: no profile fit starts that would end past the time budget's deadline (expected to
+    take as long as the longest profile fit so far), nor the refit from a better point (``_REFIT_FITS`` of them);
+    the Laplace intervals stand where a profile was cut. A profile point better than the MAP whose refit fails its
+    verdict leaves the accepted refit and its profile intervals (taken against the lower MAP: wider) as they were.
     """
-    stop = functools.partial(_spent, budget, PROFILES)
+
+    def stop(expected_s: float = 0.0) -> bool:
+        return budget is not None and budget.spent(PROFILES, expected_s)
+
     if stop():
         return r, after, None
-    grids = _held_grids(scr, r.candidate)
-    prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
-    if prof.better is not None:
-        kept, better = pool.adopt(r, refit_candidate(pool.base, scr, _index(scr, r), log_z, start=prof.better))
-        if better is not None:
-            return r, after, better
-        reason, after_kept = judge(kept) if kept is not r else (None, after)
-        if kept is not r and reason is None:
-            r, after = kept, after_kept
-            prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
-    return replace(r, intervals=prof.intervals), after, None
+    started = time.monotonic()
+    try:
+        grids = _held_grids(scr, r.candidate)
+        prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
+        # the refit from a better point: a fit of every parameter, its null fit and its verdict
+        if prof.better is not None and not stop(_REFIT_FITS * prof.fit_s):
+            kept, better = pool.adopt(r, refit_candidate(pool.base, scr, _index(scr, r), log_z, start=prof.better))
+            if better is not None:
+                return r, after, better
+            reason, after_kept = judge(kept) if kept is not r else (None, after)
+            if kept is not r and reason is None:
+                r, after = kept, after_kept
+                prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
+        return replace(r, intervals=prof.intervals), after, None
+    finally:
+        if budget is not None:
+            budget.aside_s += time.monotonic() - started
 
 
 def _held_grids(scr: Screen, cand: SubCandidate) -> dict[str, tuple[float, ...]]:
@@ -1213,9 +1230,10 @@ def _rounds(
                 continue
         say(f"round {k + 1}: mismatch detected (p = {rd.detection.p_value:.3g}); refitting the leading candidates")
         restart = restarts < _MAX_RESTARTS
+        aside = 0.0 if budget is None else budget.aside_s
         rd, after, better = _select(rd, data, g, s, g2_sd, restart=restart, peak=peak, hops=hops, budget=budget)
-        if budget is not None:
-            budget.round_s = max(budget.round_s, time.monotonic() - started)
+        if budget is not None:  # a round's length without its profiles (a later round need not take them)
+            budget.round_s = max(budget.round_s, time.monotonic() - started - (budget.aside_s - aside))
         if better is not None:  # the fit had stopped in a worse basin: test again
             say(f"round {k + 1}: a better fit of {current.spec.name} found from a refit; testing again from it")
             theta, restarts = better, restarts + 1

@@ -225,9 +225,8 @@ def _candidate_table(result: Diagnosis) -> str:
             f"<h3>Round {k} ({_e(rd.baseline.model.spec.name)})</h3><table><tr><th class='l'>candidate</th>"
             "<th class='l'>where (strongest sub-candidate)</th><th>score p (family-wise)</th><th>log B (Laplace)</th>"
             "<th>log B (importance sampling)</th><th>log B (nested sampling)</th><th>log B, prior width x 2</th>"
-            "<th class='l'>added parameters (MAP +- Laplace SD, SI)</th><th class='l'>not accepted because</th></tr>"
-            + "".join(rows)
-            + "</table>"
+            "<th class='l'>added parameters (MAP +- Laplace SD, or MAP and 99.7 % profile interval; SI)</th>"
+            "<th class='l'>not accepted because</th></tr>" + "".join(rows) + "</table>"
         )
     return "".join(out)
 

@@ -113,7 +113,10 @@ def test_diagnose_json_has_the_keys_and_types_of_the_issue(diagnosed, recording)
         assert 0.0 < c["score_p_value"] <= 1.0
         assert c["log_bayes_factor"] is None or isinstance(c["log_bayes_factor"], float)
         for v in c["parameters"].values():
-            assert set(v) == {"mean", "sd", "at_prior_bound"} and v["sd"] >= 0.0
+            keys = {"mean", "sd", "at_prior_bound", "map", "laplace_sd", "interval_99_7", "interval_method"}
+            assert set(v) == keys and v["sd"] >= 0.0 and v["interval_method"] in ("laplace", "profile")
+            lo, hi = v["interval_99_7"]
+            assert lo <= v["map"] <= hi and lo <= v["mean"] <= hi
     imp = obj["improvement"]
     assert imp["chi2_per_dof_before"] > 0.0 and imp["chi2_per_dof_after"] > 0.0
     assert imp["chi2_per_dof_after"] <= imp["chi2_per_dof_before"] * (1 + 1e-9)

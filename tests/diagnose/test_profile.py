@@ -62,6 +62,9 @@ class _Posterior:
     def to_x(self, theta):
         return np.asarray(theta, dtype=float)
 
+    def to_theta(self, x):
+        return np.asarray(x, dtype=float)
+
     def log_prob(self, x):
         xb = np.atleast_2d(x)
         a, psi = xb[:, 0], xb[:, 1]
@@ -120,15 +123,45 @@ def test_a_skewed_profile_gets_its_exact_likelihood_ratio_interval(exact_fit, b)
     assert got.n_fits == len(exact_fit.calls) <= 2 * (profile._MAX_STEPS + profile._MAX_REFINE)
 
 
-def test_a_gaussian_posterior_keeps_its_laplace_interval_without_a_fit(exact_fit, monkeypatch):
-    """Where the path check holds (a Gaussian in ``psi``: ``h`` quadratic), no profile fit is run."""
+def test_a_gaussian_posterior_keeps_its_laplace_interval_after_one_check_a_side(exact_fit, monkeypatch):
+    """Where the profile's drop 3 SDs out is the Gaussian's on both sides (``h`` quadratic in ``psi``), the Laplace
+    interval stands after one fit a side."""
     post = _Posterior(0.0)
     monkeypatch.setattr(post, "h", lambda psi: -0.5 * ((psi - PSI0) / (TAU * PSI0)) ** 2)
     exact_fit.post = post
     got = profile.profile_intervals(_refit(post), None, 1.0)  # type: ignore[arg-type]
     iv = got.intervals["psi"]
-    assert (iv.method, got.n_fits) == ("laplace", 0)
+    assert (iv.method, got.n_fits) == ("laplace", 2)
     assert (iv.lower, iv.upper) == pytest.approx((PSI0 * (1 - 3 * TAU), PSI0 * (1 + 3 * TAU)))
+
+
+def test_a_ridge_whose_path_drop_looks_gaussian_is_profiled(exact_fit, monkeypatch):
+    """A bent ridge (b = 0.0345) along which ``h`` levels off at 2.2 nats: the straight Laplace path drops ~4.4
+    nats 3 SDs out (the penalty for leaving the ridge), as a Gaussian would, but the profile never drops 4.5
+    nats: the interval is the prior's support (review of the sixteenth session)."""
+    post = _Posterior(0.0345)
+    level = 2.2
+    monkeypatch.setattr(
+        post, "h", lambda psi: -level * (1 - np.exp(-((psi - PSI0) ** 2) / (2 * level * (TAU * PSI0) ** 2)))
+    )
+    exact_fit.post = post
+    r = _refit(post)
+    c = r.map.covariance[:, 1] / np.sqrt(r.map.covariance[1, 1])
+    path = r.map.log_prob - post.log_prob(np.array([r.map.x - 3 * c, r.map.x + 3 * c]))
+    assert np.all((path > 4.5 / 1.21) & (path < 4.5 * 1.21))  # a check along the path alone would pass
+    iv = profile.profile_intervals(r, None, 1.0).intervals["psi"]  # type: ignore[arg-type]
+    assert iv.method == "profile" and (iv.lower, iv.upper) == (0.05, 50.0)
+
+
+def test_a_posterior_that_is_minus_infinity_past_a_point_gets_its_edge_by_bisection(exact_fit, monkeypatch):
+    """``log p = -inf`` above psi = 4 (inside the prior; an infinite residual): the upper end is found by
+    bisection to within the root's tolerance, not stuck at the last finite point."""
+    post = _Posterior(0.0)
+    real = post.h
+    monkeypatch.setattr(post, "h", lambda psi: np.where(np.abs(psi) > 4.0, -np.inf, real(psi)))
+    exact_fit.post = post
+    iv = profile.profile_intervals(_refit(post), None, 1.0).intervals["psi"]  # type: ignore[arg-type]
+    assert iv.upper == pytest.approx(4.0, abs=0.05)
 
 
 def test_an_interval_reaching_the_prior_bound_ends_on_it(exact_fit):
@@ -173,7 +206,7 @@ def test_a_stop_leaves_the_laplace_interval(exact_fit, fits_before_stop):
         _refit(post),
         None,  # type: ignore[arg-type]
         1.0,
-        stop=lambda: len(exact_fit.calls) >= fits_before_stop,
+        stop=lambda expected_s: len(exact_fit.calls) >= fits_before_stop,
     )
     assert (got.intervals["psi"].method, got.n_fits) == ("laplace", fits_before_stop)
     assert got.intervals["psi"].lower == pytest.approx(max(PSI0 * (1 - 3 * TAU), 0.05))
@@ -191,3 +224,29 @@ def test_json_mean_and_sd_span_the_interval_and_carry_the_map():
     plain = _parameter_json(r, "psi")  # no interval taken: the Laplace one, cut to the prior
     assert (plain["mean"], plain["sd"], plain["interval_method"]) == (PSI0, r.added["psi"][1], "laplace")
     assert plain["interval_99_7"][0] == pytest.approx(max(PSI0 - 3 * r.added["psi"][1], 0.05))
+
+
+def test_beyond_takes_the_grid_values_inside_the_prior_outward_and_the_bound():
+    grid = (0.01, 1.0, 3.0, 5.0, 20.0, 60.0)
+    assert profile._beyond(grid, 2.0, (0.05, 50.0), -1.0) == [1.0, 0.05]
+    assert profile._beyond(grid, 4.0, (0.05, 50.0), 1.0) == [5.0, 20.0, 50.0]
+    assert profile._beyond(grid, 50.0, (0.05, 50.0), 1.0) == []
+
+
+def test_held_grids_are_the_resonator_frequencies_at_its_own_point_and_direction(model):
+    """A resonator's grid: the 14 screened frequencies of the same point and direction (not those of the others);
+    a power law's: its two exponents; a sensor mass: none."""
+    from types import SimpleNamespace
+
+    from bayespelvis.diagnose.candidates import library
+    from bayespelvis.workflows.diagnose import _held_grids
+
+    lib = library(model)
+    scr = SimpleNamespace(candidates=lib)
+    res = next(c for c in lib if c.family == "attached_resonator" and c.label.startswith("ilium_L.p2.y,"))
+    grid = _held_grids(scr, res)  # type: ignore[arg-type]
+    assert list(grid) == ["f_res"] and len(grid["f_res"]) == 14
+    assert grid["f_res"][0] == pytest.approx(5.0) and grid["f_res"][-1] == pytest.approx(500.0)
+    law = next(c for c in lib if c.family == "stiffness_frequency_law")
+    assert _held_grids(scr, law) == {"a_power": (0.5, 2.0)}  # type: ignore[arg-type]
+    assert _held_grids(scr, next(c for c in lib if c.family == "sensor_mass")) == {}  # type: ignore[arg-type]

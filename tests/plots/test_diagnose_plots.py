@@ -109,6 +109,23 @@ def test_added_parameter_is_drawn_over_its_prior_support(refit):
         plot_added_parameters([])
 
 
+def test_a_profile_interval_is_shaded_and_named_in_the_title(refit):
+    """An accepted refit's profile interval (skewed: 3.2-5.9 g about a 4 g MAP) is shaded on the axis and its
+    zoom, and the title gives the MAP and the interval, not the Laplace SD."""
+    from dataclasses import replace
+
+    from bayespelvis.diagnose.select import ParameterInterval
+
+    iv = ParameterInterval(0.004, 1e-4, 0.0032, 0.0059, "profile")
+    fig = plot_added_parameters([replace(refit, intervals={"m_sensor": iv})])
+    ax = fig.axes[0]
+    assert "0.004 kg (MAP), 0.0032-0.0059" in ax.get_title() and "+-" not in ax.get_title()
+    for a in (ax, *ax.child_axes):
+        (span,) = a.patches
+        x0, x1 = span.get_x(), span.get_x() + span.get_width()
+        assert_allclose((x0, x1), (0.0032, 0.0059))
+
+
 def _modes(n=4):
     rows = [
         {
