@@ -154,3 +154,17 @@ def test_modal_table_before_after():
     assert [t.get_text() for t in axes[2].get_xticklabels()] == ["1", "2", "3", "4"]
     with pytest.raises(DataError, match="skipped"):
         plot_modal_table({})
+
+
+def test_the_report_gives_the_map_and_the_profile_interval_where_one_was_taken(refit):
+    """The report's text of an added parameter: MAP +- Laplace SD, or the MAP and its profile interval."""
+    from dataclasses import replace
+
+    from bayespelvis.diagnose.select import ParameterInterval
+    from bayespelvis.workflows.diagnose_report import _added_text
+
+    assert _added_text(refit) == "m_sensor = 0.004 +- 0.0001 kg"
+    iv = ParameterInterval(0.004, 1e-4, 0.0032, 0.0059, "profile")
+    assert _added_text(replace(refit, intervals={"m_sensor": iv})) == (
+        "m_sensor = 0.004 kg (MAP; 99.7 % profile interval 0.0032 to 0.0059)"
+    )
