@@ -255,6 +255,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parameter_text(v: dict[str, Any]) -> str:
+    """An added parameter of the JSON: MAP +- Laplace SD, or the MAP and its 99.7 % profile interval."""
+
+    def g(x: float | None, fmt: str) -> str:
+        return "n/a" if x is None else format(x, fmt)
+
+    if v["interval_method"] == "profile":
+        lo, hi = v["interval_99_7"]
+        return f"{g(v['map'], '.6g')} (MAP), 99.7 % profile interval {g(lo, '.4g')} to {g(hi, '.4g')}"
+    return f"{g(v['map'], '.6g')} +- {g(v['laplace_sd'], '.2g')}"
+
+
 def _print_summary(record: dict[str, Any], out: str | None) -> None:
     m = record["mismatch"]
     print(
@@ -270,7 +282,7 @@ def _print_summary(record: dict[str, Any], out: str | None) -> None:
         lb = "-" if c["log_bayes_factor_decision"] is None else f"{c['log_bayes_factor_decision']:.2f}"
         print(f"{c['name']:>24} {c['score_p_value']:9.3g} {lb:>8}  {c['where']}")
         for n, v in c["parameters"].items():
-            print(f"{'':>26}{n} = {v['mean']:.6g} +- {v['sd']:.2g}")
+            print(f"{'':>26}{n} = {_parameter_text(v)}")
     if m["channels"]:
         print(f"channels: {', '.join(m['channels'][:10])}")
     if record["time_budget"]["skipped"]:

@@ -11,12 +11,15 @@ log p(theta | D)`` (each value a local fit of the other parameters):
 
 1. **Check** (one fit a side): the profile's drop at ``psi_hat -+ INTERVAL_SD`` Laplace SDs, each fit started on
    the Laplace Gaussian's own profile path (the others moved along their regression on ``psi``). Where the root
-   ``sqrt(2 drop)`` is within the factor ``_GAUSSIAN_WIDTH`` of ``INTERVAL_SD`` on both sides (the width within
-   10 %), the Laplace interval ``psi_hat -+ INTERVAL_SD sd`` stands. (The drop along the path alone cannot tell:
-   it bounds the profile's drop from above only.)
+   ``sqrt(2 drop)`` is in ``[INTERVAL_SD - _ROOT_TOL, _GAUSSIAN_WIDTH INTERVAL_SD]`` on both sides (the crossing
+   at most 10 % inside the Laplace end, or 3 % past it), the Laplace interval ``psi_hat -+ INTERVAL_SD sd``
+   stands. (The drop along the path alone cannot tell: it bounds the profile's drop from above only.) A profile
+   that is Gaussian to 3 SDs and then levels off passes: no finite set of fits rules that out.
 2. Otherwise a **walk** on each side: steps of ``INTERVAL_SD`` SDs (doubled each time, up to the prior's bound)
    until the drop exceeds ``INTERVAL_SD^2 / 2`` nats, then the crossing by regula falsi in the root (linear in
-   ``psi`` for a Gaussian; bisection where the posterior is ``-inf``), to within ``_ROOT_TOL``.
+   ``psi`` for a Gaussian), to within ``_ROOT_TOL``; by bisection where the posterior is ``-inf`` (or its fit
+   fails), to the last point inside. A side not bracketed in ``_MAX_STEPS`` steps ends at its last point (a lower
+   bound on its extent).
    ``INTERVAL_SD = 3``: the interval of the likelihood-ratio test at 99.73 %, ``chi2_1 = 9``.
 3. For a parameter the screen held on a grid (a resonator's frequency), the profile is also evaluated at the
    grid's values past each end, outward, warm-started from the last (:func:`_scan`), whatever the check says: its
@@ -46,7 +49,8 @@ __all__ = ["BETTER_NATS", "Profile", "profile_intervals"]
 
 #: A profile point this far above the MAP (nats) is a better basin.
 BETTER_NATS = 1.0
-#: The check's root may differ from ``INTERVAL_SD`` by this factor (the interval's width within 10 %).
+#: The check's root may exceed ``INTERVAL_SD`` by this factor (the crossing is then inside the Laplace end, the
+#: interval at most 10 % too wide); below, by ``_ROOT_TOL`` only (an end past the Laplace one is not bounded).
 _GAUSSIAN_WIDTH = 1.1
 #: Steps of a side before it is given up as unbracketed (its last point is then the interval's end).
 _MAX_STEPS = 6
@@ -91,19 +95,21 @@ class _Stopped(Exception):
 class _Profiler:
     """The profile of one refit's posterior: ``drop(name, value, start)`` by a local fit of the other parameters."""
 
-    def __init__(self, refit: Refit, data: FRFData, g: float, stop: Callable[[float], bool] | None = None) -> None:
+    def __init__(
+        self, refit: Refit, data: FRFData, g: float, stop: Callable[[float], bool] | None, fit_s: float
+    ) -> None:
         assert refit.posterior is not None and refit.posterior.prior is not None
         self.refit, self.data, self.g, self.stop = refit, data, g, stop
         self.post: Posterior = refit.posterior
         self.idx = refit.model.parameters.indices(refit.names)
         self.n_fits = 0
-        self.fit_s = 0.0
+        self.fit_s = fit_s
         self.better: NDArray[np.float64] | None = None
         self.better_lp = float("nan")
 
     def drop(self, name: str, value: float, start: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
-        """MAP log posterior minus the profile's at ``name = value`` (``inf`` outside the posterior's support),
-        and the full vector there.
+        """MAP log posterior minus the profile's at ``name = value`` (``inf`` outside the posterior's support, or
+        where the fit fails), and the full vector there.
 
         Raises ``_Stopped`` instead of fitting once ``stop(s)`` is true, ``s`` the longest fit so far (seconds).
         """
@@ -114,10 +120,14 @@ class _Profiler:
         t[r.model.parameters.index(name)] = value
         others = tuple(n for n in r.names if n != name)
         started = time.monotonic()
-        _, _, full = map_fit(r.model, self.data, others, t, self.g)
-        self.fit_s = max(self.fit_s, time.monotonic() - started)
-        self.n_fits += 1
-        lp = float(self.post.log_prob(self.post.to_x(full[self.idx])))
+        try:
+            _, _, full = map_fit(r.model, self.data, others, t, self.g)
+            lp = float(self.post.log_prob(self.post.to_x(full[self.idx])))
+        except _FIT_ERRORS:  # a point the model cannot take (a NaN likelihood, a singular system): outside
+            full, lp = start, -np.inf
+        finally:
+            self.fit_s = max(self.fit_s, time.monotonic() - started)
+            self.n_fits += 1
         if lp > r.map.log_prob + BETTER_NATS and not lp <= self.better_lp:
             self.better, self.better_lp = full, lp
         return (r.map.log_prob - lp if np.isfinite(lp) else np.inf), full
@@ -162,7 +172,7 @@ def _side(prof: _Profiler, name: str, sign: float, sd: float, bounds: tuple[floa
         v = bound if abs(bound - inner[0]) <= step else inner[0] + sign * step
         d, t = prof.drop(name, v, start)
         r = _root(d)
-        if k == 0 and laplace_step and INTERVAL_SD / _GAUSSIAN_WIDTH <= r <= INTERVAL_SD * _GAUSSIAN_WIDTH:
+        if k == 0 and laplace_step and INTERVAL_SD - _ROOT_TOL <= r <= INTERVAL_SD * _GAUSSIAN_WIDTH:
             return (v, r, t), True  # the Laplace end stands on this side
         if abs(r - INTERVAL_SD) <= _ROOT_TOL:
             return (v, r, t), False
@@ -177,8 +187,9 @@ def _side(prof: _Profiler, name: str, sign: float, sd: float, bounds: tuple[floa
 
 def _crossing(prof: _Profiler, name: str, inner: _Point, outer: tuple[float, float]) -> _Point:
     """The crossing of ``sqrt(2 drop) = INTERVAL_SD`` between a point inside and one outside: regula falsi in the
-    root (Illinois; bisection while the outer root is infinite), to within ``_ROOT_TOL`` of it or ``_MAX_REFINE``
-    fits; the last estimate then, the last point inside as its warm start."""
+    root (Illinois), to within ``_ROOT_TOL`` of it or ``_MAX_REFINE`` fits (the last estimate then, the last point
+    inside as its warm start). Where the outer root is infinite (the posterior's support ends, or the fits fail),
+    bisection, and the last point inside (the bracket halved ``_MAX_REFINE`` times)."""
     (v_in, r_in, t_in), (v_out, r_out) = inner, outer
     side = 0  # which end was kept last (Illinois: halve the other end's excess when one end is kept twice)
     for _ in range(_MAX_REFINE):
@@ -200,8 +211,9 @@ def _crossing(prof: _Profiler, name: str, inner: _Point, outer: tuple[float, flo
             if side == 1 and np.isfinite(r_out):
                 r_out = INTERVAL_SD + 0.5 * (r_out - INTERVAL_SD)
             side = 1
-    v = v_in + (v_out - v_in) * (INTERVAL_SD - r_in) / (r_out - r_in) if np.isfinite(r_out) else 0.5 * (v_in + v_out)
-    return float(v), INTERVAL_SD, t_in
+    if not np.isfinite(r_out):  # an edge of the posterior's support: the last point inside
+        return v_in, r_in, t_in
+    return float(v_in + (v_out - v_in) * (INTERVAL_SD - r_in) / (r_out - r_in)), INTERVAL_SD, t_in
 
 
 def _scan(prof: _Profiler, name: str, end: _Point, beyond: list[float]) -> float:
@@ -253,6 +265,8 @@ def _interval(
             upper = _scan(prof, name, hi, _beyond(grid, upper, bounds, 1.0))
         except _Stopped:  # the walks' interval, without the basins beyond it
             pass
+    if (lower, upper) == (laplace.lower, laplace.upper):  # the check held and the grid added nothing
+        return laplace
     return ParameterInterval(m, sd, min(lower, m), max(upper, m), "profile")
 
 
@@ -263,6 +277,7 @@ def profile_intervals(
     names: tuple[str, ...] | None = None,
     stop: Callable[[float], bool] | None = None,
     grids: Mapping[str, tuple[float, ...]] | None = None,
+    fit_s: float = 0.0,
 ) -> Profile:
     """The ``INTERVAL_SD``-SD intervals of the refit's added parameters (module docstring).
 
@@ -284,6 +299,8 @@ def profile_intervals(
         Values of a parameter (the screen's held grid: a resonator's frequencies) at which its profile is also
         evaluated past the ends the walk found (:func:`_scan`), for a profile with several basins; the interval is
         then the hull of the values inside.
+    fit_s : float
+        What the first fit is expected to take (seconds; ``stop``'s argument until a longer fit is measured).
 
     Returns
     -------
@@ -293,7 +310,7 @@ def profile_intervals(
     """
     if refit.posterior is None or refit.posterior.prior is None:
         return Profile(dict(refit.intervals))
-    prof = _Profiler(refit, data, g, stop)
+    prof = _Profiler(refit, data, g, stop, fit_s)
     prior = refit.posterior.prior
     out: dict[str, ParameterInterval] = {}
     for name in refit.added if names is None else names:

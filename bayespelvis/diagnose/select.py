@@ -185,6 +185,9 @@ class Refit:
     intervals : dict of str to ParameterInterval
         The added parameters' intervals where they were taken (:func:`bayespelvis.diagnose.profile.profile_intervals`,
         for the accepted refit; empty: the Laplace ``added``).
+    map_below_profile_nats : float
+        How far (nats) the MAP lies below a profile point that the refit was not moved to (NaN: none was found,
+        or the refit from it is this one).
     """
 
     candidate: SubCandidate
@@ -205,6 +208,7 @@ class Refit:
     nested: Evidence | None = None
     log_bayes_factor_nested: float = float("nan")
     intervals: dict[str, ParameterInterval] = field(default_factory=dict)
+    map_below_profile_nats: float = float("nan")
 
     @property
     def log_bayes_factor_decision(self) -> float:

@@ -248,9 +248,14 @@ def plot_added_parameters(refits: Sequence[Refit]) -> Figure:
         title = f"{refit.candidate.family}: {name} = {mean:.4g} +- {sd:.2g} {unit}"
         if iv.method == "profile":
             ax.axvspan(iv.lower, iv.upper, color="C1", alpha=0.15, label="99.7 % profile interval")
-            for inset in ax.child_axes:  # the zoom about the MAP
+            for inset in ax.child_axes:  # the zoom about the MAP keeps its limits
+                xlim = inset.get_xlim()
                 inset.axvspan(iv.lower, iv.upper, color="C1", alpha=0.15)
-            title = f"{refit.candidate.family}: {name} = {mean:.4g} {unit} (MAP), {iv.lower:.4g}-{iv.upper:.4g}"
+                inset.set_xlim(xlim)
+            title = (
+                f"{refit.candidate.family}: {name} = {mean:.4g} {unit} (MAP), 99.7 %: {iv.lower:.4g} to "
+                f"{iv.upper:.4g} {unit}"
+            )
         if np.isfinite(lo) and np.isfinite(hi):
             ax.set_xlim(lo, hi)
         ax.set_xlabel(f"{name} ({unit})")

@@ -60,8 +60,11 @@ __all__ = ["DiagnoseSettings", "Diagnosis", "Round", "diagnose"]
 SKIPPED_LATER_REFITS = "the refits of the rounds after the first"
 #: The optional step of the profile intervals (:func:`_with_intervals`).
 PROFILES = "profile intervals of the named candidate's parameters"
-#: A refit from a better profile point is expected to take this many of the longest profile fit.
-_REFIT_FITS = 4
+#: The optional refit from a profile point above the accepted refit's MAP (:func:`_with_intervals`).
+_REFIT_FROM_PROFILE = "a refit from a profile point above the named candidate's MAP"
+#: That refit is expected to take this many of the longest profile fit: a fit of every parameter from a start
+#: (1-5 s against a warm-started profile fit's 0.7 s, a resonator at 200 lines), its null fit, its verdict.
+_REFIT_FITS = 10
 #: A refit-derived baseline better by more than this (log posterior, nats) replaces the baseline fit.
 _BASIN_NATS = 1.0
 #: Baselines replaced so at most per diagnosis.
@@ -203,6 +206,11 @@ class _Budget:
         return True
 
 
+def _spent_for(budget: _Budget | None, step: str, expected_s: float) -> bool:
+    """:meth:`_Budget.spent` for a step expected to take ``expected_s`` seconds; never with no budget."""
+    return budget is not None and budget.spent(step, expected_s)
+
+
 def _spent(budget: _Budget | None, step: str, whole_round: bool = False) -> bool:
     """:meth:`_Budget.spent` (a step as long as a round when ``whole_round``); never with no budget."""
     return budget is not None and budget.spent(step, budget.round_s if whole_round else 0.0)
@@ -278,6 +286,8 @@ class Diagnosis:
                     "nested_edge_mass": None if r is None or r.nested is None else _nan_none(r.nested.edge_mass),
                     "parameters": {} if r is None else {n: _parameter_json(r, n) for n in r.added},
                     "refit_converged": None if r is None else bool(r.map.success),
+                    # a profile point above the MAP that the refit was not moved to (time, or its verdict)
+                    "map_below_profile_point_nats": None if r is None else _nan_none(r.map_below_profile_nats),
                     "not_accepted_because": first.rejected.get(fam),
                 }
             )
@@ -713,13 +723,15 @@ def _with_intervals(
     baseline when that refit gives one (the round is then run again).
 
     The profiles are optional: no profile fit starts that would end past the time budget's deadline (expected to
-    take as long as the longest profile fit so far), nor the refit from a better point (``_REFIT_FITS`` of them);
-    the Laplace intervals stand where a profile was cut. A profile point better than the MAP whose refit fails its
-    verdict leaves the accepted refit and its profile intervals (taken against the lower MAP: wider) as they were.
+    take as long as the longest profile fit so far; the first, no time), nor the refit from a better point
+    (``_REFIT_FITS`` of them); the Laplace intervals stand where a profile was cut. A better profile point that
+    was not refitted from (time), or whose refit was not kept (not better by ``_BASIN_NATS``) or fails its verdict,
+    leaves the accepted refit and its intervals (taken against the lower MAP: wider) as they were, and
+    :attr:`Refit.map_below_profile_nats` says by how much its MAP is below that point.
     """
 
     def stop(expected_s: float = 0.0) -> bool:
-        return budget is not None and budget.spent(PROFILES, expected_s)
+        return _spent_for(budget, PROFILES, expected_s)
 
     if stop():
         return r, after, None
@@ -728,15 +740,16 @@ def _with_intervals(
         grids = _held_grids(scr, r.candidate)
         prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
         # the refit from a better point: a fit of every parameter, its null fit and its verdict
-        if prof.better is not None and not stop(_REFIT_FITS * prof.fit_s):
+        if prof.better is not None and not _spent_for(budget, _REFIT_FROM_PROFILE, _REFIT_FITS * prof.fit_s):
             kept, better = pool.adopt(r, refit_candidate(pool.base, scr, _index(scr, r), log_z, start=prof.better))
             if better is not None:
                 return r, after, better
             reason, after_kept = judge(kept) if kept is not r else (None, after)
             if kept is not r and reason is None:
                 r, after = kept, after_kept
-                prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
-        return replace(r, intervals=prof.intervals), after, None
+                prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids, fit_s=prof.fit_s)
+        below = prof.better_log_prob - r.map.log_prob if prof.better is not None else float("nan")
+        return replace(r, intervals=prof.intervals, map_below_profile_nats=float(below)), after, None
     finally:
         if budget is not None:
             budget.aside_s += time.monotonic() - started

@@ -283,3 +283,21 @@ def test_help_states_the_exit_statuses(capsys):
     assert code == 0
     assert "exit status: 0 when the diagnosis ran" in out and "2 for a bad argument" in out
     assert "--max-lines N" in out and "mobility" in out
+
+
+@pytest.mark.parametrize(
+    ("entry", "text"),
+    [
+        ({"interval_method": "laplace", "map": 0.004, "laplace_sd": 1e-4}, "0.004 +- 0.0001"),
+        ({"interval_method": "laplace", "map": 0.004, "laplace_sd": None}, "0.004 +- n/a"),  # a NaN SD: null
+        (
+            {"interval_method": "profile", "map": 130.6, "laplace_sd": 2.25, "interval_99_7": [53.84, 138.4]},
+            "130.6 (MAP), 99.7 % profile interval 53.84 to 138.4",
+        ),
+    ],
+)
+def test_the_summary_line_of_an_added_parameter(entry, text):
+    """The text summary gives the MAP with its Laplace SD or its profile interval, and survives a null SD."""
+    from bayespelvis.cli.diagnose import _parameter_text
+
+    assert _parameter_text(entry) == text

@@ -20,6 +20,8 @@ from bayespelvis.workflows.diagnose import _parameter_json
 PSI0, TAU, S_A = 2.0, 0.3, 0.05
 #: The ends are found to within 0.1 of the root sqrt(2 drop) = 3: relative error of an end (tau = 0.3: 1 %).
 END_RTOL = 0.02
+#: An edge of the support is found by bisection to the last point inside: its bracket (up to 6 SDs) / 2^6.
+EDGE_ABS = 6 * TAU * PSI0 / 2**6
 
 
 @dataclass
@@ -148,7 +150,8 @@ def test_a_ridge_whose_path_drop_looks_gaussian_is_profiled(exact_fit, monkeypat
     r = _refit(post)
     c = r.map.covariance[:, 1] / np.sqrt(r.map.covariance[1, 1])
     path = r.map.log_prob - post.log_prob(np.array([r.map.x - 3 * c, r.map.x + 3 * c]))
-    assert np.all((path > 4.5 / 1.21) & (path < 4.5 * 1.21))  # a check along the path alone would pass
+    gaussian_drop = (4.5 / profile._GAUSSIAN_WIDTH**2, 4.5 * profile._GAUSSIAN_WIDTH**2)
+    assert np.all((path > gaussian_drop[0]) & (path < gaussian_drop[1]))  # a check along the path alone would pass
     iv = profile.profile_intervals(r, None, 1.0).intervals["psi"]  # type: ignore[arg-type]
     assert iv.method == "profile" and (iv.lower, iv.upper) == (0.05, 50.0)
 
@@ -161,7 +164,7 @@ def test_a_posterior_that_is_minus_infinity_past_a_point_gets_its_edge_by_bisect
     monkeypatch.setattr(post, "h", lambda psi: np.where(np.abs(psi) > 4.0, -np.inf, real(psi)))
     exact_fit.post = post
     iv = profile.profile_intervals(_refit(post), None, 1.0).intervals["psi"]  # type: ignore[arg-type]
-    assert iv.upper == pytest.approx(4.0, abs=0.05)
+    assert 4.0 - EDGE_ABS <= iv.upper <= 4.0  # the last point inside
 
 
 def test_an_interval_reaching_the_prior_bound_ends_on_it(exact_fit):
@@ -196,10 +199,46 @@ def test_a_second_basin_on_the_held_grid_extends_the_interval_to_it(exact_fit):
     assert iv.lower == pytest.approx(PSI0 * np.exp(-3 * TAU), rel=END_RTOL)  # grid values below: all outside
 
 
+def test_a_held_grid_is_scanned_even_where_the_check_holds(exact_fit, monkeypatch):
+    """A Gaussian profile (the check holds on both sides) with a second basin at psi = 20, 2 nats below the MAP:
+    the grid finds it all the same (before the review the check's Laplace interval was kept)."""
+    post = _Posterior(0.0)
+    monkeypatch.setattr(
+        post,
+        "h",
+        lambda psi: np.maximum(-0.5 * ((psi - PSI0) / (TAU * PSI0)) ** 2, -2.0 - 0.5 * ((psi - 20.0) / 0.1) ** 2),
+    )
+    exact_fit.post = post
+    grid = {"psi": (1.0, 5.0, 10.0, 20.0, 40.0)}
+    iv = profile.profile_intervals(_refit(post), None, 1.0, grids=grid).intervals["psi"]  # type: ignore[arg-type]
+    assert iv.method == "profile" and iv.lower == pytest.approx(PSI0 * (1 - 3 * TAU))
+    assert iv.upper == pytest.approx(20.0 + 0.1 * np.sqrt(5.0), rel=END_RTOL)
+
+
+def test_a_point_whose_fit_fails_is_outside(exact_fit, monkeypatch):
+    """The fit fails (a ParameterError: a NaN likelihood) above psi = 4: those points are outside, the walk's
+    interval below them is kept, not replaced by the Laplace one."""
+    from bayespelvis.errors import ParameterError
+
+    post = _Posterior(0.0)
+    exact_fit.post = post
+    inner = profile.map_fit
+
+    def failing(model, data, names, theta, g):
+        if theta[1] > 4.0:
+            raise ParameterError("log-likelihood is NaN at psi=...")
+        return inner(model, data, names, theta, g)
+
+    monkeypatch.setattr(profile, "map_fit", failing)
+    iv = profile.profile_intervals(_refit(post), None, 1.0).intervals["psi"]  # type: ignore[arg-type]
+    assert iv.method == "profile" and 3.8 < iv.upper <= 4.0
+    assert iv.lower == pytest.approx(PSI0 * np.exp(-3 * TAU), rel=END_RTOL)
+
+
 @pytest.mark.parametrize("fits_before_stop", [0, 2])
 def test_a_stop_leaves_the_laplace_interval(exact_fit, fits_before_stop):
-    """The time budget spent (``stop()`` true) before the first fit or during the profile: no further fit, the
-    Laplace interval cut to the prior."""
+    """The time budget spent (``stop(seconds)`` true) before the first fit or during the profile: no further fit,
+    the Laplace interval cut to the prior."""
     post = _Posterior(3.0)
     exact_fit.post = post
     got = profile.profile_intervals(

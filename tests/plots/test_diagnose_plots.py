@@ -119,11 +119,13 @@ def test_a_profile_interval_is_shaded_and_named_in_the_title(refit):
     iv = ParameterInterval(0.004, 1e-4, 0.0032, 0.0059, "profile")
     fig = plot_added_parameters([replace(refit, intervals={"m_sensor": iv})])
     ax = fig.axes[0]
-    assert "0.004 kg (MAP), 0.0032-0.0059" in ax.get_title() and "+-" not in ax.get_title()
+    assert "0.004 kg (MAP), 99.7 %: 0.0032 to 0.0059 kg" in ax.get_title() and "+-" not in ax.get_title()
     for a in (ax, *ax.child_axes):
         (span,) = a.patches
         x0, x1 = span.get_x(), span.get_x() + span.get_width()
         assert_allclose((x0, x1), (0.0032, 0.0059))
+    plain = plot_added_parameters([refit]).axes[0].child_axes[0].get_xlim()
+    assert_allclose(ax.child_axes[0].get_xlim(), plain)  # the zoom on MAP +- 4 SD keeps its limits
 
 
 def _modes(n=4):
