@@ -465,7 +465,7 @@ def test_the_accepted_refit_carries_its_intervals_and_a_better_profile_point_is_
         starts.append(start)
         return replace(r, map=replace(r.map, log_prob=r.map.log_prob + 10.0))
 
-    def profiles(r, data_, g, stop=None, grids=None):
+    def profiles(r, data_, g, stop=None, grids=None, fit_s=0.0):
         profiled.append(r.map.log_prob)
         iv = {n: select.ParameterInterval(m, sd, m - 4 * sd, m + 5 * sd, "profile") for n, (m, sd) in r.added.items()}
         return Profile(iv, r.theta if len(profiled) == 1 else None, r.map.log_prob + 5.0, 4)
