@@ -108,14 +108,28 @@ def test_bad_model_file_exits_2(capsys, tmp_path):
 
 @pytest.mark.parametrize("delay_s", [0.05, 0.4], ids=["while-it-loads", "later"])
 def test_ctrl_c_at_any_time_gives_one_line_and_130(delay_s):
-    """The console script takes Ctrl-C as the interrupt of a command even while its modules load (about a second)."""
+    """The console script takes Ctrl-C as the interrupt of a command even while its modules load (about a second
+    after ``bayespelvis.cli`` is in)."""
     import signal
     import subprocess
     import sys
     import time
 
-    script = "import sys; from bayespelvis.cli import entry; sys.argv[1:] = ['modes', '--case', '1']; sys.exit(entry())"
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # the child says when the console script's own module is in (the interpreter's start, before it, is Python's
+    # own, ~30 ms), so that the signal lands in the command's imports or after them, however loaded the machine
+    script = (
+        "import sys; from bayespelvis.cli import entry; print('ready', flush=True); "
+        "sys.argv[1:] = ['modes', '--case', '1']; sys.exit(entry())"
+    )
+    # a shell's background job (no job control) starts with SIGINT ignored, which Python then keeps: the child
+    # gets SIGINT's default disposition, as under a terminal
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    assert proc.stdout is not None and proc.stdout.readline() == b"ready\n"
     time.sleep(delay_s)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=60)[1].decode()
