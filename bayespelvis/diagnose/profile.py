@@ -311,11 +311,9 @@ def profile_intervals(
     if refit.posterior is None or refit.posterior.prior is None:
         return Profile(dict(refit.intervals))
     prof = _Profiler(refit, data, g, stop, fit_s)
-    prior = refit.posterior.prior
     out: dict[str, ParameterInterval] = {}
     for name in refit.added if names is None else names:
-        i = refit.names.index(name)
-        bounds = (float(prior.lower[i]), float(prior.upper[i]))
+        bounds = refit.bounds(name)
         try:
             out[name] = _interval(prof, name, bounds, None if grids is None else grids.get(name))
         except (_Stopped, *_FIT_ERRORS):  # out of time, or a profile the fits cannot follow: Laplace, as before

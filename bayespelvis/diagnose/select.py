@@ -95,11 +95,9 @@ class ParameterInterval:
     map, laplace_sd : float
         The MAP and the Laplace SD.
     lower, upper : float
-        The interval: ``map -+ half_width_sd laplace_sd`` within the prior (``method="laplace"``), or the profile
-        of the log posterior's ``half_width_sd^2 / 2``-nat drop (``"profile"``, :mod:`bayespelvis.diagnose.profile`).
+        The interval: ``map -+ INTERVAL_SD laplace_sd`` within the prior (``method="laplace"``), or the profile
+        of the log posterior's ``INTERVAL_SD^2 / 2``-nat drop (``"profile"``, :mod:`bayespelvis.diagnose.profile`).
     method : str
-    half_width_sd : float
-        The interval's half-width in SD equivalents (``INTERVAL_SD``).
     """
 
     map: float
@@ -107,7 +105,6 @@ class ParameterInterval:
     lower: float
     upper: float
     method: str = "laplace"
-    half_width_sd: float = INTERVAL_SD
 
     @classmethod
     def laplace(cls, m: float, sd: float, bounds: tuple[float, float]) -> ParameterInterval:
@@ -136,9 +133,9 @@ class ParameterInterval:
 
     @property
     def sd(self) -> float:
-        """The SD reported: the Laplace SD, or the profile interval's half-width over ``half_width_sd``, so that
-        ``mean -+ half_width_sd sd`` is the interval."""
-        return self.laplace_sd if self.method == "laplace" else (self.upper - self.lower) / (2 * self.half_width_sd)
+        """The SD reported: the Laplace SD, or the profile interval's half-width over ``INTERVAL_SD``, so that
+        ``mean -+ INTERVAL_SD sd`` is the interval."""
+        return self.laplace_sd if self.method == "laplace" else (self.upper - self.lower) / (2 * INTERVAL_SD)
 
 
 @dataclass(frozen=True)
@@ -233,12 +230,14 @@ class Refit:
         """
         if name in self.intervals:
             return self.intervals[name]
-        m, sd = self.added[name]
-        bounds = (-np.inf, np.inf)
-        if self.posterior is not None and self.posterior.prior is not None and name in self.names:
-            i = self.names.index(name)
-            bounds = (float(self.posterior.prior.lower[i]), float(self.posterior.prior.upper[i]))
-        return ParameterInterval.laplace(m, sd, bounds)
+        return ParameterInterval.laplace(*self.added[name], self.bounds(name))
+
+    def bounds(self, name: str) -> tuple[float, float]:
+        """The support of a free parameter's prior (SI; unbounded where the refit holds no posterior)."""
+        if self.posterior is None or self.posterior.prior is None or name not in self.names:
+            return (-np.inf, np.inf)
+        i = self.names.index(name)
+        return (float(self.posterior.prior.lower[i]), float(self.posterior.prior.upper[i]))
 
     @property
     def log_bayes_factor_2x(self) -> float:

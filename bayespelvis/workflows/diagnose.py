@@ -206,14 +206,10 @@ class _Budget:
         return True
 
 
-def _spent_for(budget: _Budget | None, step: str, expected_s: float) -> bool:
-    """:meth:`_Budget.spent` for a step expected to take ``expected_s`` seconds; never with no budget."""
-    return budget is not None and budget.spent(step, expected_s)
-
-
-def _spent(budget: _Budget | None, step: str, whole_round: bool = False) -> bool:
-    """:meth:`_Budget.spent` (a step as long as a round when ``whole_round``); never with no budget."""
-    return budget is not None and budget.spent(step, budget.round_s if whole_round else 0.0)
+def _spent(budget: _Budget | None, step: str, whole_round: bool = False, expected_s: float = 0.0) -> bool:
+    """:meth:`_Budget.spent` for a step of ``expected_s`` seconds (as long as a round when ``whole_round``); never
+    with no budget."""
+    return budget is not None and budget.spent(step, budget.round_s if whole_round else expected_s)
 
 
 @dataclass(frozen=True)
@@ -731,7 +727,7 @@ def _with_intervals(
     """
 
     def stop(expected_s: float = 0.0) -> bool:
-        return _spent_for(budget, PROFILES, expected_s)
+        return _spent(budget, PROFILES, expected_s=expected_s)
 
     if stop():
         return r, after, None
@@ -740,7 +736,7 @@ def _with_intervals(
         grids = _held_grids(scr, r.candidate)
         prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids)
         # the refit from a better point: a fit of every parameter, its null fit and its verdict
-        if prof.better is not None and not _spent_for(budget, _REFIT_FROM_PROFILE, _REFIT_FITS * prof.fit_s):
+        if prof.better is not None and not _spent(budget, _REFIT_FROM_PROFILE, expected_s=_REFIT_FITS * prof.fit_s):
             kept, better = pool.adopt(r, refit_candidate(pool.base, scr, _index(scr, r), log_z, start=prof.better))
             if better is not None:
                 return r, after, better
@@ -749,7 +745,7 @@ def _with_intervals(
                 r, after = kept, after_kept
                 prof = profile_intervals(r, pool.base.data, pool.g, stop=stop, grids=grids, fit_s=prof.fit_s)
         below = prof.better_log_prob - r.map.log_prob if prof.better is not None else float("nan")
-        return replace(r, intervals=prof.intervals, map_below_profile_nats=float(below)), after, None
+        return replace(r, intervals=prof.intervals, map_below_profile_nats=below), after, None
     finally:
         if budget is not None:
             budget.aside_s += time.monotonic() - started
