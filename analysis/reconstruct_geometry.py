@@ -10,20 +10,22 @@ Table 1 parameters) can reproduce them:
 1. **Targets.** Each printed number ``v`` stands for the interval ``v +- 0.005`` (a uniform rounding error of
    half the last digit). A model value is *within print* when it lies in that interval; the residual of one
    entry is its distance to the value in units of the half digit, ``r = (x - v) / 0.005``, so within print is
-   ``|r| <= 1``. Added to these: the case-1 damping of each mode implied by the ``f_c`` columns (Eq. 2 seen
-   through Eqs. 9-15: ``zeta(f_c) = zeta_1 (1 + f_c omega_max / (4 omega_r))`` to first order in the damping;
-   this fixes the low modes' ``zeta_1`` up to 47 times more finely than its printed digits), with the first
-   order's own error as tolerance (:data:`IMPLIED_RTOL`).
+   ``|r| <= 1``. Added as a guide: the case-1 damping of each mode implied by the ``f_c = 1`` columns
+   (:func:`implied_case1_damping`; ``zeta(case) = a_r zeta_1 / sqrt(b_r)`` for proportional damping, Eqs. 2-3
+   seen through Eqs. 9-15, which fixes the low modes' ``zeta_1`` up to 47 times more finely than its digits).
 2. **Search.** The 66 numbers of :data:`FIELDS` (centres of gravity, radii of gyration, ligament attachment
-   points, dashpot points and directions) within :func:`bounds`, fitted from many Latin-hypercube starts by
+   points, dashpot points and directions) within :func:`bounds`, fitted from Latin-hypercube starts by
    ``scipy.optimize.least_squares`` on a dead-zone residual (zero inside the printed interval, so a fit that
-   reaches print stops improving there, plus a small quadratic term that keeps the problem well posed).
-3. **Bound.** For the best geometry: the largest modal damping of modes 1-6 that any layout of the paper's
-   8 dashpots (3 per sacroiliac joint, 2 in the symphysis, at the geometry's mode shapes) can give, against
-   the damping the tables imply (:func:`damping_capacity`).
+   reaches print stops improving there, plus a small quadratic term that keeps the problem well posed): case 1
+   first (cheap), then the best and the shared geometry on all 7 cases (:func:`search`).
+3. **Bound.** At the shared and the best geometry's mode shapes: whether any layout of the paper's 8 dashpots
+   (3 per sacroiliac joint with their mirrors, 2 in the symphysis) gives modes 1-6 first-order damping within
+   the interval the ``f_c`` columns imply (:func:`damping_bound`: a numerical separating-hyperplane
+   certificate), with the exact dashpot-only fit, the damping-only fit and sampled geometries as checks.
 
-Writes ``reconstruct_geometry.json`` (the best geometry, its errors per table entry and per case, and the
-bound) into ``--out``.
+Writes ``reconstruct_geometry.json`` (both geometries' errors per table entry and per case, the bound and the
+checks, the best geometry's numbers) and one file per fit (``starts/``, kept: a rerun resumes) into ``--out``.
+See ``docs/geometry.md``.
 """
 
 from __future__ import annotations
@@ -204,31 +206,57 @@ def model_tables(
     return f, z
 
 
-def implied_case1_damping(
-    deviation: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+#: The ``f_c = 1`` columns of Table 2 (cases 3: f_k = 0, and 7: f_k = 1), 0-based.
+FC_COLUMNS = (2, 6)
+
+
+def _gain(f: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``zeta(case) / zeta_1`` of proportional damping at the frequencies ``f`` (18, 7), columns :data:`FC_COLUMNS`.
+
+    The frozen pencil of Eqs. 9-10 is ``M, a_r C, b_r K`` with ``a_r = 1 + f_c omega_max / (4 omega_r)`` (Eq. 2)
+    and ``b_r = 1 + f_k omega_r / (4 omega_max)`` (Eq. 3), ``omega_r`` the case's frequency: the damping ratio
+    (Eq. 15) of proportional damping is ``a_r zeta_1 / sqrt(b_r)``.
+    """
+    f_max = float(paper_tables()["f_max_hz"])
+    cols = list(FC_COLUMNS)
+    f_c = np.array([CASES[c + 1].f_c for c in cols])
+    f_k = np.array([CASES[c + 1].f_k for c in cols])
+    fr = f[:, cols]
+    return np.asarray((1.0 + f_c * f_max / (4.0 * fr)) / np.sqrt(1.0 + f_k * fr / (4.0 * f_max)))
+
+
+def implied_case1_damping() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Case-1 damping (%) of each mode implied by the ``f_c = 1`` columns (cases 3, 7), and its tolerance.
 
-    ``zeta_1 = zeta(f_c) / (g_r (1 + delta_r))`` with ``g_r = 1 + f_c omega_max / (4 omega_r)``, averaged over
-    the two columns; ``delta`` (18,) is a model's own deviation from the first order (:func:`first_order_deviation`,
-    0 by default). The tolerance is the rounding of the printed ``zeta(f_c)`` carried through, plus
-    :data:`IMPLIED_RTOL` of the value.
+    ``zeta_1 = zeta(case) / gain`` (:func:`_gain`, the printed frequencies) averaged over the two columns; the
+    tolerance is the rounding of the printed ``zeta(case)`` carried through, plus :data:`IMPLIED_RTOL` of the value.
+    The search's guide; :func:`implied_interval` is the bound's.
     """
-    f3, z4 = table3_frequencies_hz(), table4_percent()
-    f_max = float(paper_tables()["f_max_hz"])
-    delta = np.zeros(len(f3)) if deviation is None else np.asarray(deviation, dtype=float)
-    gain = (1.0 + f_max / (4.0 * f3[:, [2, 6]])) * (1.0 + delta)[:, None]
-    implied = (z4[:, [2, 6]] / gain).mean(axis=1)
+    gain = _gain(table3_frequencies_hz())
+    implied = (table4_percent()[:, list(FC_COLUMNS)] / gain).mean(axis=1)
     tol = HALF_DIGIT / gain.mean(axis=1) + IMPLIED_RTOL * implied
     return implied, tol
 
 
+def implied_interval(deviation_min: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Interval (%) of the first-order case-1 damping that gives the printed ``f_c = 1`` columns, per mode (18,).
+
+    The exact ``zeta(case) = gain zeta_1 (1 + delta)`` with the layout's deviation ``delta`` in
+    ``[deviation_min, 0]`` (:func:`first_order_deviation`; non-proportional coupling has only lowered it in every
+    layout measured) must lie within the printed value +- 0.005: ``zeta_1`` in
+    ``[(v - 0.005) / gain, (v + 0.005) / (gain (1 + deviation_min))]``, intersected over cases 3 and 7.
+    """
+    gain = _gain(table3_frequencies_hz())
+    v = table4_percent()[:, list(FC_COLUMNS)]
+    lo = ((v - HALF_DIGIT) / gain).max(axis=1)
+    hi = ((v + HALF_DIGIT) / (gain * (1.0 + np.asarray(deviation_min))[:, None])).min(axis=1)
+    return lo, hi
+
+
 def first_order_deviation(f: NDArray[np.float64], z: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A model's own ``zeta(f_c = 1) / (g_r zeta_1) - 1`` per mode (18,), mean of cases 3 and 7, from its tables
-    (:func:`model_tables`, all cases). Zero for proportional damping; non-proportional coupling makes it negative."""
-    f_max = float(paper_tables()["f_max_hz"])
-    gain = 1.0 + f_max / (4.0 * f[:, [2, 6]])
-    return np.asarray((z[:, [2, 6]] / (gain * z[:, [0]])).mean(axis=1) - 1.0)
+    """A model's own ``zeta(case) / (gain zeta_1) - 1`` per mode and ``f_c = 1`` column (18, 2), from its tables
+    (:func:`model_tables`, all cases; :func:`_gain` at its own frequencies). Zero for proportional damping."""
+    return np.asarray(z[:, list(FC_COLUMNS)] / (_gain(f) * z[:, [0]]) - 1.0)
 
 
 def residuals(f: NDArray[np.float64], z: NDArray[np.float64], cases: Sequence[int] = ALL_CASES) -> NDArray[np.float64]:
@@ -267,6 +295,8 @@ def objective(
 SAMPLED_GEOMETRIES = 40
 #: Largest first-order deviation of a low mode at which a sampled geometry's bound is computed.
 DEVIATION_MAX = 0.2
+#: Random dashpot layouts over which :func:`deviation_range` measures the first order's deviation.
+LAYOUTS = 40
 #: Modes whose damping the bound examines (the near-rigid modes on the grounding springs, 1-6).
 LOW_MODES = 6
 
@@ -497,32 +527,6 @@ def separation(
     return Separation(tuple(range(n)), margin, y, alpha, beta, rounds)
 
 
-def required_scale(
-    si: JointField,
-    sym: JointField,
-    target: NDArray[np.float64],
-    tol: NDArray[np.float64],
-    boxes: Any,
-    rtol: float = 0.02,
-) -> float:
-    """Smallest factor on the tolerances below which :func:`separation` still proves the targets unreachable.
-
-    1 when the targets are reachable within their tolerances (no proof at the stated ones); otherwise a
-    value ``s`` such that tolerances ``s tol`` still give a positive margin (bisection on ``log s`` to ``rtol``).
-    """
-    if separation(si, sym, target, tol, boxes).margin <= 0.0:
-        return 1.0
-    lo, hi = 1.0, 2.0
-    while separation(si, sym, target, hi * tol, boxes).margin > 0.0:
-        lo, hi = hi, 2.0 * hi
-        if hi > 1e4:
-            return float("inf")
-    while hi / lo > 1.0 + rtol:
-        mid = (lo * hi) ** 0.5
-        lo, hi = (mid, hi) if separation(si, sym, target, mid * tol, boxes).margin > 0.0 else (lo, mid)
-    return lo
-
-
 def dashpot_boxes(base: Geometry) -> Any:
     """Regions of the dashpot points: the bounding box of the search's boxes (sacroiliac), the symphysis plane."""
     p = np.array([d.point for d in base.dashpots_sacroiliac])
@@ -533,43 +537,134 @@ def dashpot_boxes(base: Geometry) -> Any:
     return si, sym
 
 
-def damping_bound(spec: ModelSpec, base: Geometry, g: Geometry) -> dict[str, Any]:
+def random_layout(base: Geometry, g: Geometry, rng: np.random.Generator) -> Geometry:
+    """``g`` with its 5 dashpots at random points of :func:`dashpot_boxes` and random directions."""
+
+    def draw(lo: NDArray[np.float64], hi: NDArray[np.float64]) -> Dashpot:
+        n = rng.normal(size=3)
+        return Dashpot(rng.uniform(lo, hi), n / np.linalg.norm(n))
+
+    (si_lo, si_hi), (sy_lo, sy_hi) = dashpot_boxes(base)
+    return dataclasses.replace(
+        g,
+        dashpots_sacroiliac=tuple(draw(si_lo, si_hi) for _ in g.dashpots_sacroiliac),
+        dashpots_symphysis=tuple(draw(sy_lo, sy_hi) for _ in g.dashpots_symphysis),
+    )
+
+
+def deviation_range(
+    spec: ModelSpec, base: Geometry, g: Geometry, rng: np.random.Generator, n_layouts: int = LAYOUTS
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Range (min, max) (18,) of the first-order deviation over ``g``'s own (``n_layouts = 0``) or ``n_layouts``
+    random dashpot layouts (exact tables of cases 1, 3, 7, both ``f_c = 1`` columns)."""
+    cases = (1, *(c + 1 for c in FC_COLUMNS))
+    found = []
+    for layout in [g] if n_layouts == 0 else [random_layout(base, g, rng) for _ in range(n_layouts)]:
+        f, z = model_tables(spec, layout, cases)
+        full_f, full_z = np.full((18, 7), np.nan), np.full((18, 7), np.nan)
+        full_f[:, [c - 1 for c in cases]], full_z[:, [c - 1 for c in cases]] = f, z
+        found.append(first_order_deviation(full_f, full_z))
+    d = np.array(found)
+    return np.nanmin(d, axis=(0, 2)), np.nanmax(d, axis=(0, 2))
+
+
+def _margin_at(
+    si: JointField, sym: JointField, boxes: Any, d_min: NDArray[np.float64], modes: Sequence[int]
+) -> Separation:
+    """:func:`separation` of the interval :func:`implied_interval` (deviation in ``[d_min, 0]``) of ``modes``."""
+    lo, hi = implied_interval(d_min)
+    idx = list(modes)
+    t, e = (lo + hi)[idx] / 200.0, (hi - lo)[idx] / 200.0
+    if not np.all(e > 0.0):  # cases 3 and 7 disagree for a mode at this deviation: no zeta_1 gives both
+        return Separation(tuple(idx), float("inf"), np.full(len(idx), np.nan), np.nan, np.nan, 0)
+    return separation(si.restrict(idx), sym.restrict(idx), t, e, boxes)
+
+
+def tolerable_deviation(si: JointField, sym: JointField, boxes: Any, rtol: float = 0.02) -> float:
+    """Largest uniform ``-delta`` (all six low modes) at which the six stay out of reach (bisection); 0 if none."""
+    six = range(LOW_MODES)
+
+    def out(d: float) -> bool:
+        return _margin_at(si, sym, boxes, np.full(18, -d), six).margin > 0.0
+
+    if not out(0.0):
+        return 0.0
+    lo, hi = 0.0, 0.5
+    if out(hi):
+        return hi
+    while hi - lo > rtol * max(hi, 1e-3):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if out(mid) else (lo, mid)
+    return lo
+
+
+def damping_bound(spec: ModelSpec, base: Geometry, g: Geometry, rng: np.random.Generator) -> dict[str, Any]:
     """What the paper's 8 dashpots can give modes 1-6 at geometry ``g``'s mode shapes, against the f_c columns.
 
-    Per mode: the largest first-order damping any layout gives (all dashpots at the best point and direction for
-    that mode alone); jointly: the separation margin of the implied case-1 damping of all six modes, the
-    smallest sets of modes that are already out of reach, and the tolerance factor the six would need.
+    * Per mode: the largest first-order damping any layout gives (all dashpots at the best point and direction
+      for that mode alone).
+    * Jointly, with the first order's deviation in ``[delta_own, 0]`` (``g``'s own layout's, measured): the
+      separation margin (:func:`separation`) of the six modes' interval (:func:`implied_interval`), in units of
+      its half-widths, its weights and the smallest sets of modes already out of reach.
+    * The largest uniform deviation at which the six stay out of reach (:func:`tolerable_deviation`), against
+      the range measured over :data:`LAYOUTS` random layouts at ``g``'s mode shapes.
     """
     si, sym, omega = _joint_fields(spec, g)
     boxes = dashpot_boxes(base)
-    deviation = first_order_deviation(*model_tables(spec, g))
-    implied, tol = implied_case1_damping(deviation)
-    t, e = implied[:LOW_MODES] / 100.0, tol[:LOW_MODES] / 100.0
+    own, _ = deviation_range(spec, base, g, rng, n_layouts=0)
+    measured = deviation_range(spec, base, g, rng)
+    lo, hi = implied_interval(own)
     capacity = []
     for r in range(LOW_MODES):
         one = np.eye(LOW_MODES)[r]
         capacity.append(3 * _support(si, one, *boxes[0])[0] + 2 * _support(sym, one, *boxes[1])[0])
-    whole = separation(si, sym, t, e, boxes)
+    whole = _margin_at(si, sym, boxes, own, range(LOW_MODES))
     minimal: list[tuple[int, ...]] = []
     for k in range(1, LOW_MODES + 1):
         for sub in combinations(range(LOW_MODES), k):
-            if any(set(m) <= set(sub) for m in minimal):
-                continue
-            idx = list(sub)
-            if separation(si.restrict(idx), sym.restrict(idx), t[idx], e[idx], boxes).margin > 0.0:
+            if not any(set(m) <= set(sub) for m in minimal) and _margin_at(si, sym, boxes, own, sub).margin > 0.0:
                 minimal.append(sub)
     return {
         "frequency_hz": (omega / (2.0 * np.pi)).tolist(),
-        "first_order_deviation": deviation[:LOW_MODES].tolist(),
-        "implied_case1_damping_percent": implied[:LOW_MODES].tolist(),
-        "implied_tolerance_percent": tol[:LOW_MODES].tolist(),
+        "own_deviation": own[:LOW_MODES].tolist(),
+        "interval_percent": [lo[:LOW_MODES].tolist(), hi[:LOW_MODES].tolist()],
         "capacity_percent": (100.0 * np.array(capacity)).tolist(),
-        "margin_in_tolerances": whole.margin,
+        "margin_in_half_widths": whole.margin,
         "certificate_weights": whole.weights.tolist(),
         "unreachable": whole.margin > 0.0,
         "minimal_unreachable_mode_sets": [[m + 1 for m in sub] for sub in minimal],
-        "tolerance_factor_still_unreachable": required_scale(si, sym, t, e, boxes),
+        "tolerable_uniform_deviation": tolerable_deviation(si, sym, boxes),
+        "random_layout_deviation_range": [measured[0][:LOW_MODES].tolist(), measured[1][:LOW_MODES].tolist()],
     }
+
+
+def dashpot_only_exact_fit(
+    spec: ModelSpec, base: Geometry, rng: np.random.Generator, n_starts: int = 6, max_nfev: int = 150
+) -> dict[str, Any]:
+    """The 19 dashpot numbers alone fitted to the exact damping of modes 1-6 in cases 1, 3 and 7 (the shared
+    springs and inertia), from the shared layout and random starts: the nonlinear counter-check of the bound.
+
+    Returns the worst error (half digits) of each fit's 18 damping values.
+    """
+    from scipy.optimize import least_squares
+
+    x0 = to_vector(base)
+    lo, hi = bounds(x0)
+    idx = np.array([i for i, (name, _) in enumerate(FIELDS) if name.startswith("dashpots")])
+    cases = (1, *(c + 1 for c in FC_COLUMNS))
+    printed = table4_percent()[:LOW_MODES][:, [c - 1 for c in cases]]
+
+    def fun(xd: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = x0.copy()
+        x[idx] = xd
+        _, z = model_tables(spec, to_geometry(x, base), cases)
+        return dead_zone(((z[:LOW_MODES] - printed) / HALF_DIGIT).ravel())
+
+    worst = []
+    for xd in np.vstack([x0[idx], latin_hypercube(n_starts - 1, lo[idx], hi[idx], rng)]):
+        res = least_squares(fun, xd, bounds=(lo[idx], hi[idx]), x_scale=(hi - lo)[idx] / 10.0, max_nfev=max_nfev)
+        worst.append(float(np.max(np.abs(res.fun[: printed.size])) + 1.0))
+    return {"worst_half_digits": worst, "max_nfev": max_nfev}
 
 
 # --------------------------------------------------------------------------- search
@@ -715,29 +810,25 @@ def damping_only_fit(spec: ModelSpec, base: Geometry, max_nfev: int = 150) -> di
     }
 
 
-def sampled_bounds(spec: ModelSpec, base: Geometry, n: int, seed: int) -> dict[str, Any]:
-    """Separation margins (tolerances) of the six implied low-mode damping values at ``n`` geometries drawn from
-    the whole search box (Latin hypercube), whatever their frequencies; positive = out of reach there.
-
-    Each geometry's targets are corrected by its own first-order deviation; a geometry where that deviation
-    exceeds :data:`DEVIATION_MAX` for a low mode (close modes: the first order does not hold) is skipped.
+def sampled_bounds(spec: ModelSpec, base: Geometry, n: int, rng: np.random.Generator) -> dict[str, Any]:
+    """Separation margins (half-widths) of the six low modes' interval at ``n`` geometries drawn from the whole
+    search box (Latin hypercube), whatever their frequencies, each with its own layout's deviation; positive = out
+    of reach there. A geometry whose own deviation exceeds :data:`DEVIATION_MAX` for a low mode (close low modes,
+    where the first order does not hold) is skipped.
     """
-    x0 = to_vector(base)
     margins, skipped = [], 0
-    for x in latin_hypercube(n, *bounds(x0), np.random.default_rng(seed)):
+    for x in latin_hypercube(n, *bounds(to_vector(base)), rng):
         g = to_geometry(x, base)
-        deviation = first_order_deviation(*model_tables(spec, g))
-        if not np.all(np.abs(deviation[:LOW_MODES]) <= DEVIATION_MAX):
+        own, _ = deviation_range(spec, base, g, rng, n_layouts=0)
+        if not np.all(-own[:LOW_MODES] <= DEVIATION_MAX):  # also NaN
             skipped += 1
             continue
-        implied, tol = implied_case1_damping(deviation)
         si, sym, _ = _joint_fields(spec, g)
-        t, e = implied[:LOW_MODES] / 100.0, tol[:LOW_MODES] / 100.0
-        margins.append(separation(si, sym, t, e, dashpot_boxes(base)).margin)
+        margins.append(_margin_at(si, sym, dashpot_boxes(base), own, range(LOW_MODES)).margin)
     return {"margins": margins, "skipped": skipped}
 
 
-def _geometry_report(spec: ModelSpec, base: Geometry, g: Geometry) -> dict[str, Any]:
+def _geometry_report(spec: ModelSpec, base: Geometry, g: Geometry, rng: np.random.Generator) -> dict[str, Any]:
     implied, tol = implied_case1_damping()
     return {
         "tables": summary(*model_tables(spec, g)),
@@ -745,7 +836,7 @@ def _geometry_report(spec: ModelSpec, base: Geometry, g: Geometry) -> dict[str, 
         "implied_residual_in_tolerances": (
             (low_mode_damping(spec, g) - implied[:LOW_MODES]) / tol[:LOW_MODES]
         ).tolist(),
-        "damping_bound": damping_bound(spec, base, g),
+        "damping_bound": damping_bound(spec, base, g, rng),
     }
 
 
@@ -773,12 +864,17 @@ def report(runs: dict[str, Any]) -> dict[str, Any]:
         "seed": runs["seed"],
         "stage_case1": brief(runs["case1"]),
         "stage_all": brief(runs["all"]),
-        "shared": _geometry_report(spec, base, base),
-        "best": {"start": best["start"], **_geometry_report(spec, base, g_best), "x": best["x"]},
+        "shared": _geometry_report(spec, base, base, np.random.default_rng(runs["seed"])),
+        "best": {
+            "start": best["start"],
+            **_geometry_report(spec, base, g_best, np.random.default_rng(runs["seed"])),
+            "x": best["x"],
+        },
         "fields": [n for n, _ in FIELDS],
         "chosen": "best" if summary(*model_tables(spec, g_best))["within_print"] == 252 else "shared",
         "damping_only_fit": damping_only_fit(spec, base),
-        "sampled_bound": sampled_bounds(spec, base, SAMPLED_GEOMETRIES, runs["seed"]),
+        "dashpot_only_exact_fit": dashpot_only_exact_fit(spec, base, np.random.default_rng(runs["seed"] + 2)),
+        "sampled_bound": sampled_bounds(spec, base, SAMPLED_GEOMETRIES, np.random.default_rng(runs["seed"] + 1)),
     }
 
 

@@ -59,26 +59,44 @@ def test_the_search_box_holds_the_shared_geometry(spec):  # type: ignore[no-unty
     assert_allclose((hi - lo)[point].max(), 2 * rg.POINT_BOX_M)
 
 
+G3 = 1.0 + 550.0 / (4.0 * 3.77)  # mode 2, case 3: a_r (Eq. 2)
+G7 = G3 / np.sqrt(1.0 + 3.77 / (4.0 * 550.0))  # case 7: a_r / sqrt(b_r), b_r of Eq. 3 with f_k = 1
+
+
 def test_implied_case1_damping_of_mode_2():  # type: ignore[no-untyped-def]
-    """Mode 2: 0.38 % in cases 3 and 7 at 3.77 Hz, gain 1 + 550 / (4 x 3.77)."""
+    """Mode 2: 0.38 % in cases 3 and 7 at 3.77 Hz."""
     implied, tol = rg.implied_case1_damping()
-    by_hand = 0.38 / (1.0 + 550.0 / (4.0 * 3.77))
+    by_hand = 0.5 * (0.38 / G3 + 0.38 / G7)
     assert implied[1] == pytest.approx(by_hand, rel=1e-12)
-    assert tol[1] == pytest.approx(rg.HALF_DIGIT / (1.0 + 550.0 / (4.0 * 3.77)) + rg.IMPLIED_RTOL * by_hand)
+    assert tol[1] == pytest.approx(rg.HALF_DIGIT / (0.5 * (G3 + G7)) + rg.IMPLIED_RTOL * by_hand, rel=1e-12)
 
 
 def test_first_order_deviation_inverts_the_gain():  # type: ignore[no-untyped-def]
-    """Tables built as zeta(f_c = 1) = g_r zeta_1 (1 + delta_r) give back delta; the implied zeta_1 divides by it."""
+    """Tables built as zeta(case) = a_r zeta_1 (1 + delta) / sqrt(b_r) give back delta (case 7 has f_k = 1)."""
     rng = np.random.default_rng(2)
-    f = table3_frequencies_hz() * (1.0 + 1e-3 * rng.standard_normal((18, 7)))
-    z1, delta = rng.uniform(0.01, 1.0, 18), rng.uniform(-0.06, 0.0, 18)
+    f = table3_frequencies_hz() * (1.0 + 1e-2 * rng.standard_normal((18, 7)))
+    z1, delta = rng.uniform(0.01, 1.0, 18), rng.uniform(-0.06, 0.0, (18, 2))
     z = np.tile(z1[:, None], (1, 7))
-    for c in (2, 6):
-        z[:, c] = (1.0 + 550.0 / (4.0 * f[:, c])) * z1 * (1.0 + delta)
+    for j, (c, f_k) in enumerate(((2, 0.0), (6, 1.0))):
+        b = 1.0 + f_k * f[:, c] / (4.0 * 550.0)
+        z[:, c] = (1.0 + 550.0 / (4.0 * f[:, c])) * z1 * (1.0 + delta[:, j]) / np.sqrt(b)
     assert_allclose(rg.first_order_deviation(f, z), delta, rtol=0, atol=1e-12)
-    plain, _ = rg.implied_case1_damping()
-    corrected, _ = rg.implied_case1_damping(delta)
-    assert_allclose(corrected, plain / (1.0 + delta), rtol=1e-12)
+
+
+def test_the_models_own_f_c_columns_agree_after_the_f_k_correction(spec):  # type: ignore[no-untyped-def]
+    """Case 7 (f_k = 1) and case 3 (f_k = 0) give the same deviation to 0.1 points for every mode of the model
+    (0.02 measured); without the 1 / sqrt(b_r) of the stiffer pencil modes 12-18 would differ by 2-11 points."""
+    d = rg.first_order_deviation(*rg.model_tables(spec, spec.geometry))
+    assert np.abs(d[:, 0] - d[:, 1]).max() < 0.001
+
+
+def test_implied_interval_of_mode_2():  # type: ignore[no-untyped-def]
+    """Mode 2: 0.38 % in cases 3 and 7 at 3.77 Hz; the interval from the rounding and a deviation down to -5 %."""
+    lo, hi = rg.implied_interval(np.full(18, -0.05))
+    assert lo[1] == pytest.approx(0.375 / G7, rel=1e-12)  # the tighter of the two columns at each end
+    assert hi[1] == pytest.approx(0.385 / (G3 * 0.95), rel=1e-12)
+    lo0, hi0 = rg.implied_interval(np.zeros(18))
+    assert np.all(hi0[:6] > lo0[:6]) and hi0[2] - lo0[2] < 1e-4  # mode 3: 2.19 and 2.18 % barely overlap
 
 
 @pytest.mark.parametrize(("offset", "inside"), [(0.0, True), (0.0049, True), (-0.0049, True), (0.0051, False)])
@@ -102,12 +120,7 @@ def _first_order_damping(spec, g):  # type: ignore[no-untyped-def]
 
 
 def _random_layout(spec, rng):  # type: ignore[no-untyped-def]
-    (si_lo, si_hi), (sy_lo, sy_hi) = rg.dashpot_boxes(spec.geometry)
-    si = tuple(Dashpot(rng.uniform(si_lo, si_hi), rng.normal(size=3)) for _ in range(3))
-    sym = tuple(Dashpot(rng.uniform(sy_lo, sy_hi), rng.normal(size=3)) for _ in range(2))
-    si = tuple(Dashpot(d.point, d.direction / np.linalg.norm(d.direction)) for d in si)
-    sym = tuple(Dashpot(d.point, d.direction / np.linalg.norm(d.direction)) for d in sym)
-    return dataclasses.replace(spec.geometry, dashpots_sacroiliac=si, dashpots_symphysis=sym)
+    return rg.random_layout(spec.geometry, spec.geometry, rng)
 
 
 def test_joint_fields_give_the_assembled_damping(spec, shared_fields):  # type: ignore[no-untyped-def]
@@ -182,10 +195,10 @@ def test_the_script_runs_end_to_end(tmp_path):  # type: ignore[no-untyped-def]
     d = json.loads((tmp_path / "reconstruct_geometry.json").read_text())
     assert len(d["stage_case1"]) == 2 and len(d["stage_all"]) == 2
     shared = d["shared"]["damping_bound"]
-    assert shared["unreachable"] and shared["tolerance_factor_still_unreachable"] > 2.0
+    assert shared["unreachable"] and shared["tolerable_uniform_deviation"] > 0.1
     sets = shared["minimal_unreachable_mode_sets"]
     assert sets and all(len(s) > 1 for s in sets)  # each mode alone is within reach, not all six together
-    assert all(c > t for c, t in zip(shared["capacity_percent"], shared["implied_case1_damping_percent"], strict=True))
+    assert all(c > hi for c, hi in zip(shared["capacity_percent"], shared["interval_percent"][1], strict=True))
     assert d["shared"]["tables"]["within_print"] >= 158
     assert sorted(p.name for p in (tmp_path / "starts").iterdir()) == [
         "all_000.json",
@@ -193,3 +206,33 @@ def test_the_script_runs_end_to_end(tmp_path):  # type: ignore[no-untyped-def]
         "case1_000.json",
         "case1_001.json",
     ]
+
+
+def test_one_mode_margin_is_exact(spec, shared_fields):  # type: ignore[no-untyped-def]
+    """One mode, target = capacity + 2 tol: the margin is exactly 1 (the formula, the budgets 3 and 2, the maxima)."""
+    si, sym, _ = shared_fields
+    boxes = rg.dashpot_boxes(spec.geometry)
+    for r in (1, 4):
+        one, cap = si.restrict([r]), 3 * rg._support(si.restrict([r]), np.ones(1), *boxes[0])[0]
+        cap += 2 * rg._support(sym.restrict([r]), np.ones(1), *boxes[1])[0]
+        tol = np.array([0.1 * cap])
+        cert = rg.separation(one, sym.restrict([r]), np.array([cap]) + 2 * tol, tol, boxes)
+        assert cert.margin == pytest.approx(1.0, rel=1e-6)
+        assert rg.separation(one, sym.restrict([r]), np.array([cap]), tol, boxes).margin < 0.0
+
+
+def test_the_certificate_is_tight_at_its_maximising_dashpots(spec, shared_fields):  # type: ignore[no-untyped-def]
+    """3 dashpots where alpha is attained (with their mirrors) and 2 where beta is: y . zeta / tol = 3 alpha + 2 beta,
+    through the assembled damping matrix."""
+    si, sym, _ = shared_fields
+    implied, tol = rg.implied_case1_damping()
+    t, e = implied[: rg.LOW_MODES] / 100.0, tol[: rg.LOW_MODES] / 100.0
+    (si_lo, si_hi), (sy_lo, sy_hi) = rg.dashpot_boxes(spec.geometry)
+    cert = rg.separation(si, sym, t, e, ((si_lo, si_hi), (sy_lo, sy_hi)))
+    _, p_a, n_a = rg._support(si, cert.weights / e, si_lo, si_hi)
+    _, p_b, n_b = rg._support(sym, cert.weights / e, sy_lo, sy_hi)
+    g = dataclasses.replace(
+        spec.geometry, dashpots_sacroiliac=(Dashpot(p_a, n_a),) * 3, dashpots_symphysis=(Dashpot(p_b, n_b),) * 2
+    )
+    z = _first_order_damping(spec, g)
+    assert cert.weights @ (z / e) == pytest.approx(3 * cert.alpha + 2 * cert.beta, rel=1e-6)
