@@ -214,7 +214,8 @@ def _gain(f: NDArray[np.float64]) -> NDArray[np.float64]:
     """``zeta(case) / zeta_1`` of proportional damping at the frequencies ``f`` (18, 7), columns :data:`FC_COLUMNS`.
 
     The frozen pencil of Eqs. 9-10 is ``M, a_r C, b_r K`` with ``a_r = 1 + f_c omega_max / (4 omega_r)`` (Eq. 2)
-    and ``b_r = 1 + f_k omega_r / (4 omega_max)`` (Eq. 3), ``omega_r`` the case's frequency: the damping ratio
+    and ``b_r = 1 + f_k omega_r / (4 omega_max)`` (Eq. 3), ``omega_r`` the case's converged damped frequency
+    ``|Im lambda_r|`` (Table 3, or a model's own): the damping ratio
     (Eq. 15) of proportional damping is ``a_r zeta_1 / sqrt(b_r)``.
     """
     f_max = float(paper_tables()["f_max_hz"])
@@ -238,18 +239,24 @@ def implied_case1_damping() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     return implied, tol
 
 
-def implied_interval(deviation_min: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def implied_interval(
+    deviation_min: NDArray[np.float64], deviation_max: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Interval (%) of the first-order case-1 damping that gives the printed ``f_c = 1`` columns, per mode (18,).
 
     The exact ``zeta(case) = gain zeta_1 (1 + delta)`` with the layout's deviation ``delta`` in
-    ``[deviation_min, 0]`` (:func:`first_order_deviation`; non-proportional coupling has only lowered it in every
-    layout measured) must lie within the printed value +- 0.005: ``zeta_1`` in
-    ``[(v - 0.005) / gain, (v + 0.005) / (gain (1 + deviation_min))]``, intersected over cases 3 and 7.
+    ``[deviation_min, deviation_max]`` (:func:`first_order_deviation`; the interval is widened to contain 0) must
+    lie within the printed value +- 0.005, with the gain taken at the printed frequency +- 0.005 Hz (Table 3's
+    rounding): ``zeta_1`` in ``[(v - 0.005) / (gain_max (1 + d_max)), (v + 0.005) / (gain_min (1 + d_min))]``,
+    intersected over cases 3 and 7. Empty (``hi <= lo``) when no ``zeta_1`` gives both columns.
     """
-    gain = _gain(table3_frequencies_hz())
+    f3 = table3_frequencies_hz()
+    gain_max, gain_min = _gain(f3 - HALF_DIGIT), _gain(f3 + HALF_DIGIT)  # the gain falls with the frequency
     v = table4_percent()[:, list(FC_COLUMNS)]
-    lo = ((v - HALF_DIGIT) / gain).max(axis=1)
-    hi = ((v + HALF_DIGIT) / (gain * (1.0 + np.asarray(deviation_min))[:, None])).min(axis=1)
+    d_min = np.minimum(np.asarray(deviation_min, dtype=float), 0.0)
+    d_max = np.maximum(np.zeros(len(v)) if deviation_max is None else np.asarray(deviation_max, dtype=float), 0.0)
+    lo = ((v - HALF_DIGIT) / (gain_max * (1.0 + d_max)[:, None])).max(axis=1)
+    hi = ((v + HALF_DIGIT) / (gain_min * (1.0 + d_min)[:, None])).min(axis=1)
     return lo, hi
 
 
@@ -565,23 +572,36 @@ def deviation_range(
         full_f[:, [c - 1 for c in cases]], full_z[:, [c - 1 for c in cases]] = f, z
         found.append(first_order_deviation(full_f, full_z))
     d = np.array(found)
-    return np.nanmin(d, axis=(0, 2)), np.nanmax(d, axis=(0, 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN modes (no tables): NaN, handled by the callers
+        return np.nanmin(d, axis=(0, 2)), np.nanmax(d, axis=(0, 2))
 
 
 def _margin_at(
-    si: JointField, sym: JointField, boxes: Any, d_min: NDArray[np.float64], modes: Sequence[int]
+    si: JointField,
+    sym: JointField,
+    boxes: Any,
+    d_min: NDArray[np.float64],
+    modes: Sequence[int],
+    d_max: NDArray[np.float64] | None = None,
 ) -> Separation:
-    """:func:`separation` of the interval :func:`implied_interval` (deviation in ``[d_min, 0]``) of ``modes``."""
-    lo, hi = implied_interval(d_min)
+    """:func:`separation` of the interval :func:`implied_interval` of ``modes``; margin ``inf`` when it is empty."""
+    lo, hi = implied_interval(d_min, d_max)
     idx = list(modes)
     t, e = (lo + hi)[idx] / 200.0, (hi - lo)[idx] / 200.0
-    if not np.all(e > 0.0):  # cases 3 and 7 disagree for a mode at this deviation: no zeta_1 gives both
+    if not np.all(e > 0.0):  # cases 3 and 7 disagree for a mode: no zeta_1 gives both
         return Separation(tuple(idx), float("inf"), np.full(len(idx), np.nan), np.nan, np.nan, 0)
     return separation(si.restrict(idx), sym.restrict(idx), t, e, boxes)
 
 
+def _finite(x: float) -> float | None:
+    """``x`` for JSON: ``None`` when not finite (an empty interval's margin)."""
+    return float(x) if np.isfinite(x) else None
+
+
 def tolerable_deviation(si: JointField, sym: JointField, boxes: Any, rtol: float = 0.02) -> float:
-    """Largest uniform ``-delta`` (all six low modes) at which the six stay out of reach (bisection); 0 if none."""
+    """Largest uniform ``-delta`` (all six low modes) at which the six stay out of reach (bisection); 0 if none,
+    0.5 meaning at least 0.5."""
     six = range(LOW_MODES)
 
     def out(d: float) -> bool:
@@ -611,25 +631,30 @@ def damping_bound(spec: ModelSpec, base: Geometry, g: Geometry, rng: np.random.G
     """
     si, sym, omega = _joint_fields(spec, g)
     boxes = dashpot_boxes(base)
-    own, _ = deviation_range(spec, base, g, rng, n_layouts=0)
+    own, own_max = deviation_range(spec, base, g, rng, n_layouts=0)
     measured = deviation_range(spec, base, g, rng)
-    lo, hi = implied_interval(own)
+    lo, hi = implied_interval(own, own_max)
     capacity = []
     for r in range(LOW_MODES):
         one = np.eye(LOW_MODES)[r]
         capacity.append(3 * _support(si, one, *boxes[0])[0] + 2 * _support(sym, one, *boxes[1])[0])
-    whole = _margin_at(si, sym, boxes, own, range(LOW_MODES))
+    whole = _margin_at(si, sym, boxes, own, range(LOW_MODES), own_max)
+    at_measured = _margin_at(si, sym, boxes, measured[0], range(LOW_MODES), measured[1])
     minimal: list[tuple[int, ...]] = []
     for k in range(1, LOW_MODES + 1):
         for sub in combinations(range(LOW_MODES), k):
-            if not any(set(m) <= set(sub) for m in minimal) and _margin_at(si, sym, boxes, own, sub).margin > 0.0:
+            if any(set(m) <= set(sub) for m in minimal):
+                continue
+            if _margin_at(si, sym, boxes, own, sub, own_max).margin > 0.0:
                 minimal.append(sub)
     return {
         "frequency_hz": (omega / (2.0 * np.pi)).tolist(),
-        "own_deviation": own[:LOW_MODES].tolist(),
+        "own_deviation": [own[:LOW_MODES].tolist(), own_max[:LOW_MODES].tolist()],
         "interval_percent": [lo[:LOW_MODES].tolist(), hi[:LOW_MODES].tolist()],
         "capacity_percent": (100.0 * np.array(capacity)).tolist(),
-        "margin_in_half_widths": whole.margin,
+        "margin_in_half_widths": _finite(whole.margin),
+        "empty_interval": not np.isfinite(whole.margin),
+        "margin_at_random_layout_range": _finite(at_measured.margin),
         "certificate_weights": whole.weights.tolist(),
         "unreachable": whole.margin > 0.0,
         "minimal_unreachable_mode_sets": [[m + 1 for m in sub] for sub in minimal],
@@ -660,11 +685,12 @@ def dashpot_only_exact_fit(
         _, z = model_tables(spec, to_geometry(x, base), cases)
         return dead_zone(((z[:LOW_MODES] - printed) / HALF_DIGIT).ravel())
 
-    worst = []
+    worst, status = [], []
     for xd in np.vstack([x0[idx], latin_hypercube(n_starts - 1, lo[idx], hi[idx], rng)]):
         res = least_squares(fun, xd, bounds=(lo[idx], hi[idx]), x_scale=(hi - lo)[idx] / 10.0, max_nfev=max_nfev)
         worst.append(float(np.max(np.abs(res.fun[: printed.size])) + 1.0))
-    return {"worst_half_digits": worst, "max_nfev": max_nfev}
+        status.append(int(res.status))  # 0: the evaluation limit, > 0: converged
+    return {"worst_half_digits": worst, "status": status, "max_nfev": max_nfev}
 
 
 # --------------------------------------------------------------------------- search
@@ -813,19 +839,28 @@ def damping_only_fit(spec: ModelSpec, base: Geometry, max_nfev: int = 150) -> di
 def sampled_bounds(spec: ModelSpec, base: Geometry, n: int, rng: np.random.Generator) -> dict[str, Any]:
     """Separation margins (half-widths) of the six low modes' interval at ``n`` geometries drawn from the whole
     search box (Latin hypercube), whatever their frequencies, each with its own layout's deviation; positive = out
-    of reach there. A geometry whose own deviation exceeds :data:`DEVIATION_MAX` for a low mode (close low modes,
-    where the first order does not hold) is skipped.
+    of reach there. Counted apart: geometries without tables (the model or the solver fails), those whose own
+    deviation exceeds :data:`DEVIATION_MAX` in a low mode (close low modes: the first order does not hold), and
+    those whose interval is empty (no ``zeta_1`` gives both ``f_c = 1`` columns).
     """
-    margins, skipped = [], 0
+    margins: list[float] = []
+    count = {"no_tables": 0, "deviation_above_max": 0, "empty_interval": 0}
     for x in latin_hypercube(n, *bounds(to_vector(base)), rng):
         g = to_geometry(x, base)
-        own, _ = deviation_range(spec, base, g, rng, n_layouts=0)
-        if not np.all(-own[:LOW_MODES] <= DEVIATION_MAX):  # also NaN
-            skipped += 1
-            continue
-        si, sym, _ = _joint_fields(spec, g)
-        margins.append(_margin_at(si, sym, dashpot_boxes(base), own, range(LOW_MODES)).margin)
-    return {"margins": margins, "skipped": skipped}
+        own, own_max = deviation_range(spec, base, g, rng, n_layouts=0)
+        d = np.r_[own[:LOW_MODES], own_max[:LOW_MODES]]
+        if not np.all(np.isfinite(d)):
+            count["no_tables"] += 1
+        elif np.abs(d).max() > DEVIATION_MAX:
+            count["deviation_above_max"] += 1
+        else:
+            si, sym, _ = _joint_fields(spec, g)
+            m = _margin_at(si, sym, dashpot_boxes(base), own, range(LOW_MODES), own_max).margin
+            if np.isfinite(m):
+                margins.append(m)
+            else:
+                count["empty_interval"] += 1
+    return {"margins": margins, **count}
 
 
 def _geometry_report(spec: ModelSpec, base: Geometry, g: Geometry, rng: np.random.Generator) -> dict[str, Any]:

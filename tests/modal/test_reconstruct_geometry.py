@@ -85,18 +85,46 @@ def test_first_order_deviation_inverts_the_gain():  # type: ignore[no-untyped-de
 
 def test_the_models_own_f_c_columns_agree_after_the_f_k_correction(spec):  # type: ignore[no-untyped-def]
     """Case 7 (f_k = 1) and case 3 (f_k = 0) give the same deviation to 0.1 points for every mode of the model
-    (0.02 measured); without the 1 / sqrt(b_r) of the stiffer pencil modes 12-18 would differ by 2-11 points."""
+    (0.02 measured); without the 1 / sqrt(b_r) of the stiffer pencil modes 12-18 would differ by 2.8-8.5 points."""
     d = rg.first_order_deviation(*rg.model_tables(spec, spec.geometry))
     assert np.abs(d[:, 0] - d[:, 1]).max() < 0.001
 
 
+def _g3(f):  # type: ignore[no-untyped-def]
+    return 1.0 + 550.0 / (4.0 * f)
+
+
+def _g7(f):  # type: ignore[no-untyped-def]
+    return _g3(f) / np.sqrt(1.0 + f / (4.0 * 550.0))
+
+
 def test_implied_interval_of_mode_2():  # type: ignore[no-untyped-def]
-    """Mode 2: 0.38 % in cases 3 and 7 at 3.77 Hz; the interval from the rounding and a deviation down to -5 %."""
+    """Mode 2: 0.38 % in cases 3 and 7 at 3.77 Hz, both printed +- 0.005; a deviation down to -5 %."""
     lo, hi = rg.implied_interval(np.full(18, -0.05))
-    assert lo[1] == pytest.approx(0.375 / G7, rel=1e-12)  # the tighter of the two columns at each end
-    assert hi[1] == pytest.approx(0.385 / (G3 * 0.95), rel=1e-12)
+    assert lo[1] == pytest.approx(0.375 / _g7(3.765), rel=1e-12)  # the tighter column at each end
+    assert hi[1] == pytest.approx(0.385 / (_g3(3.775) * 0.95), rel=1e-12)
+    lo_up, _ = rg.implied_interval(np.zeros(18), np.full(18, 0.04))  # a positive deviation lowers the bottom
+    assert lo_up[1] == pytest.approx(0.375 / (_g7(3.765) * 1.04), rel=1e-12)
     lo0, hi0 = rg.implied_interval(np.zeros(18))
-    assert np.all(hi0[:6] > lo0[:6]) and hi0[2] - lo0[2] < 1e-4  # mode 3: 2.19 and 2.18 % barely overlap
+    assert np.all(hi0[:6] > lo0[:6])
+
+
+def test_an_empty_interval_is_not_a_margin(spec, shared_fields, monkeypatch):  # type: ignore[no-untyped-def]
+    """No zeta_1 for both columns: margin inf (reported apart, null in the JSON), not a certificate."""
+    si, sym, _ = shared_fields
+    lo, hi = rg.implied_interval(np.zeros(18))
+    monkeypatch.setattr(rg, "implied_interval", lambda d_min, d_max=None: (hi, lo))
+    m = rg._margin_at(si, sym, rg.dashpot_boxes(spec.geometry), np.zeros(18), range(6)).margin
+    assert m == np.inf and rg._finite(m) is None
+
+
+def test_tolerable_deviation_is_where_the_margin_changes_sign(spec, shared_fields):  # type: ignore[no-untyped-def]
+    si, sym, _ = shared_fields
+    boxes = rg.dashpot_boxes(spec.geometry)
+    d = rg.tolerable_deviation(si, sym, boxes, rtol=0.1)
+    assert 0.05 < d < 0.5
+    assert rg._margin_at(si, sym, boxes, np.full(18, -d), range(6)).margin > 0.0
+    assert rg._margin_at(si, sym, boxes, np.full(18, -1.2 * d), range(6)).margin <= 0.0
 
 
 @pytest.mark.parametrize(("offset", "inside"), [(0.0, True), (0.0049, True), (-0.0049, True), (0.0051, False)])
@@ -196,6 +224,7 @@ def test_the_script_runs_end_to_end(tmp_path):  # type: ignore[no-untyped-def]
     assert len(d["stage_case1"]) == 2 and len(d["stage_all"]) == 2
     shared = d["shared"]["damping_bound"]
     assert shared["unreachable"] and shared["tolerable_uniform_deviation"] > 0.1
+    assert shared["margin_at_random_layout_range"] is not None
     sets = shared["minimal_unreachable_mode_sets"]
     assert sets and all(len(s) > 1 for s in sets)  # each mode alone is within reach, not all six together
     assert all(c > hi for c, hi in zip(shared["capacity_percent"], shared["interval_percent"][1], strict=True))
