@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -46,9 +45,12 @@ from numpy.typing import NDArray
 
 from bayespelvis._threads import apply_blas_policy
 from bayespelvis.errors import BayespelvisError, ConvergenceWarning
+from bayespelvis.frf.modal_damping import undamped_modes
+from bayespelvis.io.files import atomic_output
 from bayespelvis.modal.fixed_point import fixed_point_modes
 from bayespelvis.model.assembly import build_model
 from bayespelvis.model.cases import CASES
+from bayespelvis.model.families import pelvis
 from bayespelvis.model.families.pelvis import LIGAMENTS, Dashpot, Geometry
 from bayespelvis.model.paper import paper_tables, table3_frequencies_hz, table4_percent
 from bayespelvis.model.spec import ModelSpec, load_model
@@ -343,11 +345,8 @@ class JointField:
 
 def _low_modes(spec: ModelSpec, g: Geometry) -> tuple[Any, NDArray[np.float64], NDArray[np.float64]]:
     """The model of ``g``, and the omega (rad/s) and mass-normalised undamped shapes (18, 6) of modes 1-6 (case 1)."""
-    import scipy.linalg
-
     model = build_model(dataclasses.replace(spec, geometry=g))
-    theta = CASES[1].theta(model)
-    w2, phi = scipy.linalg.eigh(model.matrix("K", theta), model.matrix("M", theta))
+    w2, phi = (a[0] for a in undamped_modes(model, CASES[1].theta(model)[None]))
     return model, np.sqrt(w2[:LOW_MODES]), phi[:, :LOW_MODES]
 
 
@@ -360,17 +359,15 @@ def low_mode_damping(spec: ModelSpec, g: Geometry) -> NDArray[np.float64]:
 
 def _joint_fields(spec: ModelSpec, g: Geometry) -> tuple[JointField, JointField, NDArray[np.float64]]:
     """The sacroiliac (with its mirror) and symphysis fields of the low modes, and the modes' omega (rad/s)."""
-    from bayespelvis.model.families.pelvis import _centres
-    from bayespelvis.model.geometry import projection
-
     _, omega, phi = _low_modes(spec, g)
-    cg = _centres(g)
+    point_rows = pelvis.assemble(dataclasses.replace(spec, geometry=g)).point_rows
 
     def field(a: str, b: str) -> NDArray[np.float64]:
         # u(p) is affine in p: evaluate at the origin and the unit points
         def u(p: NDArray[np.float64]) -> NDArray[np.float64]:
-            rows = [projection(a, p, n, cg[a]) - projection(b, p, n, cg[b]) for n in np.eye(3)]
-            return np.array(rows) @ phi  # (3, modes)
+            at = [float(v) for v in p]
+            rows = point_rows({"body": a, "at": at}, "bound") - point_rows({"body": b, "at": at}, "bound")
+            return np.asarray(rows @ phi)  # (3, modes)
 
         u0 = u(np.zeros(3))
         cols = [u(e) - u0 for e in np.eye(3)]
@@ -451,7 +448,6 @@ class Separation:
     reaches the targets (at first order in the damping, for the geometry's mode shapes).
     """
 
-    modes: tuple[int, ...]
     margin: float
     weights: NDArray[np.float64]
     alpha: float
@@ -531,7 +527,7 @@ def separation(
         cols[0] = np.vstack([cols[0], _columns(si, p_a[None, :], n_a[None, :]) / tol])
         cols[1] = np.vstack([cols[1], _columns(sym, p_b[None, :], n_b[None, :]) / tol])
     margin = float(y @ t - np.abs(y).sum() - n_si * alpha - n_sym * beta)
-    return Separation(tuple(range(n)), margin, y, alpha, beta, rounds)
+    return Separation(margin, y, alpha, beta, rounds)
 
 
 def dashpot_boxes(base: Geometry) -> Any:
@@ -590,7 +586,7 @@ def _margin_at(
     idx = list(modes)
     t, e = (lo + hi)[idx] / 200.0, (hi - lo)[idx] / 200.0
     if not np.all(e > 0.0):  # cases 3 and 7 disagree for a mode: no zeta_1 gives both
-        return Separation(tuple(idx), float("inf"), np.full(len(idx), np.nan), np.nan, np.nan, 0)
+        return Separation(float("inf"), np.full(len(idx), np.nan), np.nan, np.nan, 0)
     return separation(si.restrict(idx), sym.restrict(idx), t, e, boxes)
 
 
@@ -748,9 +744,8 @@ def local_fit(x0: NDArray[np.float64], max_nfev: int, cases: Sequence[int] = ALL
 
 def _write(path: Path, obj: Any) -> None:
     """Write JSON atomically (a run interrupted or running twice leaves whole files only)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
-    tmp.replace(path)
+    with atomic_output(path, "result file") as tmp:
+        tmp.write_text(json.dumps(obj, indent=1) + "\n")
 
 
 def starts(n: int, seed: int, near: float = NEAR_FRACTION) -> NDArray[np.float64]:
@@ -865,12 +860,11 @@ def sampled_bounds(spec: ModelSpec, base: Geometry, n: int, rng: np.random.Gener
 
 def _geometry_report(spec: ModelSpec, base: Geometry, g: Geometry, rng: np.random.Generator) -> dict[str, Any]:
     implied, tol = implied_case1_damping()
+    low = low_mode_damping(spec, g)
     return {
         "tables": summary(*model_tables(spec, g)),
-        "low_mode_damping_percent": low_mode_damping(spec, g).tolist(),
-        "implied_residual_in_tolerances": (
-            (low_mode_damping(spec, g) - implied[:LOW_MODES]) / tol[:LOW_MODES]
-        ).tolist(),
+        "low_mode_damping_percent": low.tolist(),
+        "implied_residual_in_tolerances": ((low - implied[:LOW_MODES]) / tol[:LOW_MODES]).tolist(),
         "damping_bound": damping_bound(spec, base, g, rng),
     }
 
@@ -887,6 +881,7 @@ def report(runs: dict[str, Any]) -> dict[str, Any]:
         keys = ("start", "cost", "within_print", "of", "max_abs_residual_half_digits", "nfev", "wall_s")
         return [{k: r[k] for k in keys} for r in rs]
 
+    best_report = _geometry_report(spec, base, g_best, np.random.default_rng(runs["seed"]))
     return {
         "targets": "Tables 3-4 (252 numbers, each +-0.005) and the case-1 damping the f_c = 1 columns imply",
         "bounds": {
@@ -900,13 +895,9 @@ def report(runs: dict[str, Any]) -> dict[str, Any]:
         "stage_case1": brief(runs["case1"]),
         "stage_all": brief(runs["all"]),
         "shared": _geometry_report(spec, base, base, np.random.default_rng(runs["seed"])),
-        "best": {
-            "start": best["start"],
-            **_geometry_report(spec, base, g_best, np.random.default_rng(runs["seed"])),
-            "x": best["x"],
-        },
+        "best": {"start": best["start"], **best_report, "x": best["x"]},
         "fields": [n for n, _ in FIELDS],
-        "chosen": "best" if summary(*model_tables(spec, g_best))["within_print"] == 252 else "shared",
+        "chosen": "best" if best_report["tables"]["within_print"] == best_report["tables"]["of"] else "shared",
         "damping_only_fit": damping_only_fit(spec, base),
         "dashpot_only_exact_fit": dashpot_only_exact_fit(spec, base, np.random.default_rng(runs["seed"] + 2)),
         "sampled_bound": sampled_bounds(spec, base, SAMPLED_GEOMETRIES, np.random.default_rng(runs["seed"] + 1)),
